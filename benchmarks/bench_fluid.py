@@ -1,0 +1,122 @@
+"""Cost of one Navier–Stokes step against its floor, the FFTs.
+
+Prints, for N = 32, 64, 128 (or ``--sizes``): seconds per step (median of several
+runs), peak memory above the interpreter's baseline (in units of one float64 N³
+field), FFTs per step, the time of one planned FFT of that size (median of forward
+and backward, scalar), and the ratio step time ÷ (FFT count × FFT time).
+
+Each size runs in a fresh subprocess so that peak memory (``ru_maxrss``) belongs to
+that size alone.  Usage::
+
+    python benchmarks/bench_fluid.py [--sizes 32 64 128] [--repeats 7] [--threads 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import resource
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+
+def _rss_bytes() -> int:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+
+
+def _current_rss() -> int:
+    with open("/proc/self/statm") as fh:
+        return int(fh.read().split()[1]) * resource.getpagesize()
+
+
+def measure(n: int, repeats: int, threads: int, effort: str) -> dict:
+    from eulerian_vesicle.fft import make_transform
+    from eulerian_vesicle.fluid import NavierStokes
+    from eulerian_vesicle.grid import Grid
+
+    grid = Grid.cube(n)
+    T = make_transform(grid.shape, threads=threads, planner_effort=effort)
+    # Plan every shape a step uses before the baseline, so planning buffers are not
+    # counted as the step's memory.
+    for batch in ((), (3,)):
+        T.backward(T.forward(np.zeros(batch + grid.shape)))
+    x, y, z = grid.coords
+    u0 = np.stack(np.broadcast_arrays(np.sin(x) * np.cos(y) * np.cos(z), -np.cos(x) * np.sin(y) * np.cos(z), 0 * z))
+    force_field = 0.1 * np.stack(np.broadcast_arrays(np.cos(2 * y) + 0 * x, np.sin(z) + 0 * x, 0 * z + np.cos(x)))
+    fluid = NavierStokes(grid, T, viscosity=0.01)
+    _ = grid.k2, grid.k2_odd, grid.dealias_mask, grid.rfft_weights
+    import gc
+
+    gc.collect()
+    baseline = _current_rss()
+    state = fluid.initial_state(u0)
+    del u0
+    dt = 0.2 * fluid.max_stable_dt(state, 1.0)
+    state, _ = fluid.step(state, force_field, dt)  # warm-up; builds coefficient cache
+    times = []
+    steps_per_run = max(2, 256 // n)
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(steps_per_run):
+            state, _ = fluid.step(state, force_field, dt)
+        times.append((time.perf_counter() - t0) / steps_per_run)
+    peak = _rss_bytes()
+    field = 8 * n**3
+
+    # One planned FFT: scalar forward and backward, aligned arrays, medians.
+    a = T.empty_real()
+    a[...] = np.random.default_rng(0).standard_normal(a.shape)
+    a_hat = T.empty_spectral()
+    tf, tb = [], []
+    for _ in range(max(repeats, 11)):
+        t0 = time.perf_counter(); T.forward(a, out=a_hat); tf.append(time.perf_counter() - t0)
+        b = a_hat.copy()
+        t0 = time.perf_counter(); T.backward(b, out=a, overwrite_input=True); tb.append(time.perf_counter() - t0)
+    fft_time = 0.5 * (np.median(tf) + np.median(tb))
+    fft_count = 9  # see eulerian_vesicle.fluid: 3 (ω) + 3 (u×ω+f) + 3 (new u)
+    step = float(np.median(times))
+    return {
+        "N": n,
+        "step_s": step,
+        "fft_count": fft_count,
+        "fft_s": float(fft_time),
+        "fft_forward_s": float(np.median(tf)),
+        "fft_backward_s": float(np.median(tb)),
+        "ratio": step / (fft_count * fft_time),
+        "peak_fields": (peak - baseline) / field,
+    }
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--sizes", type=int, nargs="+", default=[32, 64, 128])
+    p.add_argument("--repeats", type=int, default=7)
+    p.add_argument("--threads", type=int, default=None)
+    p.add_argument("--effort", default="FFTW_MEASURE")
+    p.add_argument("--one", type=int, help=argparse.SUPPRESS)
+    args = p.parse_args()
+    from eulerian_vesicle.fft import default_threads
+
+    threads = args.threads or default_threads()
+    if args.one:
+        print(json.dumps(measure(args.one, args.repeats, threads, args.effort)))
+        return
+    print(f"machine: {platform.processor() or platform.machine()}, {platform.system()}, python {platform.python_version()}, "
+          f"numpy {np.__version__}, FFT threads {threads}, planner {args.effort}")
+    print(f"{'N':>5} {'s/step':>10} {'FFTs':>5} {'s/FFT':>10} {'ratio':>6} {'peak mem [N³ fields]':>21}")
+    for n in args.sizes:
+        out = subprocess.run(
+            [sys.executable, __file__, "--one", str(n), "--repeats", str(args.repeats), "--threads", str(threads),
+             "--effort", args.effort],
+            check=True, capture_output=True, text=True,
+        )
+        r = json.loads(out.stdout.strip().splitlines()[-1])
+        print(f"{r['N']:>5} {r['step_s']:>10.4g} {r['fft_count']:>5} {r['fft_s']:>10.4g} {r['ratio']:>6.2f} {r['peak_fields']:>21.1f}")
+
+
+if __name__ == "__main__":
+    main()

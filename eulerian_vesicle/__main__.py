@@ -1,0 +1,7 @@
+"""``python -m eulerian_vesicle`` = the ``eulerian-vesicle`` command."""
+
+import sys
+
+from .cli import main
+
+sys.exit(main())

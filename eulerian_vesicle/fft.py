@@ -1,0 +1,289 @@
+"""Real-to-complex FFTs behind one small interface.
+
+The physics code sees only :class:`Transform`: ``forward`` (real → half spectrum,
+unnormalized, ``numpy.fft.rfftn`` convention) and ``backward`` (its exact inverse,
+``irfftn``).  Two implementations:
+
+* :class:`FFTWTransform` (default): pyfftw plans built once per array shape on
+  SIMD-aligned buffers and reused every call; the planner effort and thread count
+  are parameters.
+* :class:`ScipyTransform`: ``scipy.fft`` with ``workers`` threads — the documented
+  fallback when pyfftw cannot be installed (chosen explicitly, never silently).
+
+A distributed transform (mpi4py-fft's pencil decomposition) would be a third class
+with the same four methods; nothing else changes.  This module is the only one that
+imports pyfftw.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+__all__ = [
+    "Transform",
+    "FFTWTransform",
+    "ScipyTransform",
+    "make_transform",
+    "default_threads",
+    "TRANSFORMS",
+]
+
+#: Planner efforts accepted by FFTW, cheapest first.  ``FFTW_MEASURE`` (the default)
+#: times a few candidate algorithms once per shape; at 128^3 that costs seconds and
+#: saves 10–30 % per transform over ``FFTW_ESTIMATE``.
+PLANNER_EFFORTS = ("FFTW_ESTIMATE", "FFTW_MEASURE", "FFTW_PATIENT", "FFTW_EXHAUSTIVE")
+
+
+def default_threads() -> int:
+    """FFT threads: ``$EULERIAN_VESICLE_FFT_THREADS`` if set, else the usable CPU count."""
+    env = os.environ.get("EULERIAN_VESICLE_FFT_THREADS")
+    if env:
+        value = int(env)
+        if value < 1:
+            raise ValueError(f"EULERIAN_VESICLE_FFT_THREADS must be >= 1, got {env!r}")
+        return value
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - non-Linux
+        return os.cpu_count() or 1
+
+
+@runtime_checkable
+class Transform(Protocol):
+    """What the spectral code needs from an FFT.
+
+    Arrays may carry leading batch axes (a vector field is ``(3, N, N, N)``); the
+    transform acts on the last ``ndim`` axes.
+    """
+
+    real_shape: tuple[int, ...]
+    spectral_shape: tuple[int, ...]
+    threads: int
+
+    def forward(self, a: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """``â = rfftn(a)``: unnormalized, half spectrum on the last axis."""
+        ...
+
+    def backward(
+        self, a_hat: np.ndarray, out: np.ndarray | None = None, overwrite_input: bool = False
+    ) -> np.ndarray:
+        """``a = irfftn(â)``: the inverse of :meth:`forward`.
+
+        With ``overwrite_input=True`` the transform may destroy ``a_hat`` (it saves a
+        copy); otherwise ``a_hat`` is left untouched.
+        """
+        ...
+
+    def empty_real(self, batch: tuple[int, ...] = ()) -> np.ndarray:
+        """An uninitialized real array of shape ``batch + real_shape`` (aligned)."""
+        ...
+
+    def empty_spectral(self, batch: tuple[int, ...] = ()) -> np.ndarray:
+        """An uninitialized complex array of shape ``batch + spectral_shape`` (aligned)."""
+        ...
+
+
+def _spectral_shape(real_shape: tuple[int, ...]) -> tuple[int, ...]:
+    return tuple(real_shape[:-1]) + (real_shape[-1] // 2 + 1,)
+
+
+class FFTWTransform:
+    """pyfftw-planned real FFTs on a fixed grid shape.
+
+    Parameters
+    ----------
+    real_shape : tuple of int
+        Grid shape ``(N_x, N_y[, N_z])``.
+    threads : int, optional
+        FFTW threads (default :func:`default_threads`).
+    planner_effort : str
+        One of :data:`PLANNER_EFFORTS`.
+
+    Notes
+    -----
+    One plan exists per batch shape and direction, built on first use on internal
+    aligned buffers (so planning never clobbers caller data).  ``forward`` runs the
+    plan directly on the caller's arrays when they are aligned and contiguous (FFTW
+    preserves the input of an out-of-place r2c transform), else through the buffers.
+    A multi-dimensional c2r transform destroys its input, so ``backward`` copies the
+    input into the plan's buffer unless ``overwrite_input=True``.
+    """
+
+    def __init__(
+        self,
+        real_shape: tuple[int, ...],
+        threads: int | None = None,
+        planner_effort: str = "FFTW_MEASURE",
+    ) -> None:
+        try:
+            import pyfftw
+        except ImportError as exc:  # pragma: no cover - depends on the environment
+            raise ImportError(
+                "pyfftw is required for the default FFT backend "
+                "(pip install pyfftw); or choose the documented fallback with "
+                "fft_backend='scipy' / [numerics] fft = \"scipy\" in a scene."
+            ) from exc
+        if planner_effort not in PLANNER_EFFORTS:
+            raise ValueError(
+                f"planner_effort={planner_effort!r} is not one of {', '.join(PLANNER_EFFORTS)}"
+            )
+        self._pyfftw = pyfftw
+        self.real_shape = tuple(int(n) for n in real_shape)
+        self.spectral_shape = _spectral_shape(self.real_shape)
+        self.threads = int(threads) if threads is not None else default_threads()
+        if self.threads < 1:
+            raise ValueError(f"threads must be >= 1, got {threads!r}")
+        self.planner_effort = planner_effort
+        self._plans: dict[tuple[str, tuple[int, ...]], object] = {}
+        self._buffers: dict[tuple[str, tuple[int, ...]], tuple[np.ndarray, np.ndarray]] = {}
+        self._axes = tuple(range(-len(self.real_shape), 0))
+
+    # -- plans -----------------------------------------------------------------
+    def _plan(self, direction: str, batch: tuple[int, ...]):
+        key = (direction, batch)
+        plan = self._plans.get(key)
+        if plan is None:
+            pyfftw = self._pyfftw
+            real = pyfftw.empty_aligned(batch + self.real_shape, dtype="float64")
+            spec = pyfftw.empty_aligned(batch + self.spectral_shape, dtype="complex128")
+            if direction == "forward":
+                plan = pyfftw.FFTW(
+                    real, spec, axes=self._axes, direction="FFTW_FORWARD",
+                    flags=(self.planner_effort,), threads=self.threads,
+                )
+            else:
+                plan = pyfftw.FFTW(
+                    spec, real, axes=self._axes, direction="FFTW_BACKWARD",
+                    flags=(self.planner_effort, "FFTW_DESTROY_INPUT"), threads=self.threads,
+                )
+            self._plans[key] = plan
+            self._buffers[key] = (plan.input_array, plan.output_array)
+        return plan
+
+    @property
+    def plan_count(self) -> int:
+        """Number of plans built so far (one per batch shape and direction)."""
+        return len(self._plans)
+
+    def _batch(self, shape: tuple[int, ...], core: tuple[int, ...], what: str) -> tuple[int, ...]:
+        nd = len(core)
+        if tuple(shape[-nd:]) != core:
+            raise ValueError(f"{what} has shape {shape}, expected (..., {', '.join(map(str, core))})")
+        return tuple(shape[:-nd])
+
+    def _aligned(self, a: np.ndarray) -> bool:
+        return a.flags.c_contiguous and self._pyfftw.is_byte_aligned(a)
+
+    # -- transforms ------------------------------------------------------------
+    def forward(self, a: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        batch = self._batch(a.shape, self.real_shape, "forward input")
+        plan = self._plan("forward", batch)
+        if out is None:
+            out = self.empty_spectral(batch)
+        if a.dtype == np.float64 and self._aligned(a) and self._aligned(out) and out.dtype == np.complex128:
+            plan.update_arrays(a, out)
+            plan.execute()
+            return out
+        buf_in, buf_out = self._buffers[("forward", batch)]
+        plan.update_arrays(buf_in, buf_out)
+        buf_in[...] = a
+        plan.execute()
+        out[...] = buf_out
+        return out
+
+    def backward(
+        self, a_hat: np.ndarray, out: np.ndarray | None = None, overwrite_input: bool = False
+    ) -> np.ndarray:
+        batch = self._batch(a_hat.shape, self.spectral_shape, "backward input")
+        plan = self._plan("backward", batch)
+        if out is None:
+            out = self.empty_real(batch)
+        n = float(np.prod(self.real_shape))
+        if (
+            overwrite_input
+            and a_hat.dtype == np.complex128
+            and self._aligned(a_hat)
+            and self._aligned(out)
+            and out.dtype == np.float64
+        ):
+            plan.update_arrays(a_hat, out)
+            plan.execute()
+        else:
+            buf_in, buf_out = self._buffers[("backward", batch)]
+            buf_in[...] = a_hat
+            direct = self._aligned(out) and out.dtype == np.float64
+            plan.update_arrays(buf_in, out if direct else buf_out)
+            plan.execute()
+            if not direct:
+                out[...] = buf_out
+        out *= 1.0 / n
+        return out
+
+    def empty_real(self, batch: tuple[int, ...] = ()) -> np.ndarray:
+        return self._pyfftw.empty_aligned(tuple(batch) + self.real_shape, dtype="float64")
+
+    def empty_spectral(self, batch: tuple[int, ...] = ()) -> np.ndarray:
+        return self._pyfftw.empty_aligned(tuple(batch) + self.spectral_shape, dtype="complex128")
+
+
+class ScipyTransform:
+    """``scipy.fft`` real FFTs with ``workers`` threads: the documented fallback.
+
+    Slower than planned FFTW (no plan reuse across calls beyond scipy's own cache) but
+    needs no compiled extension beyond scipy.
+    """
+
+    def __init__(self, real_shape: tuple[int, ...], threads: int | None = None) -> None:
+        import scipy.fft
+
+        self._fft = scipy.fft
+        self.real_shape = tuple(int(n) for n in real_shape)
+        self.spectral_shape = _spectral_shape(self.real_shape)
+        self.threads = int(threads) if threads is not None else default_threads()
+        self._axes = tuple(range(-len(self.real_shape), 0))
+
+    def forward(self, a: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        res = self._fft.rfftn(a, axes=self._axes, workers=self.threads)
+        if out is None:
+            return res
+        out[...] = res
+        return out
+
+    def backward(
+        self, a_hat: np.ndarray, out: np.ndarray | None = None, overwrite_input: bool = False
+    ) -> np.ndarray:
+        res = self._fft.irfftn(
+            a_hat, s=self.real_shape, axes=self._axes, workers=self.threads,
+            overwrite_x=overwrite_input,
+        )
+        if out is None:
+            return res
+        out[...] = res
+        return out
+
+    def empty_real(self, batch: tuple[int, ...] = ()) -> np.ndarray:
+        return np.empty(tuple(batch) + self.real_shape)
+
+    def empty_spectral(self, batch: tuple[int, ...] = ()) -> np.ndarray:
+        return np.empty(tuple(batch) + self.spectral_shape, dtype=complex)
+
+
+#: Registered FFT backends by scene name.
+TRANSFORMS = {"pyfftw": FFTWTransform, "scipy": ScipyTransform}
+
+
+def make_transform(
+    real_shape: tuple[int, ...],
+    backend: str = "pyfftw",
+    threads: int | None = None,
+    planner_effort: str = "FFTW_MEASURE",
+) -> Transform:
+    """Build the FFT backend named ``backend`` (``'pyfftw'`` or ``'scipy'``)."""
+    if backend == "pyfftw":
+        return FFTWTransform(real_shape, threads=threads, planner_effort=planner_effort)
+    if backend == "scipy":
+        return ScipyTransform(real_shape, threads=threads)
+    raise ValueError(f"fft backend {backend!r} is not one of {', '.join(TRANSFORMS)}")

@@ -1,0 +1,134 @@
+"""Pure spectral operators on a :class:`~eulerian_vesicle.grid.Grid`.
+
+Every function takes Fourier coefficients (arrays ending in ``_hat``, real-FFT layout,
+``numpy.fft.rfftn`` normalization) and returns new ones; none of them transforms.
+Vector fields carry their components on a leading axis of length ``grid.ndim``.
+
+Symbols: ``∂_a ↔ i k_a`` (Nyquist zeroed, see :class:`Grid`), ``Δ ↔ -|k|^2``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .grid import Grid
+
+__all__ = [
+    "gradient",
+    "divergence",
+    "curl",
+    "laplacian",
+    "inverse_laplacian",
+    "leray_project",
+    "dealias",
+    "integral",
+    "inner",
+    "spectral_integral",
+    "spectral_inner",
+    "mean_mode_index",
+]
+
+
+def mean_mode_index(grid: Grid) -> tuple[int, ...]:
+    """Index of the ``k = 0`` coefficient."""
+    return (0,) * grid.ndim
+
+
+def gradient(grid: Grid, f_hat: np.ndarray) -> np.ndarray:
+    """``∇f``: ``(ndim, *spectral_shape)`` from a scalar ``f_hat``."""
+    return np.stack([1j * ka * f_hat for ka in grid.k])
+
+
+def divergence(grid: Grid, v_hat: np.ndarray) -> np.ndarray:
+    """``∇·v`` from a vector ``v_hat`` of shape ``(ndim, *spectral_shape)``."""
+    out = 1j * grid.k[0] * v_hat[0]
+    for a in range(1, grid.ndim):
+        out += 1j * grid.k[a] * v_hat[a]
+    return out
+
+
+def curl(grid: Grid, v_hat: np.ndarray) -> np.ndarray:
+    """``∇×v``: a vector in 3D, the scalar ``∂_x v_y − ∂_y v_x`` in 2D."""
+    k = grid.k
+    if grid.ndim == 2:
+        return 1j * (k[0] * v_hat[1] - k[1] * v_hat[0])
+    return np.stack(
+        [
+            1j * (k[1] * v_hat[2] - k[2] * v_hat[1]),
+            1j * (k[2] * v_hat[0] - k[0] * v_hat[2]),
+            1j * (k[0] * v_hat[1] - k[1] * v_hat[0]),
+        ]
+    )
+
+
+def laplacian(grid: Grid, f_hat: np.ndarray) -> np.ndarray:
+    """``Δf`` (scalar or, with a leading component axis, vector)."""
+    return -grid.k2 * f_hat
+
+
+def inverse_laplacian(grid: Grid, f_hat: np.ndarray) -> np.ndarray:
+    """The zero-mean solution ``g`` of ``Δg = f − ⟨f⟩`` (the mean mode is set to 0)."""
+    k2 = grid.k2.copy()
+    k2[mean_mode_index(grid)] = 1.0
+    out = -f_hat / k2
+    out[(..., *mean_mode_index(grid))] = 0.0
+    return out
+
+
+def leray_project(grid: Grid, v_hat: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """Leray projection ``P v = v − ∇Δ⁻¹(∇·v)``, i.e. ``v̂ − k (k·v̂)/|k|²``.
+
+    Uses the Nyquist-free ``k`` and ``|k|²`` built from it, so ``P`` is an orthogonal
+    projector (``P² = P``) and ``divergence(P v)`` vanishes to round-off.  The mean
+    mode passes unchanged.  ``out`` may be ``v_hat`` (in place).
+    """
+    k = grid.k
+    k2 = grid.k2_odd
+    with np.errstate(invalid="ignore", divide="ignore"):
+        inv_k2 = np.where(k2 > 0, 1.0 / np.where(k2 > 0, k2, 1.0), 0.0)
+    kv = k[0] * v_hat[0]
+    for a in range(1, grid.ndim):
+        kv += k[a] * v_hat[a]
+    kv *= inv_k2
+    if out is None:
+        out = v_hat.copy()
+    elif out is not v_hat:
+        out[...] = v_hat
+    for a in range(grid.ndim):
+        out[a] -= k[a] * kv
+    return out
+
+
+def dealias(grid: Grid, f_hat: np.ndarray) -> np.ndarray:
+    """Apply the 2/3-rule mask (a new array)."""
+    return f_hat * grid.dealias_mask
+
+
+def integral(grid: Grid, f: np.ndarray) -> float | np.ndarray:
+    """``∫_Ω f dx`` of a physical field by the (spectrally accurate) trapezoid rule.
+
+    Leading axes are kept: a vector field gives one integral per component.
+    """
+    axes = tuple(range(-grid.ndim, 0))
+    return np.sum(f, axis=axes) * grid.cell_volume
+
+
+def inner(grid: Grid, f: np.ndarray, g: np.ndarray) -> float:
+    """``∫_Ω f·g dx`` of two physical fields (scalar or vector; summed over components)."""
+    return float(np.vdot(f.ravel(), g.ravel()).real) * grid.cell_volume
+
+
+def spectral_inner(grid: Grid, f_hat: np.ndarray, g_hat: np.ndarray) -> float:
+    """``∫_Ω f g dx`` from real-FFT coefficients by Parseval.
+
+    ``∫ f g = |Ω| / N_tot² Σ_k conj(f̂_k) ĝ_k``, the half spectrum weighted by
+    :attr:`Grid.rfft_weights` (interior modes of the last axis stand for two).
+    """
+    w = grid.rfft_weights
+    total = np.sum((w * (np.conj(f_hat) * g_hat)).real)
+    return float(total) * grid.volume / grid.size**2
+
+
+def spectral_integral(grid: Grid, f_hat: np.ndarray) -> float:
+    """``∫_Ω f dx = |Ω| f̂_0 / N_tot`` (the mean mode)."""
+    return float(f_hat[(..., *mean_mode_index(grid))].real) * grid.volume / grid.size

@@ -1,0 +1,229 @@
+"""The shared fluid against exact answers (issue 2, item 4)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from eulerian_vesicle import spectral as sp
+from eulerian_vesicle.fluid import FluidModel, NavierStokes, NoFlow, PrescribedFlow, make_fluid
+from eulerian_vesicle.grid import Grid
+
+from .conftest import random_smooth
+
+
+def _vec(*parts):
+    return np.stack(np.broadcast_arrays(*parts)).astype(float)
+
+
+def taylor_green_2d(grid):
+    x, y, z = grid.coords
+    return _vec(np.sin(x) * np.cos(y), -np.cos(x) * np.sin(y), 0 * z)
+
+
+def test_taylor_green_2d_decays_exactly(transform_factory):
+    """(a) u = (sin x cos y, −cos x sin y, 0): u·∇u is a gradient, so u(t) = u0 e^{−2νt}."""
+    grid = Grid.cube(16)
+    T = transform_factory(grid.shape)
+    nu, dt, steps = 0.05, 0.02, 250
+    fluid = NavierStokes(grid, T, nu)
+    u0 = taylor_green_2d(grid)
+    state = fluid.initial_state(u0)
+    for _ in range(steps):
+        state, report = fluid.step(state, None, dt)
+    decay = math.exp(-2 * nu * dt * steps)
+    rel = np.abs(state.u - u0 * decay).max() / decay
+    assert rel < 1e-10, rel
+    assert state.t == pytest.approx(dt * steps, rel=1e-14)
+    # the report of the last step starts at t = (steps-1) dt; Ekin0 = |Ω|/8 per component pair
+    ekin_exact = 0.5 * 2 * grid.volume / 4 * math.exp(-2 * nu * dt * (steps - 1)) ** 2
+    assert report.kinetic_energy == pytest.approx(ekin_exact, rel=1e-12)
+    # Dν = ν ∫|∇u|² = 2ν · 2 Ekin for this mode (|k|² = 2)
+    assert report.viscous_dissipation == pytest.approx(4 * nu * ekin_exact, rel=1e-12)
+
+
+class Manufactured:
+    """A divergence-free u(x, t) and the force that makes it an exact solution."""
+
+    def __init__(self, grid, T, nu, advection=True):
+        self.grid, self.T, self.nu, self.advection = grid, T, nu, advection
+        x, y, z = grid.coords
+        self.shape = _vec(np.sin(x) * np.cos(y) * np.cos(2 * z), np.cos(x) * np.sin(y) * np.cos(2 * z),
+                          -np.cos(x) * np.cos(y) * np.sin(2 * z))
+        self.lap_coef = -6.0  # every component is an eigenfunction with |k|² = 6
+
+    def amplitude(self, t):
+        return 1.0 + 0.5 * math.sin(3 * t)
+
+    def velocity(self, t):
+        return self.amplitude(t) * self.shape
+
+    def force(self, t):
+        a, da = self.amplitude(t), 1.5 * math.cos(3 * t)
+        u = a * self.shape
+        f = da * self.shape - self.nu * self.lap_coef * u
+        if self.advection:
+            u_hat = self.T.forward(u)
+            grads = np.stack([self.T.backward(sp.gradient(self.grid, u_hat[i])) for i in range(3)])
+            f = f + np.einsum("jxyz,ijxyz->ixyz", u, grads)
+        return f
+
+
+@pytest.mark.parametrize("advection", [True, False], ids=["navier-stokes", "stokes"])
+def test_temporal_order_on_forced_manufactured_solution(advection, transform_factory):
+    """(b) the observed order over three Δt is ≥ 1.9."""
+    grid = Grid.cube(16)
+    T = transform_factory(grid.shape)
+    nu, t_end = 0.1, 1.0
+    ms = Manufactured(grid, T, nu, advection)
+    forces = {}
+    errs = []
+    for dt in (0.02, 0.01, 0.005):
+        fluid = NavierStokes(grid, T, nu, advection=advection)
+        state = fluid.initial_state(ms.velocity(0.0))
+        n = int(round(t_end / dt))
+        for i in range(n):
+            key = round(i * dt, 12)
+            if key not in forces:
+                forces[key] = ms.force(i * dt)
+            state, _ = fluid.step(state, forces[key], dt)
+        errs.append(np.abs(state.u - ms.velocity(t_end)).max())
+    rates = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
+    print("manufactured solution errors", errs, "rates", rates)
+    assert np.all(rates >= 1.9), (errs, rates)
+
+
+def test_divergence_stays_at_round_off(transform_factory, rng):
+    """(c) a random, under-resolved-looking initial field stays divergence-free."""
+    grid = Grid.cube(24)
+    T = transform_factory(grid.shape)
+    u0 = random_smooth(grid, T, rng, kmax=6, batch=(3,))
+    fluid = NavierStokes(grid, T, 0.01)
+    state = fluid.initial_state(u0)
+    force = random_smooth(grid, T, rng, kmax=3, batch=(3,))
+    dt = 0.2 * fluid.max_stable_dt(state, 1.0)
+    for _ in range(40):
+        state, _ = fluid.step(state, force, dt)
+    div = np.abs(sp.divergence(grid, state.u_hat)).max()
+    scale = max(np.abs(ka).max() for ka in grid.k) * np.abs(state.u_hat).max()
+    assert div < 1e-14 * scale, div / scale
+    assert np.all(state.u_hat[:, ~grid.dealias_mask] == 0), "dealiased modes must stay empty"
+
+
+def _budget_residual(dt, grid, T, nu, t_end=0.5):
+    """max_n |(E^{n+1} − E^n)/Δt + (D^n + D^{n+1})/2 − (P^n + P^{n+1})/2| over a run.
+
+    The first step is the exponential-Euler start of ETD2 (local error O(Δt²), so its
+    residual is O(Δt)); it is reported separately and the rest must be O(Δt²).
+    """
+    ms = Manufactured(grid, T, nu)
+    fluid = NavierStokes(grid, T, nu)
+    state = fluid.initial_state(ms.velocity(0.0))
+    n = int(round(t_end / dt))
+    reports = []
+    for i in range(n):
+        state, rep = fluid.step(state, ms.force(i * dt), dt)
+        reports.append(rep)
+    reports.append(fluid.report(state, ms.force(n * dt)))
+    e = np.array([r.kinetic_energy for r in reports])
+    d = np.array([r.viscous_dissipation for r in reports])
+    p = np.array([r.force_power for r in reports])
+    res = (e[1:] - e[:-1]) / dt + 0.5 * (d[1:] + d[:-1]) - 0.5 * (p[1:] + p[:-1])
+    scale = np.abs(p).max()
+    return np.abs(res[1:]).max() / scale, abs(res[0]) / scale
+
+
+def test_kinetic_energy_budget_closes_at_second_order(transform_factory):
+    """(d) the discrete budget residual shrinks at the scheme's order as Δt halves."""
+    grid = Grid.cube(16)
+    T = transform_factory(grid.shape)
+    out = [_budget_residual(dt, grid, T, 0.1) for dt in (0.05, 0.025, 0.0125)]
+    res = np.array([o[0] for o in out])
+    start = np.array([o[1] for o in out])
+    rates = np.log2(res[:-1] / res[1:])
+    start_rates = np.log2(start[:-1] / start[1:])
+    print("budget residuals (relative to max power)", res, "rates", rates, "start step", start, start_rates)
+    assert np.all(rates > 1.8), (res, rates)
+    assert np.all(start_rates > 0.5), (start, start_rates)  # first order, pre-asymptotic
+    assert res[-1] < 1e-3
+
+
+def _mirror(u, axis):
+    """The NS symmetry under x_axis → −x_axis: components flip sign on that axis."""
+    out = np.flip(u, axis=1 + axis)
+    out = np.roll(out, 1, axis=1 + axis)  # node j ↔ node −j on [−L/2, L/2)
+    out[axis] *= -1
+    return out
+
+
+def test_taylor_green_3d_keeps_its_symmetries(transform_factory):
+    """(e) 3D Taylor–Green at Re = 100 (U = 1, L = 1, ν = 0.01): its three mirror
+    symmetries and its rotation-translation symmetry hold to round-off."""
+    grid = Grid.cube(32)
+    T = transform_factory(grid.shape)
+    x, y, z = grid.coords
+    u0 = _vec(np.sin(x) * np.cos(y) * np.cos(z), -np.cos(x) * np.sin(y) * np.cos(z), 0 * x * y * z)
+    fluid = NavierStokes(grid, T, 0.01)
+    state = fluid.initial_state(u0)
+    e0 = fluid.report(state, None).kinetic_energy
+    for _ in range(150):
+        state, rep = fluid.step(state, None, 0.02)
+    u = state.u
+    scale = np.abs(u).max()
+    assert np.abs(state.u[2]).max() > 0.05 * scale, "the flow must have become 3D"
+    for axis in range(3):
+        assert np.abs(_mirror(u, axis) - u).max() < 1e-12 * scale
+    # rotation by π/2 about z composed with a shift by π in z: v(x) = R u(R⁻¹x + π e_z)
+    n = grid.shape[0]
+    rot = np.roll(u, n // 2, axis=3)  # shift by π in z
+    # R⁻¹(x, y) = (y, −x): w[i, j] = c[j, −i mod N]
+    rot = np.stack([np.roll(np.flip(np.swapaxes(c, 0, 1), axis=0), 1, axis=0) for c in rot])
+    v = np.stack([-rot[1], rot[0], rot[2]])
+    assert np.abs(v - u).max() < 1e-12 * scale
+    # energy decays and the run stayed resolved
+    assert rep.kinetic_energy < e0
+
+
+def test_stokes_mode_decays_each_mode_exactly(transform_factory, rng):
+    grid = Grid.cube(16)
+    T = transform_factory(grid.shape)
+    nu, t = 0.3, 0.7
+    fluid = make_fluid("stokes", grid, T, viscosity=nu)
+    assert fluid.model is FluidModel.STOKES
+    state0 = fluid.initial_state(random_smooth(grid, T, rng, kmax=4, batch=(3,)))
+    state = state0
+    for _ in range(7):
+        state, _ = fluid.step(state, None, t / 7)
+    assert np.abs(state.u_hat - state0.u_hat * np.exp(-nu * grid.k2 * t)).max() < 1e-12 * np.abs(state0.u_hat).max()
+
+
+def test_prescribed_and_none_models(transform_factory):
+    grid = Grid.cube(8)
+    T = transform_factory(grid.shape)
+    u = taylor_green_2d(grid)
+    fluid = make_fluid("prescribed", grid, T, viscosity=0.1, velocity_fn=lambda t: u)
+    assert isinstance(fluid, PrescribedFlow)
+    state = fluid.initial_state()
+    f = np.ones((3, *grid.shape))
+    new, rep = fluid.step(state, f, 0.1)
+    assert np.array_equal(new.u, u) and new.t == pytest.approx(0.1)
+    assert rep.kinetic_energy == pytest.approx(grid.volume / 4, rel=1e-13)
+    assert rep.viscous_dissipation == pytest.approx(0.1 * 2 * grid.volume / 2, rel=1e-13)
+    none = make_fluid("none", grid, T)
+    assert isinstance(none, NoFlow)
+    s = none.initial_state()
+    s2, rep = none.step(s, None, 0.5)
+    assert s2.u is None and s2.t == 0.5 and rep.kinetic_energy == 0.0
+    with pytest.raises(ValueError, match="fluid model 'lbm' is not one of navier-stokes, stokes, prescribed, none"):
+        make_fluid("lbm", grid, T)
+    with pytest.raises(ValueError, match="viscosity must be >= 0"):
+        make_fluid("navier-stokes", grid, T, viscosity=-1.0)
+
+
+def test_cfl_bound(transform_factory):
+    grid = Grid.cube(16)
+    T = transform_factory(grid.shape)
+    fluid = NavierStokes(grid, T, 0.0)
+    state = fluid.initial_state(3.0 * taylor_green_2d(grid))
+    h = grid.spacing[0]
+    assert fluid.max_stable_dt(state, 0.5) == pytest.approx(0.5 * h / 3.0, rel=1e-12)
