@@ -37,14 +37,22 @@ __all__ = [
 PLANNER_EFFORTS = ("FFTW_ESTIMATE", "FFTW_MEASURE", "FFTW_PATIENT", "FFTW_EXHAUSTIVE")
 
 
-def default_threads() -> int:
-    """FFT threads: ``$EULERIAN_VESICLE_FFT_THREADS`` if set, else the usable CPU count."""
+#: Below this many grid nodes one FFT thread is faster than several (thread start-up
+#: and synchronization outweigh the work; measured at 32³ on 2 cores).
+SMALL_TRANSFORM_NODES = 48**3
+
+
+def default_threads(nodes: int | None = None) -> int:
+    """FFT threads: ``$EULERIAN_VESICLE_FFT_THREADS`` if set; else 1 for transforms of
+    fewer than :data:`SMALL_TRANSFORM_NODES` nodes and the usable CPU count otherwise."""
     env = os.environ.get("EULERIAN_VESICLE_FFT_THREADS")
     if env:
         value = int(env)
         if value < 1:
             raise ValueError(f"EULERIAN_VESICLE_FFT_THREADS must be >= 1, got {env!r}")
         return value
+    if nodes is not None and nodes < SMALL_TRANSFORM_NODES:
+        return 1
     try:
         return len(os.sched_getaffinity(0))
     except AttributeError:  # pragma: no cover - non-Linux
@@ -133,7 +141,7 @@ class FFTWTransform:
         self._pyfftw = pyfftw
         self.real_shape = tuple(int(n) for n in real_shape)
         self.spectral_shape = _spectral_shape(self.real_shape)
-        self.threads = int(threads) if threads is not None else default_threads()
+        self.threads = int(threads) if threads is not None else default_threads(int(np.prod(self.real_shape)))
         if self.threads < 1:
             raise ValueError(f"threads must be >= 1, got {threads!r}")
         self.planner_effort = planner_effort
@@ -242,7 +250,7 @@ class ScipyTransform:
         self._fft = scipy.fft
         self.real_shape = tuple(int(n) for n in real_shape)
         self.spectral_shape = _spectral_shape(self.real_shape)
-        self.threads = int(threads) if threads is not None else default_threads()
+        self.threads = int(threads) if threads is not None else default_threads(int(np.prod(self.real_shape)))
         self._axes = tuple(range(-len(self.real_shape), 0))
 
     def forward(self, a: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:

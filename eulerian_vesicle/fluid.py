@@ -33,6 +33,7 @@ import enum
 from dataclasses import dataclass, replace
 from typing import Callable, Protocol
 
+import numexpr as ne
 import numpy as np
 
 from . import spectral
@@ -109,28 +110,13 @@ class FluidSolver(Protocol):
     def max_stable_dt(self, state: FluidState, cfl: float) -> float: ...
 
 
-def _cross(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> np.ndarray:
-    """``a × b`` for 3-vectors, or ``(a_y b, −a_x b)`` (= ``a × b e_z``) for a 2D ``a``
-    and a scalar ``b``; written into ``out``."""
-    if a.shape[0] == 2:
-        np.multiply(a[1], b, out=out[0])
-        np.multiply(a[0], b, out=out[1])
-        np.negative(out[1], out=out[1])
-        return out
-    tmp = np.empty_like(out[0])
-    for i, (j, k) in enumerate(((1, 2), (2, 0), (0, 1))):
-        np.multiply(a[j], b[k], out=out[i])
-        np.multiply(a[k], b[j], out=tmp)
-        out[i] -= tmp
-    return out
-
-
 class NavierStokes:
-    """Pseudo-spectral (unsteady) Navier–Stokes or Stokes solver.
+    """Pseudo-spectral (unsteady) Navier–Stokes or Stokes solver on a 3D grid.
 
     Parameters
     ----------
     grid : Grid
+        A 3D grid.
     transform : Transform
         The FFT (shared with the interface backend).
     viscosity : float
@@ -139,6 +125,15 @@ class NavierStokes:
         ``False`` gives the Stokes model.
     scheme : str
         ``'etd2'`` (default) or ``'etd1'``.
+
+    Notes
+    -----
+    The step is ``û⁺ = E û + P(A N̂ − B N̂⁻¹)`` with ``N̂ = F[u×ω + f]`` (ETD2,
+    :mod:`.timestepping`; the 2/3 mask folded into ``A, B``).  The Leray projector
+    ``P`` commutes with the scalar multipliers ``E, A, B``, so it is applied once, to
+    the combination, and the history ``N̂⁻¹`` is stored unprojected.  The elementwise
+    work is done by fused, threaded numexpr kernels (no temporaries): a step is
+    memory-bound outside its 9 FFTs, and fusing cuts that traffic about threefold.
     """
 
     def __init__(
@@ -151,6 +146,8 @@ class NavierStokes:
     ) -> None:
         if not viscosity >= 0:
             raise ValueError(f"viscosity must be >= 0, got {viscosity!r}")
+        if grid.ndim != 3:
+            raise ValueError(f"the fluid solver needs a 3D grid, got shape {grid.shape}")
         self.grid = grid
         self.transform = transform
         self.viscosity = float(viscosity)
@@ -159,11 +156,18 @@ class NavierStokes:
         self.integrator = ExponentialIntegrator(
             -self.viscosity * grid.k2, scheme=scheme, explicit_mask=grid.dealias_mask
         )
-        self._ik = tuple(1j * ka for ka in grid.k)
+        k2 = grid.k2_odd
+        self._inv_k2 = np.where(k2 > 0, 1.0 / np.where(k2 > 0, k2, 1.0), 0.0)
+        self._kx, self._ky, self._kz = grid.k
+        # Work buffers reused by every step (never part of a returned state).
+        self._w_hat = transform.empty_spectral((3,))
+        self._omega = transform.empty_real((3,))
+        self._rhs = transform.empty_real((3,))
+        self._s_hat = transform.empty_spectral()
 
     # -- state ---------------------------------------------------------------
     def initial_state(self, u0: np.ndarray | None, t0: float = 0.0) -> FluidState:
-        """Project ``u0`` (physical, ``(d, *shape)``; ``None`` = rest) onto resolved,
+        """Project ``u0`` (physical, ``(3, *shape)``; ``None`` = rest) onto resolved,
         divergence-free fields."""
         g = self.grid
         if u0 is None:
@@ -180,69 +184,98 @@ class NavierStokes:
         return FluidState(t=float(t0), u_hat=u_hat, u=u)
 
     def velocity(self, state: FluidState) -> np.ndarray:
+        """The physical velocity ``(3, *shape)`` at ``state``'s time level."""
         return state.u
 
-    # -- the step ------------------------------------------------------------
+    # -- stages of a step ------------------------------------------------------
     def _vorticity(self, u_hat: np.ndarray) -> np.ndarray:
-        """ω in physical space (3 backward FFTs in 3D, 1 in 2D)."""
-        w_hat = spectral.curl(self.grid, u_hat)
-        return self.transform.backward(w_hat, overwrite_input=True)
+        """ω = ∇×u in physical space, in the solver's work buffer (3 backward FFTs)."""
+        kx, ky, kz = self._kx, self._ky, self._kz
+        u0, u1, u2 = u_hat
+        w = self._w_hat
+        ne.evaluate("1j * (ky * u2 - kz * u1)", out=w[0])
+        ne.evaluate("1j * (kz * u0 - kx * u2)", out=w[1])
+        ne.evaluate("1j * (kx * u1 - ky * u0)", out=w[2])
+        return self.transform.backward(w, out=self._omega, overwrite_input=True)
 
     def _energetics(self, u: np.ndarray, omega: np.ndarray | None, force: np.ndarray | None) -> FluidReport:
+        """``½∫|u|²``, ``ν∫|ω|² (= ν∫|∇u|²)`` and ``∫f·u`` as dot products."""
         dv = self.grid.cell_volume
-        ekin = 0.5 * float(np.vdot(u.ravel(), u.ravel())) * dv
-        if omega is None:
-            diss = self._dissipation_spectral(u)
-        else:
-            diss = self.viscosity * float(np.vdot(omega.ravel(), omega.ravel())) * dv
-        power = 0.0 if force is None else float(np.vdot(force.ravel(), u.ravel())) * dv
+        ekin = 0.5 * spectral.dot(u, u) * dv
+        diss = 0.0
+        if omega is not None and self.viscosity > 0:
+            diss = self.viscosity * spectral.dot(omega, omega) * dv
+        power = 0.0 if force is None else spectral.dot(force, u) * dv
         return FluidReport(ekin, diss, power)
 
-    def _dissipation_spectral(self, u: np.ndarray) -> float:
-        u_hat = self.transform.forward(u)
-        g = self.grid
-        amp = (u_hat.real**2 + u_hat.imag**2).sum(axis=0)
-        return self.viscosity * float(np.sum(g.rfft_weights * g.k2 * amp)) * g.volume / g.size**2
-
-    def _explicit(self, state: FluidState, force: np.ndarray | None) -> tuple[np.ndarray, FluidReport]:
-        """Projected, transformed explicit term ``N̂ = P F[u×ω + f]`` and the report."""
-        g = self.grid
+    def _explicit(self, state: FluidState, force: np.ndarray | None) -> tuple[np.ndarray | None, FluidReport]:
+        """The unprojected explicit term ``N̂ = F[u×ω + f]`` (3 forward FFTs) and the
+        report of the time level it is evaluated at."""
         u = state.u
-        if self.advection:
-            omega = self._vorticity(state.u_hat)
-            report = self._energetics(u, omega, force)
-            rhs = self.transform.empty_real((g.ndim,))
-            _cross(u, omega, rhs)
-            del omega
-            if force is not None:
-                rhs += force
+        need_omega = self.advection or self.viscosity > 0
+        omega = self._vorticity(state.u_hat) if need_omega else None
+        report = self._energetics(u, omega, force)
+        if not self.advection:
+            return (None if force is None else self.transform.forward(force)), report
+        u0, u1, u2 = u
+        w0, w1, w2 = omega
+        rhs = self._rhs
+        if force is None:
+            ne.evaluate("u1 * w2 - u2 * w1", out=rhs[0])
+            ne.evaluate("u2 * w0 - u0 * w2", out=rhs[1])
+            ne.evaluate("u0 * w1 - u1 * w0", out=rhs[2])
         else:
-            report = self._energetics(u, None if self.viscosity == 0 else self._vorticity(state.u_hat), force)
-            rhs = force
-        if rhs is None:
-            return None, report
-        n_hat = self.transform.forward(rhs)
-        spectral.leray_project(g, n_hat, out=n_hat)
-        return n_hat, report
+            f0, f1, f2 = force
+            ne.evaluate("u1 * w2 - u2 * w1 + f0", out=rhs[0])
+            ne.evaluate("u2 * w0 - u0 * w2 + f1", out=rhs[1])
+            ne.evaluate("u0 * w1 - u1 * w0 + f2", out=rhs[2])
+        return self.transform.forward(rhs), report
+
+    def _update(self, u_hat: np.ndarray, n_hat: np.ndarray | None, n_prev: np.ndarray | None, dt: float,
+                dt_prev: float | None) -> np.ndarray:
+        """``û⁺ = E û + P(A N̂ − B N̂⁻¹)`` in two fused passes (the divergence of the
+        combination, then the update with its gradient removed)."""
+        c = self.integrator.coefficients(dt, dt_prev if n_prev is not None else None)
+        E = c.E
+        out = self.transform.empty_spectral((3,))
+        if n_hat is None:
+            for a in range(3):
+                ua = u_hat[a]
+                ne.evaluate("E * ua", out=out[a])
+            return out
+        A = c.A
+        kx, ky, kz, inv_k2 = self._kx, self._ky, self._kz, self._inv_k2
+        n0, n1, n2 = n_hat
+        s = self._s_hat
+        if c.B is None:
+            ne.evaluate("A * (kx * n0 + ky * n1 + kz * n2) * inv_k2", out=s)
+            for a, ka in enumerate((kx, ky, kz)):
+                ua, na = u_hat[a], n_hat[a]
+                ne.evaluate("E * ua + A * na - ka * s", out=out[a])
+            return out
+        B = c.B
+        p0, p1, p2 = n_prev
+        ne.evaluate("(A * (kx * n0 + ky * n1 + kz * n2) - B * (kx * p0 + ky * p1 + kz * p2)) * inv_k2", out=s)
+        for a, ka in enumerate((kx, ky, kz)):
+            ua, na, pa = u_hat[a], n_hat[a], n_prev[a]
+            ne.evaluate("E * ua + A * na - B * pa - ka * s", out=out[a])
+        return out
 
     def step(self, state: FluidState, force: np.ndarray | None, dt: float) -> tuple[FluidState, FluidReport]:
         """Advance ``dt``: returns the new state and the report at the old time level.
 
-        ``force`` is ``f`` at the old time level, physical ``(d, *shape)`` or ``None``.
+        ``force`` is ``f`` at the old time level, physical ``(3, *shape)`` or ``None``.
         """
         n_hat, report = self._explicit(state, force)
-        if n_hat is None:
-            c = self.integrator.coefficients(dt, None)
-            u_hat = c.E * state.u_hat
-        else:
-            u_hat = self.integrator.step(state.u_hat, n_hat, state.explicit_prev_hat, dt, state.dt_prev)
+        u_hat = self._update(state.u_hat, n_hat, state.explicit_prev_hat, dt, state.dt_prev)
         u = self.transform.backward(u_hat)
         new = FluidState(t=state.t + dt, u_hat=u_hat, u=u, explicit_prev_hat=n_hat, dt_prev=dt)
         return new, report
 
     def report(self, state: FluidState, force: np.ndarray | None) -> FluidReport:
-        """The report at ``state``'s time level (costs the vorticity's FFTs)."""
-        return self._energetics(state.u, self._vorticity(state.u_hat), force)
+        """The report at ``state``'s time level (costs the vorticity's 3 FFTs)."""
+        need_omega = self.advection or self.viscosity > 0
+        return self._energetics(state.u, self._vorticity(state.u_hat) if need_omega else None, force)
 
     def max_stable_dt(self, state: FluidState, cfl: float) -> float:
         """Advective bound ``cfl · h / max|u_a|`` (``inf`` at rest or for Stokes).
@@ -251,12 +284,16 @@ class NavierStokes:
         """
         if not self.advection:
             return float("inf")
-        bound = float("inf")
-        for a, h in enumerate(self.grid.spacing):
-            umax = float(np.max(np.abs(state.u[a])))
-            if umax > 0:
-                bound = min(bound, cfl * h / umax)
-        return bound
+        return _advective_bound(self.grid, state.u, cfl)
+
+
+def _advective_bound(grid: Grid, u: np.ndarray, cfl: float) -> float:
+    bound = float("inf")
+    for a, h in enumerate(grid.spacing):
+        umax = float(np.max(np.abs(u[a])))
+        if umax > 0:
+            bound = min(bound, cfl * h / umax)
+    return bound
 
 
 class PrescribedFlow:
@@ -308,8 +345,8 @@ class PrescribedFlow:
     def report(self, state: FluidState, force: np.ndarray | None) -> FluidReport:
         u, diss = self._field(state.t)
         dv = self.grid.cell_volume
-        ekin = 0.5 * float(np.vdot(u.ravel(), u.ravel())) * dv
-        power = 0.0 if force is None else float(np.vdot(force.ravel(), u.ravel())) * dv
+        ekin = 0.5 * spectral.dot(u, u) * dv
+        power = 0.0 if force is None else spectral.dot(force, u) * dv
         return FluidReport(ekin, diss, power)
 
     def step(self, state: FluidState, force: np.ndarray | None, dt: float) -> tuple[FluidState, FluidReport]:
@@ -318,12 +355,7 @@ class PrescribedFlow:
         return FluidState(t=state.t + dt, u_hat=None, u=u, dt_prev=dt), report
 
     def max_stable_dt(self, state: FluidState, cfl: float) -> float:
-        bound = float("inf")
-        for a, h in enumerate(self.grid.spacing):
-            umax = float(np.max(np.abs(state.u[a])))
-            if umax > 0:
-                bound = min(bound, cfl * h / umax)
-        return bound
+        return _advective_bound(self.grid, state.u, cfl)
 
 
 class NoFlow:

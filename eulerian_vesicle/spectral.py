@@ -23,6 +23,7 @@ __all__ = [
     "dealias",
     "integral",
     "inner",
+    "dot",
     "spectral_integral",
     "spectral_inner",
     "mean_mode_index",
@@ -114,8 +115,18 @@ def integral(grid: Grid, f: np.ndarray) -> float | np.ndarray:
 
 
 def inner(grid: Grid, f: np.ndarray, g: np.ndarray) -> float:
-    """``∫_Ω f·g dx`` of two physical fields (scalar or vector; summed over components)."""
-    return float(np.vdot(f.ravel(), g.ravel()).real) * grid.cell_volume
+    """``∫_Ω f·g dx`` of two physical fields (scalar or vector; summed over components).
+
+    A single-threaded ``einsum`` rather than BLAS ``dot``: as fast on one core, and a
+    threaded BLAS that spin-waits is pathological when the FFT threads or other
+    processes hold the cores (measured: 30x slower at 32³ on a loaded 2-core machine).
+    """
+    return dot(f, g) * grid.cell_volume
+
+
+def dot(f: np.ndarray, g: np.ndarray) -> float:
+    """``Σ f g`` over all entries of two real arrays of equal shape (no temporaries)."""
+    return float(np.einsum("i,i->", f.reshape(-1), g.reshape(-1)))
 
 
 def spectral_inner(grid: Grid, f_hat: np.ndarray, g_hat: np.ndarray) -> float:

@@ -15,7 +15,7 @@ def transform_factory():
         key = (tuple(shape), backend)
         if key not in cache:
             kw = {"planner_effort": "FFTW_ESTIMATE"} if backend == "pyfftw" else {}
-            cache[key] = make_transform(tuple(shape), backend=backend, threads=2, **kw)
+            cache[key] = make_transform(tuple(shape), backend=backend, threads=1, **kw)
         return cache[key]
 
     return make
