@@ -1,18 +1,31 @@
 """The ``eulerian-vesicle`` command.
 
-Until scenes land (TOML files, issue 6), ``run`` knows one built-in fluid-only scene,
-``taylor_green``: the 3D Taylor–Green vortex at Re = 100, which prints its energy
-budget as it goes.
+::
+
+    eulerian-vesicle run SCENE [--backend B] [--out DIR] [--set key.path=value ...] [--quiet]
+    eulerian-vesicle run --resume DIR
+    eulerian-vesicle scenes                 # list the shipped scenes
+    eulerian-vesicle plot DIR [--times t ...]
+    eulerian-vesicle info                   # versions, FFT threads, plan cache
+
+``SCENE`` is a path to a TOML file or the name of a shipped scene.  Exit status: 0
+done, 1 bad input, 2 blow-up (the run directory keeps everything up to the last good
+output), 130 interrupted (a checkpoint was written; ``--resume`` continues).
 """
 
 from __future__ import annotations
 
 import argparse
-import math
 import sys
-import time
+import warnings
+from pathlib import Path
 
-__all__ = ["main"]
+__all__ = ["main", "DEFAULT_SCENE"]
+
+#: The scene of the README's first command.
+DEFAULT_SCENE = "ellipsoid_relaxation"
+
+EXIT_OK, EXIT_INPUT, EXIT_BLOWUP, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 
 def _info(args: argparse.Namespace) -> int:
@@ -20,68 +33,113 @@ def _info(args: argparse.Namespace) -> int:
     import scipy
 
     from . import __version__
-    from .fft import default_threads
+    from .fft import SMALL_TRANSFORM_NODES, default_threads
 
     print(f"eulerian-vesicle {__version__}")
     print(f"python {sys.version.split()[0]}, numpy {numpy.__version__}, scipy {scipy.__version__}")
     try:
         import pyfftw
 
-        print(f"pyfftw {pyfftw.__version__} (default FFT backend)")
+        print(f"pyfftw {pyfftw.__version__} (default FFT backend; plans are built once per shape and "
+              "cached in each transform for the run's lifetime)")
     except ImportError:
-        print("pyfftw: not installed (use fft backend 'scipy')")
-    print(f"FFT threads: {default_threads()} (set EULERIAN_VESICLE_FFT_THREADS to change)")
-    return 0
+        print("pyfftw: not installed (use [numerics] fft = \"scipy\")")
+    import numexpr
+
+    print(f"numexpr {numexpr.__version__}, threads {numexpr.get_num_threads()}")
+    print(f"FFT threads: {default_threads()} for grids of {SMALL_TRANSFORM_NODES} nodes or more, 1 below "
+          "(override with EULERIAN_VESICLE_FFT_THREADS or [numerics] threads)")
+    return EXIT_OK
 
 
-def _run_taylor_green(args: argparse.Namespace) -> int:
-    import numpy as np
+def _scenes(args: argparse.Namespace) -> int:
+    import tomllib
 
-    from .fft import make_transform
-    from .fluid import NavierStokes
-    from .grid import Grid
+    from .scene import shipped_scenes
 
-    grid = Grid.cube(args.n)
-    T = make_transform(grid.shape, planner_effort="FFTW_ESTIMATE")
-    x, y, z = grid.coords
-    u0 = np.stack(np.broadcast_arrays(np.sin(x) * np.cos(y) * np.cos(z), -np.cos(x) * np.sin(y) * np.cos(z), 0 * z))
-    nu = 0.01
-    fluid = NavierStokes(grid, T, nu)
-    state = fluid.initial_state(u0)
-    dt = min(0.02, fluid.max_stable_dt(state, 0.5))
-    steps = int(math.ceil(args.t_end / dt))
-    dt = args.t_end / steps
-    print(f"3D Taylor-Green vortex, Re = 100 (nu = {nu}), N = {args.n}, dt = {dt:.4g}, {steps} steps")
-    print(f"{'t':>8} {'E_kin':>12} {'D_nu':>12} {'budget residual':>16}")
-    t0 = time.perf_counter()
-    prev = None
-    every = max(1, steps // 10)
-    for n in range(steps + 1):
-        if n < steps:
-            new, rep = fluid.step(state, None, dt)
+    for name, path in sorted(shipped_scenes().items()):
+        doc = tomllib.loads(path.read_text())
+        print(f"{name:24s} {doc.get('description', '')}")
+    return EXIT_OK
+
+
+def _run(args: argparse.Namespace) -> int:
+    from .scene import SceneError, load_scene
+    from .simulation import Run
+
+    warnings.simplefilter("always")
+    warnings.formatwarning = lambda msg, cat, *a, **k: f"warning: {msg}\n"
+    try:
+        if args.resume:
+            if args.scene or args.backend or args.set:
+                print("error: --resume takes only the run directory", file=sys.stderr)
+                return EXIT_INPUT
+            run = Run(None, args.resume, quiet=args.quiet, resume=True)
         else:
-            rep = fluid.report(state, None)
-        if prev is not None and (n % every == 0 or n == steps):
-            res = (rep.kinetic_energy - prev.kinetic_energy) / dt + 0.5 * (rep.viscous_dissipation + prev.viscous_dissipation)
-            print(f"{n * dt:8.3f} {rep.kinetic_energy:12.6e} {rep.viscous_dissipation:12.6e} {res:16.3e}")
-        prev = rep
-        if n < steps:
-            state = new
-    print(f"wall time {time.perf_counter() - t0:.2f} s")
-    return 0
+            if not args.scene:
+                print("error: give a SCENE (a .toml file or a shipped name; see `eulerian-vesicle scenes`)", file=sys.stderr)
+                return EXIT_INPUT
+            scene = load_scene(args.scene, overrides=args.set, backend=args.backend)
+            out = Path(args.out) if args.out else Path("runs") / f"{scene.name}-{scene.backend.name}"
+            run = Run(scene, out, quiet=args.quiet)
+    except (SceneError, FileNotFoundError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_INPUT
+    result = run.execute()
+    s = result.summary
+    if result.status == "blew-up":
+        print(f"error: {s['blow_up']['message']}", file=sys.stderr)
+        print(f"the run directory {result.run_dir} keeps everything up to the last good output", file=sys.stderr)
+        return EXIT_BLOWUP
+    if result.status == "interrupted":
+        print(f"interrupted at step {result.steps} (t = {result.t:.6g}); checkpoint written. "
+              f"Continue with: eulerian-vesicle run --resume {result.run_dir}", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    if not args.quiet:
+        fin = s["final"]
+        print(f"{s['scene']} ({s['backend']}, {s['fluid']}, {'x'.join(map(str, s['grid']))}): {s['steps']} steps to "
+              f"t = {s['t']:.6g} in {s['wall_time_s']:.1f} s, peak memory {s['peak_memory_bytes'] / 2**20:.0f} MiB")
+        keys = ("kinetic_energy", "interface_energy", "area", "volume", "mesh_bending_energy", "euler_characteristic")
+        print("final: " + ", ".join(f"{k} = {fin[k]}" for k in keys if k in fin))
+        print(f"max |ledger residual| = {s['max_abs_ledger_residual']:.3e}; topology events: {len(s['events'])}")
+        print(f"run directory: {result.run_dir}")
+    return EXIT_OK
+
+
+def _plot(args: argparse.Namespace) -> int:
+    from .plotting import plot_run
+
+    try:
+        written = plot_run(Path(args.run_dir), times=args.times)
+    except FileNotFoundError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_INPUT
+    for p in written:
+        print(p)
+    return EXIT_OK
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``eulerian-vesicle`` console script."""
     parser = argparse.ArgumentParser(prog="eulerian-vesicle", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
-    p_info = sub.add_parser("info", help="versions and FFT configuration")
-    p_info.set_defaults(func=_info)
-    p_run = sub.add_parser("run", help="run a scene")
-    p_run.add_argument("scene", choices=["taylor_green"])
-    p_run.add_argument("--n", type=int, default=32, help="grid nodes per axis")
-    p_run.add_argument("--t-end", type=float, default=2.0)
-    p_run.set_defaults(func=_run_taylor_green)
+    p = sub.add_parser("info", help="versions, FFT threads and plans")
+    p.set_defaults(func=_info)
+    p = sub.add_parser("scenes", help="list the shipped scenes")
+    p.set_defaults(func=_scenes)
+    p = sub.add_parser("run", help="run a scene (or resume a run)")
+    p.add_argument("scene", nargs="?", help="a scene file or the name of a shipped scene")
+    p.add_argument("--backend", choices=["phasefield", "levelset", "none"], help="swap the interface model")
+    p.add_argument("--out", help="run directory (default runs/<scene>-<backend>)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY.PATH=VALUE",
+                   help="override a scene key (TOML value syntax), repeatable")
+    p.add_argument("--resume", metavar="DIR", help="continue the run in DIR from its last checkpoint")
+    p.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
+    p.set_defaults(func=_run)
+    p = sub.add_parser("plot", help="draw the standard figures of a run directory as PNG")
+    p.add_argument("run_dir")
+    p.add_argument("--times", type=float, nargs="*", help="times of the surface renderings (default: 4 spread over the run)")
+    p.set_defaults(func=_plot)
     args = parser.parse_args(argv)
     return int(args.func(args))
 

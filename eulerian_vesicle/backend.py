@@ -1,0 +1,181 @@
+"""The interface a membrane model offers the shared driver, and the backend registry.
+
+Both backends — ``phasefield`` (paper §2) and ``levelset`` (paper §5) — satisfy
+:class:`InterfaceBackend` structurally; the driver (:mod:`.coupling`), the ledger
+(:mod:`.energy`), the surface diagnostics and the CLI use only these methods and
+never ask which backend they hold.
+
+A backend's state ``S`` is its own frozen dataclass, *complete at its time level*:
+``advance`` and ``initialize`` return a state whose force, energy and dissipation are
+already evaluated (they are needed exactly once per step, by the force on the fluid
+and by the ledger), so the accessors below are cheap reads and nothing is computed
+twice.
+"""
+
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass
+from typing import Any, ClassVar, Mapping, Protocol, TypeVar, runtime_checkable
+
+import numpy as np
+
+from .fft import Transform
+from .grid import Grid
+
+__all__ = [
+    "InterfaceBackend",
+    "InterfaceMeasures",
+    "MembranePhysics",
+    "ConstraintSpec",
+    "BACKENDS",
+    "make_backend",
+    "CONSTRAINT_MODES",
+]
+
+S = TypeVar("S")
+
+#: How a scene holds the area or the volume: Lagrange multipliers (exactly, up to the
+#: time discretization), a quadratic penalty (the paper's simulation, §3), or not at all.
+CONSTRAINT_MODES = ("multipliers", "penalty", "off")
+
+
+@dataclass(frozen=True)
+class ConstraintSpec:
+    """One constraint (area or volume).
+
+    Attributes
+    ----------
+    mode : str
+        One of :data:`CONSTRAINT_MODES`.
+    target : float or None
+        The value to hold (the backend's functional: ``S_ε`` or ``V`` for the phase
+        field); ``None`` holds the initial value.
+    stiffness : float
+        Penalty modulus ``M`` of ``(M/2)(X − X0)²`` (energy per squared unit); used only
+        with ``mode = 'penalty'``.
+    """
+
+    mode: str = "off"
+    target: float | None = None
+    stiffness: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.mode not in CONSTRAINT_MODES:
+            raise ValueError(f"constraint mode {self.mode!r} is not one of {', '.join(CONSTRAINT_MODES)}")
+        if self.mode == "penalty" and not self.stiffness > 0:
+            raise ValueError(f"a penalty constraint needs stiffness > 0, got {self.stiffness!r}")
+
+
+@dataclass(frozen=True)
+class MembranePhysics:
+    """Physical parameters shared by both backends (a backend swap compares like with like).
+
+    Attributes
+    ----------
+    spontaneous_curvature : float
+        ``κ`` of ``E = ∫ ½ (H − κ)² dS`` (MODEL.md; bending modulus ``κ0 = 1``).
+    area, volume : ConstraintSpec
+        How the membrane area and the enclosed volume are held.
+    """
+
+    spontaneous_curvature: float = 0.0
+    area: ConstraintSpec = ConstraintSpec()
+    volume: ConstraintSpec = ConstraintSpec()
+
+
+@dataclass(frozen=True)
+class InterfaceMeasures:
+    """What a backend's own functionals say of its surface (not the mesh's numbers).
+
+    ``area`` is the backend's area functional (``S_ε`` for the phase field) and
+    ``volume`` the enclosed volume (``(V + |Ω|)/2`` for the phase field).
+    """
+
+    area: float
+    volume: float
+
+
+@runtime_checkable
+class InterfaceBackend(Protocol[S]):
+    """What a membrane model offers the driver.  ``S`` is the backend's own state."""
+
+    name: ClassVar[str]
+    #: How the indicator varies across the membrane, for the surface measurement:
+    #: ``"tanh"`` (a saturated profile such as the phase field's; measured through
+    #: ``artanh``) or ``"identity"`` (distance-like).  See
+    #: :func:`eulerian_vesicle.geometry.measure_surface`.
+    indicator_profile: ClassVar[str]
+    grid: Grid
+
+    def initialize(self, distance: np.ndarray, t0: float = 0.0) -> S:
+        """The state whose membrane is the zero level of ``distance`` (a signed
+        distance, positive inside, physical ``grid.shape``)."""
+        ...
+
+    def force(self, state: S) -> np.ndarray:
+        """The body force on the fluid at ``state``'s level, physical ``(3, *shape)``."""
+        ...
+
+    def advance(self, state: S, velocity: np.ndarray | None, dt: float) -> S:
+        """One transport/relaxation step by ``dt`` in the velocity ``u^n`` (``None``:
+        no flow), using only time-level-``n`` data of the fluid."""
+        ...
+
+    def energy(self, state: S) -> Mapping[str, float]:
+        """Named energy terms whose sum is the energy of the backend's energy law."""
+        ...
+
+    def dissipation(self, state: S) -> float:
+        """The backend's own dissipation rate ``≥ 0`` (``γ∫ξ²`` for the phase field)."""
+        ...
+
+    def upkeep_energy_change(self, state: S) -> float:
+        """Energy changed by upkeep (reinitialization, volume correction) in the step
+        that produced ``state``: booked in its own ledger column, never hidden."""
+        ...
+
+    def indicator(self, state: S) -> np.ndarray:
+        """A field positive inside whose zero level is the membrane (for marching cubes)."""
+        ...
+
+    def measures(self, state: S) -> InterfaceMeasures:
+        """Area and enclosed volume by the backend's functionals."""
+        ...
+
+    def max_stable_dt(self, state: S, velocity: np.ndarray | None) -> float:
+        """The backend's step bound (``inf`` where its scheme has none)."""
+        ...
+
+    def to_arrays(self, state: S) -> dict[str, np.ndarray]:
+        """The state as named arrays (scalars as 0-d arrays) for a pickle-free checkpoint."""
+        ...
+
+    def from_arrays(self, arrays: Mapping[str, np.ndarray]) -> S:
+        """Inverse of :meth:`to_arrays`."""
+        ...
+
+
+#: Backend name → "module:Class".  Resolved lazily, so the core never imports a
+#: backend by name and a third backend costs one line.
+BACKENDS = {
+    "phasefield": "phasefield.backend:PhaseFieldBackend",
+    "levelset": "levelset.backend:LevelSetBackend",
+}
+
+
+def make_backend(
+    name: str,
+    grid: Grid,
+    transform: Transform,
+    physics: MembranePhysics,
+    params: Mapping[str, Any] | None = None,
+) -> InterfaceBackend:
+    """Build the backend registered as ``name`` with its own numerical ``params``."""
+    try:
+        target = BACKENDS[name]
+    except KeyError:
+        raise ValueError(f"backend {name!r} is not one of {', '.join(BACKENDS)}") from None
+    module, cls = target.split(":")
+    backend_cls = getattr(importlib.import_module(module), cls)
+    return backend_cls(grid, transform, physics, **dict(params or {}))

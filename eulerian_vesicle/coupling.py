@@ -1,0 +1,134 @@
+"""One time step of fluid and membrane together — the one place they meet.
+
+The step is a Jacobi-coupled ETD2 step: both the fluid and the interface advance from
+time level ``n`` using only level-``n`` data of the other (the force ``f^n`` from the
+interface, the velocity ``u^n`` from the fluid).  Each extrapolates its explicit terms
+linearly in time (Adams–Bashforth), so the coupled step is second order, and the two
+advances could run in either order.
+
+Stages (named so a profile reads like this list):
+
+1. ``_interface_force``: ``f^n`` from the interface state (nothing if there is no
+   fluid to push or no interface);
+2. ``_advance_fluid``: the fluid to ``n+1`` with ``f^n``; its report of level ``n``;
+3. ``_advance_interface``: the interface to ``n+1`` in ``u^n``;
+4. ``_record``: what the ledger needs of level ``n``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+import numpy as np
+
+from .backend import InterfaceBackend
+from .fluid import FluidModel, FluidReport, FluidSolver, FluidState
+
+__all__ = ["SimState", "LevelRecord", "Coupling"]
+
+
+@dataclass(frozen=True)
+class SimState:
+    """Everything at one time level: the clock, the fluid and the interface state."""
+
+    step: int
+    t: float
+    fluid: FluidState
+    interface: Any | None
+
+
+@dataclass(frozen=True)
+class LevelRecord:
+    """Energetics of one time level (energies in energy units, rates per unit time).
+
+    ``force_power`` is ``∫ f·u``; ``upkeep_energy_change`` is the energy that upkeep
+    (reinitialization, volume correction) changed in the step that *produced* this
+    level.  ``area``/``volume`` are the backend's functionals (NaN without one).
+    """
+
+    step: int
+    t: float
+    kinetic_energy: float
+    viscous_dissipation: float
+    force_power: float
+    interface_energy: Mapping[str, float]
+    interface_dissipation: float
+    upkeep_energy_change: float
+    area: float
+    volume: float
+
+    @property
+    def interface_energy_total(self) -> float:
+        return float(sum(self.interface_energy.values()))
+
+
+class Coupling:
+    """Composes a fluid model and (optionally) an interface backend."""
+
+    def __init__(self, fluid: FluidSolver, backend: InterfaceBackend | None) -> None:
+        self.fluid = fluid
+        self.backend = backend
+
+    # -- the stages ------------------------------------------------------------
+    def _interface_force(self, state: SimState) -> np.ndarray | None:
+        if self.backend is None or self.fluid.model is FluidModel.NONE:
+            return None
+        return self.backend.force(state.interface)
+
+    def _advance_fluid(self, state: SimState, force: np.ndarray | None, dt: float) -> tuple[FluidState, FluidReport]:
+        return self.fluid.step(state.fluid, force, dt)
+
+    def _advance_interface(self, state: SimState, velocity: np.ndarray | None, dt: float) -> Any:
+        if self.backend is None:
+            return None
+        return self.backend.advance(state.interface, velocity, dt)
+
+    def _record(self, state: SimState, report: FluidReport) -> LevelRecord:
+        b, s = self.backend, state.interface
+        if b is None:
+            energy, diss, upkeep, area, volume = {}, 0.0, 0.0, float("nan"), float("nan")
+        else:
+            m = b.measures(s)
+            energy, diss, upkeep, area, volume = dict(b.energy(s)), b.dissipation(s), b.upkeep_energy_change(s), m.area, m.volume
+        return LevelRecord(
+            step=state.step,
+            t=state.t,
+            kinetic_energy=report.kinetic_energy,
+            viscous_dissipation=report.viscous_dissipation,
+            force_power=report.force_power,
+            interface_energy=energy,
+            interface_dissipation=diss,
+            upkeep_energy_change=upkeep,
+            area=area,
+            volume=volume,
+        )
+
+    # -- public ----------------------------------------------------------------
+    def initial_state(self, fluid_state: FluidState, interface_state: Any | None) -> SimState:
+        return SimState(step=0, t=fluid_state.t, fluid=fluid_state, interface=interface_state)
+
+    def step(self, state: SimState, dt: float, t_new: float | None = None) -> tuple[SimState, LevelRecord]:
+        """Advance by ``dt``; returns the new state and the record of the old level.
+
+        ``t_new`` (default ``t + dt``) lets the driver compute times as ``t0 + nΔt``
+        rather than by repeated addition.
+        """
+        force = self._interface_force(state)
+        velocity = getattr(state.fluid, "u", None)
+        fluid_new, report = self._advance_fluid(state, force, dt)
+        interface_new = self._advance_interface(state, velocity, dt)
+        record = self._record(state, report)
+        t = state.t + dt if t_new is None else t_new
+        return SimState(step=state.step + 1, t=t, fluid=fluid_new, interface=interface_new), record
+
+    def record(self, state: SimState) -> LevelRecord:
+        """The record of ``state``'s level without stepping (for the last level)."""
+        return self._record(state, self.fluid.report(state.fluid, self._interface_force(state)))
+
+    def max_stable_dt(self, state: SimState, cfl: float) -> float:
+        """The smaller of the fluid's advective bound and the backend's own bound."""
+        bound = self.fluid.max_stable_dt(state.fluid, cfl)
+        if self.backend is not None:
+            bound = min(bound, self.backend.max_stable_dt(state.interface, getattr(state.fluid, "u", None)))
+        return bound

@@ -1,0 +1,100 @@
+"""The energy ledger: named energy terms, dissipation rates and the residual of the
+energy law, step by step.
+
+The law being checked depends on what the scene models:
+
+* a dynamic fluid (Navier–Stokes or Stokes) exchanges energy with the interface, and
+  ``d/dt (Ekin + E_Γ) = −ν∫|∇u|² − D_Γ`` (paper (2.18) for the phase field with
+  ``D_Γ = γ∫ξ²``, (5.4) for the level set with ``D_Γ = 0``);
+* a prescribed flow does work on the interface: ``dE_Γ/dt = −D_Γ − ∫ f·u``;
+* no flow: ``dE_Γ/dt = −D_Γ`` (a pure gradient flow).
+
+Discretely, over the step ``n → n+1`` of length ``Δt``,
+
+``r_n = (E^{n+1} − E^n − U_n)/Δt + ½(D^n + D^{n+1}) [+ ½(P^n + P^{n+1})]``
+
+with ``U_n`` the energy that upkeep changed in that step (its own column) and ``P`` the
+power of a prescribed flow.  The trapezoidal average makes ``r_n = O(Δt²)`` for a
+second-order scheme; the ETD2 start (one exponential-Euler step) has ``r_0 = O(Δt)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from .coupling import LevelRecord
+
+__all__ = ["LedgerRow", "EnergyLedger"]
+
+
+@dataclass(frozen=True)
+class LedgerRow:
+    """The ledger at level ``n+1`` with the residual of the step that reached it."""
+
+    step: int
+    t: float
+    dt: float
+    kinetic_energy: float
+    interface_energy: float
+    total_energy: float
+    viscous_dissipation: float
+    interface_dissipation: float
+    force_power: float
+    upkeep_energy_change: float
+    ledger_residual: float
+
+
+class EnergyLedger:
+    """Accumulates :class:`LevelRecord` s and reports the residual of each step.
+
+    Parameters
+    ----------
+    fluid_is_dynamic : bool
+        The fluid's kinetic energy belongs to the system (Navier–Stokes, Stokes).
+    flow_is_external : bool
+        A prescribed flow does work ``∫ f·u`` on the interface.
+    """
+
+    def __init__(self, fluid_is_dynamic: bool, flow_is_external: bool) -> None:
+        self.fluid_is_dynamic = bool(fluid_is_dynamic)
+        self.flow_is_external = bool(flow_is_external)
+        self._last: LevelRecord | None = None
+        self.max_abs_residual = 0.0
+        self.steps = 0
+
+    def total_energy(self, rec: LevelRecord) -> float:
+        e = rec.interface_energy_total
+        return e + rec.kinetic_energy if self.fluid_is_dynamic else e
+
+    def dissipation(self, rec: LevelRecord) -> float:
+        d = rec.interface_dissipation
+        if self.fluid_is_dynamic:
+            d += rec.viscous_dissipation
+        if self.flow_is_external:
+            d += rec.force_power
+        return d
+
+    def add(self, rec: LevelRecord) -> LedgerRow | None:
+        """Add the next level; returns the row of the step that reached it (``None``
+        for the first level)."""
+        prev, self._last = self._last, rec
+        if prev is None:
+            return None
+        dt = rec.t - prev.t
+        e0, e1 = self.total_energy(prev), self.total_energy(rec)
+        residual = (e1 - e0 - rec.upkeep_energy_change) / dt + 0.5 * (self.dissipation(prev) + self.dissipation(rec))
+        self.max_abs_residual = max(self.max_abs_residual, abs(residual))
+        self.steps += 1
+        return LedgerRow(
+            step=rec.step,
+            t=rec.t,
+            dt=dt,
+            kinetic_energy=rec.kinetic_energy,
+            interface_energy=rec.interface_energy_total,
+            total_energy=e1,
+            viscous_dissipation=rec.viscous_dissipation,
+            interface_dissipation=rec.interface_dissipation,
+            force_power=rec.force_power,
+            upkeep_energy_change=rec.upkeep_energy_change,
+            ledger_residual=residual,
+        )

@@ -1,0 +1,46 @@
+"""Surface diagnostics shared by both backends: mesh, measure, track topology.
+
+The zero level of a backend's indicator (positive inside: the phase field ``φ``, the
+level set ``ρ``) is meshed by periodic marching cubes and measured against the
+project's conventions (MODEL.md, "Diagnostics"): area, enclosed volume,
+``∫ ½ H² dS``, ``∫ K dS = 2πχ``, Euler characteristic, genus, components.
+
+Public API
+----------
+measure_surface(field, spacing, origin, level=0.0, *, profile="identity")
+    Everything in one call, as a frozen :class:`SurfaceMeasures` (with the mesh).
+TopologyTracker, TopologyEvent, TopologyState
+    χ, genus and components over a run; each change reported as an event.
+compare_with_mesh(measures, field_energy, field_area=None, label=...)
+    A backend's ``G_ε``/``S_ε`` or ``F`` against the mesh measures.
+export_ply(measures_or_mesh, path)
+    Atomic PLY export.
+
+How the ruler works, and how accurate it is
+-------------------------------------------
+Curvature from the marching-cubes triangles alone does not converge (cotangent and
+ball measures stall at 2–12 %, see :mod:`.curvature`).  The ruler instead takes
+curvature from the field — a local degree-5 Lagrange interpolant (:mod:`.interpolation`)
+— and integrates it over the curved surface through the exact closest-point map of
+each flat triangle (:mod:`.curvature`).  On the test shapes at N = 64 the relative
+errors are ≲ 1e-7 in area and volume and ≲ 1e-4 in ``∫½H²``, converging at fourth
+order or better (``tests/test_geometry.py`` prints the tables).
+
+scikit-image and trimesh are imported only inside this subpackage.
+"""
+
+from .export import export_ply
+from .measure import PROFILES, MeshComparison, SurfaceMeasures, compare_with_mesh, measure_surface
+from .topology import TopologyEvent, TopologyState, TopologyTracker
+
+__all__ = [
+    "measure_surface",
+    "SurfaceMeasures",
+    "PROFILES",
+    "compare_with_mesh",
+    "MeshComparison",
+    "export_ply",
+    "TopologyTracker",
+    "TopologyEvent",
+    "TopologyState",
+]

@@ -1,0 +1,46 @@
+"""PLY export of a measured surface, written atomically."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+__all__ = ["export_ply"]
+
+
+def export_ply(measures_or_mesh, path) -> Path:
+    """Write a mesh as binary PLY, atomically.
+
+    The file is written to a temporary file in the destination's directory and moved
+    into place with ``os.replace``, so a reader never sees a partial file and an
+    interrupted export leaves the previous file intact.
+
+    Parameters
+    ----------
+    measures_or_mesh : SurfaceMeasures or trimesh.Trimesh
+        A :class:`~eulerian_vesicle.geometry.SurfaceMeasures` (its ``mesh`` is written)
+        or a mesh.
+    path : str or os.PathLike
+        Destination, conventionally ending in ``.ply``.
+
+    Returns
+    -------
+    pathlib.Path
+        The written path.
+    """
+    mesh = getattr(measures_or_mesh, "mesh", measures_or_mesh)
+    path = Path(path)
+    data = mesh.export(file_type="ply", encoding="binary")
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            handle.write(data)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path

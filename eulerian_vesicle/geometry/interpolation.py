@@ -1,0 +1,190 @@
+"""Local high-order interpolation of a periodic grid field, with derivatives.
+
+The surface measurements need the field's value, gradient and Hessian at arbitrary
+points on (or within a fraction of a cell of) its zero level.  A signed distance over a
+periodic box has kinks (a sphere's centre, medial axes, the seam between a shape and
+its periodic image), so a global representation — Fourier series or a B-spline whose
+prefilter couples every node — spreads each kink's error over the whole box.  We use
+instead the **tensor-product Lagrange polynomial of degree p on the (p+1)^3 nodes
+around the cell** containing the point: strictly local (a kink farther than about
+``(p+1)/2`` cells from the surface does not affect it), exact for polynomials of
+degree ``p`` per axis, with errors ``O(h^{p+1})`` in the value, ``O(h^p)`` in the
+gradient and ``O(h^{p-1})`` in the Hessian for a smooth field.  The interpolant is
+continuous across cell faces; its derivatives jump there by the same small amounts.
+
+The default degree :data:`DEFAULT_ORDER` ``= 5`` (a 6^3 stencil reaching 3 cells from
+the point) gives a fourth-order Hessian, i.e. fourth-order curvature, while keeping
+the stencil off the medial axis of the test shapes at ``N ≥ 64``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["LocalInterpolator", "DEFAULT_ORDER", "CHUNK_POINTS"]
+
+#: Polynomial degree per axis of the local interpolant (odd: the stencil is centred
+#: on the cell).  5 → 6^3 nodes, fourth-order curvature.
+DEFAULT_ORDER = 5
+
+#: Points per vectorised batch: bounds the gathered stencil array to about
+#: ``CHUNK_POINTS · (p+1)^3 · 8`` bytes (≈ 35 MB at p = 5).
+CHUNK_POINTS = 20_000
+
+
+def _lagrange_coefficients(order: int) -> np.ndarray:
+    """Monomial coefficients ``C[m, k]`` of the Lagrange basis on centred nodes.
+
+    Nodes are ``v_m = m − order/2`` (``m = 0 … order``) and the basis is
+    ``ℓ_m(v) = Σ_k C[m, k] v^k``; centring keeps the Vandermonde matrix well
+    conditioned for ``v ∈ [−1/2, 1/2)``.
+    """
+    nodes = np.arange(order + 1) - order / 2.0
+    vandermonde = np.vander(nodes, order + 1, increasing=True)  # V[m, k] = v_m^k
+    # ℓ_m(v_n) = δ_mn  ⇔  C V^T = I
+    return np.linalg.inv(vandermonde).T
+
+
+class LocalInterpolator:
+    """Value, gradient and Hessian of a periodic grid field at arbitrary points.
+
+    Parameters
+    ----------
+    field : (N0, N1, N2) array
+        Node values; node ``j`` of axis ``a`` sits at ``origin[a] + j spacing[a]`` and
+        the field is periodic with period ``N_a spacing[a]``.
+    spacing : float or (3,) sequence
+        Grid spacing per axis.
+    origin : (3,) sequence
+        Coordinates of node ``(0, 0, 0)``.
+    order : int, optional
+        Odd polynomial degree per axis (default :data:`DEFAULT_ORDER`).
+
+    Notes
+    -----
+    The stencil of a point in the cell ``[j, j+1)`` (in index units) is the nodes
+    ``j − (p−1)/2 … j + (p+1)/2`` wrapped periodically; the local variable is
+    ``v = s − j − 1/2 ∈ [−1/2, 1/2)`` so the stencil nodes are ``v = −p/2 … p/2``.
+    """
+
+    def __init__(self, field, spacing, origin, order: int = DEFAULT_ORDER):
+        field = np.ascontiguousarray(field, dtype=float)
+        if field.ndim != 3:
+            raise ValueError(f"LocalInterpolator needs a 3D field, got shape {field.shape}")
+        if order < 1 or order % 2 == 0:
+            raise ValueError(f"interpolation order must be odd and >= 1, got {order!r}")
+        self.field = field
+        self.shape = field.shape
+        self.spacing = np.broadcast_to(np.asarray(spacing, float), (3,)).copy()
+        self.origin = np.asarray(origin, float).reshape(3)
+        self.order = int(order)
+        coef = _lagrange_coefficients(self.order)  # C[m, k]
+        # Monomial coefficients of ℓ_m, ℓ_m', ℓ_m'' side by side, as matrices acting on
+        # the powers (1, v, …, v^p): d/dv maps C[m, k] to k C[m, k] at power k − 1.
+        k = np.arange(self.order + 1)
+        d1 = np.zeros_like(coef)
+        d1[:, :-1] = coef[:, 1:] * k[1:]
+        d2 = np.zeros_like(coef)
+        d2[:, :-1] = d1[:, 1:] * k[1:]
+        blocks = [coef.T, d1.T, d2.T]  # each (power k, node m)
+        self._deriv_coef = [np.hstack(blocks[: n + 1]) for n in range(3)]
+        self._inv_h_powers = (1.0 / self.spacing)[:, None] ** np.arange(3)  # (axis, k)
+        # Pad periodically so that every stencil is a contiguous block of the padded
+        # array: a gather is then one base index plus a fixed offset table.
+        self._half = (self.order - 1) // 2
+        lo, hi = self._half, self.order - self._half
+        padded = np.pad(field, [(lo, hi)] * 3, mode="wrap")
+        self._flat = padded.ravel()
+        pshape = padded.shape
+        self._strides = np.array([pshape[1] * pshape[2], pshape[2], 1], dtype=np.int64)
+        r = np.arange(self.order + 1)
+        self._offsets = (
+            r[:, None, None] * self._strides[0] + r[None, :, None] * self._strides[1] + r[None, None, :]
+        ).ravel()
+
+    @property
+    def lengths(self) -> np.ndarray:
+        """Period per axis ``N_a h_a``."""
+        return np.asarray(self.shape) * self.spacing
+
+    def _weights(self, v: np.ndarray, nderiv: int) -> np.ndarray:
+        """``(M, 3, nderiv+1, p+1)``: ``d^k ℓ_m / dx_a^k`` at ``v[:, a]``, ``k ≤ nderiv``.
+
+        Derivatives are in physical units (``d/dx = h^{-1} d/dv``).
+        """
+        p1 = self.order + 1
+        m = len(v)
+        powers = np.empty((m, 3, p1))
+        powers[..., 0] = 1.0
+        for k in range(1, p1):
+            powers[..., k] = powers[..., k - 1] * v
+        w = (powers @ self._deriv_coef[nderiv]).reshape(m, 3, nderiv + 1, p1)
+        if nderiv:
+            w[:, :, 1:] *= self._inv_h_powers[:, 1 : nderiv + 1, None]
+        return w
+
+    def evaluate(self, points, nderiv: int = 1):
+        """Interpolated derivatives at ``points``.
+
+        Parameters
+        ----------
+        points : (M, 3) array
+            Physical coordinates, anywhere (wrapped periodically).
+        nderiv : {0, 1, 2}
+            Highest derivative order wanted.
+
+        Returns
+        -------
+        value : (M,) array
+        gradient : (M, 3) array
+            Only if ``nderiv >= 1``.
+        hessian : (M, 3, 3) array
+            Only if ``nderiv == 2``.
+        """
+        points = np.asarray(points, float).reshape(-1, 3)
+        m = len(points)
+        value = np.empty(m)
+        grad = np.empty((m, 3)) if nderiv >= 1 else None
+        hess = np.empty((m, 3, 3)) if nderiv >= 2 else None
+        for start in range(0, m, CHUNK_POINTS):
+            sl = slice(start, min(start + CHUNK_POINTS, m))
+            out = self._evaluate_chunk(points[sl], nderiv)
+            value[sl] = out[0]
+            if nderiv >= 1:
+                grad[sl] = out[1]
+            if nderiv >= 2:
+                hess[sl] = out[2]
+        if nderiv == 0:
+            return value
+        if nderiv == 1:
+            return value, grad
+        return value, grad, hess
+
+    def _evaluate_chunk(self, points, nderiv):
+        p1 = self.order + 1
+        nd = nderiv + 1
+        m = len(points)
+        s = (points - self.origin) / self.spacing  # index coordinates
+        cell = np.floor(s)
+        v = s - cell - 0.5
+        cell = np.mod(cell.astype(np.int64), self.shape)  # the point's cell, wrapped
+        # Padded index of the stencil's first node is ``cell - half + half = cell``.
+        base = cell[:, 0] * self._strides[0] + cell[:, 1] * self._strides[1] + cell[:, 2]
+        vals = self._flat[base[:, None] + self._offsets].reshape(m, p1 * p1, p1)
+        w = self._weights(v, nderiv)  # (m, axis, derivative, node)
+        # Contract z, then y, then x, keeping every derivative combination:
+        # t[m, dx, dy, dz] = Σ_ijk wx[m,dx,i] wy[m,dy,j] wz[m,dz,k] f[m,i,j,k].
+        a = vals @ w[:, 2].transpose(0, 2, 1)  # (m, i·j, dz)
+        a = a.reshape(m, p1, p1, nd).transpose(0, 1, 3, 2).reshape(m, p1 * nd, p1)
+        b = a @ w[:, 1].transpose(0, 2, 1)  # (m, i·dz, dy)
+        t = (w[:, 0] @ b.reshape(m, p1, nd * nd)).reshape(m, nd, nd, nd)  # (m, dx, dz, dy)
+        value = t[:, 0, 0, 0]
+        if nderiv == 0:
+            return (value,)
+        grad = np.stack([t[:, 1, 0, 0], t[:, 0, 0, 1], t[:, 0, 1, 0]], axis=1)
+        if nderiv == 1:
+            return value, grad
+        hxx, hyy, hzz = t[:, 2, 0, 0], t[:, 0, 0, 2], t[:, 0, 2, 0]
+        hxy, hxz, hyz = t[:, 1, 0, 1], t[:, 1, 1, 0], t[:, 0, 1, 1]
+        hess = np.stack([hxx, hxy, hxz, hxy, hyy, hyz, hxz, hyz, hzz], axis=1).reshape(m, 3, 3)
+        return value, grad, hess

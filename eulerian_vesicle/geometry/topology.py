@@ -1,0 +1,233 @@
+"""Topology of a closed triangle mesh, and topology events over a run.
+
+* ``χ = V − E + F`` of the welded mesh, per connected component and in total.
+* Genus: a closed orientable component has ``χ_i = 2 − 2 g_i``; the reported genus is
+  the total ``Σ g_i = components − χ/2`` (two disjoint spheres: ``χ = 4``, genus 0; a
+  torus plus a sphere: ``χ = 2``, genus 1).  A component that wraps around the
+  periodic box is a closed surface of the 3-torus; its genus is that of the surface
+  itself (a periodic cylinder is a torus, ``g = 1``).
+* Discrete Gauss–Bonnet: the angle defects ``2π − Σ θ`` summed over the vertices of a
+  closed triangulation equal ``2πχ`` exactly (``Σ_v 2π − Σ_f π = 2π(V − F/2)`` and
+  ``E = 3F/2``), so the computed sum equals ``2πχ`` to round-off; angles are computed
+  with ``atan2(|a × b|, a · b)``, accurate for every non-degenerate triangle.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .mesh import PeriodicMesh
+
+__all__ = [
+    "MeshTopology",
+    "mesh_topology",
+    "angle_defect_sum",
+    "TopologyState",
+    "TopologyEvent",
+    "TopologyTracker",
+]
+
+
+@dataclass(frozen=True)
+class MeshTopology:
+    """Combinatorial topology of a mesh.
+
+    Attributes
+    ----------
+    euler_characteristic : int
+        ``V − E + F``.
+    components : int
+        Connected components.
+    genus : int
+        Total genus ``components − χ/2`` (meaningful when ``closed``).
+    component_euler_characteristics : tuple of int
+        ``χ_i`` per component, largest component (by faces) first.
+    closed : bool
+        Every edge in exactly two faces, consistently oriented.
+    """
+
+    euler_characteristic: int
+    components: int
+    genus: int
+    component_euler_characteristics: tuple[int, ...]
+    closed: bool
+
+
+def mesh_topology(mesh: PeriodicMesh) -> MeshTopology:
+    """χ, components and genus of a (welded) mesh.
+
+    Parameters
+    ----------
+    mesh : PeriodicMesh
+
+    Returns
+    -------
+    MeshTopology
+        All zeros (and ``closed = False``) for an empty mesh.
+    """
+    if mesh.n_faces == 0:
+        return MeshTopology(0, 0, 0, (), False)
+    edges, _ = mesh.edges()
+    ncomp, labels = mesh.component_labels()
+    v_c = np.bincount(labels, minlength=ncomp)
+    e_c = np.bincount(labels[edges[:, 0]], minlength=ncomp)
+    f_c = np.bincount(labels[mesh.faces[:, 0]], minlength=ncomp)
+    chi_c = v_c - e_c + f_c
+    order = np.argsort(-f_c, kind="stable")
+    chi = int(mesh.n_vertices - len(edges) + mesh.n_faces)
+    closed = mesh.is_closed_oriented()
+    return MeshTopology(
+        euler_characteristic=chi,
+        components=int(ncomp),
+        genus=int((2 * ncomp - chi) // 2),
+        component_euler_characteristics=tuple(int(c) for c in chi_c[order]),
+        closed=closed,
+    )
+
+
+def angle_defect_sum(corners: np.ndarray, n_vertices: int) -> float:
+    """``Σ_v (2π − Σ θ_v)``: the discrete ``∫K dS`` of a closed triangulation.
+
+    Parameters
+    ----------
+    corners : (F, 3, 3) array
+        Unwrapped corner coordinates per face (:meth:`PeriodicMesh.face_coordinates`).
+    n_vertices : int
+        ``V`` (every vertex belongs to some face).
+
+    Returns
+    -------
+    float
+        Equal to ``2πχ`` to round-off on a closed mesh.
+    """
+    if len(corners) == 0:
+        return 0.0
+    total_angle = 0.0
+    for k in range(3):
+        a = corners[:, (k + 1) % 3] - corners[:, k]
+        b = corners[:, (k + 2) % 3] - corners[:, k]
+        total_angle += np.sum(np.arctan2(np.linalg.norm(np.cross(a, b), axis=1), np.einsum("ij,ij->i", a, b)))
+    return float(2.0 * math.pi * n_vertices - total_angle)
+
+
+# --- topology over time -------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class TopologyState:
+    """The topological invariants tracked over a run.
+
+    Attributes
+    ----------
+    euler_characteristic : int
+    genus : int
+    components : int
+    """
+
+    euler_characteristic: int
+    genus: int
+    components: int
+
+    def __str__(self) -> str:
+        return f"χ={self.euler_characteristic}, g={self.genus}, c={self.components}"
+
+
+@dataclass(frozen=True)
+class TopologyEvent:
+    """A change of topology between two consecutive recorded outputs.
+
+    Attributes
+    ----------
+    time : float
+        Time of the output at which the change was first seen.
+    step : int
+        Step number of that output.
+    before, after : TopologyState
+        Invariants at the previous and at this output.
+    previous_time : float
+        Time of the previous output: the change happened in ``(previous_time, time]``.
+    """
+
+    time: float
+    step: int
+    before: TopologyState
+    after: TopologyState
+    previous_time: float
+
+    def __str__(self) -> str:
+        return f"t={self.time:.6g} (step {self.step}): {self.before} → {self.after}"
+
+
+class TopologyTracker:
+    """Records χ, genus and components at each output step; reports every change.
+
+    Examples
+    --------
+    >>> tracker = TopologyTracker()
+    >>> tracker.record(0.0, 0, measures_at_t0)      # doctest: +SKIP
+    []
+    >>> tracker.record(0.01, 100, measures_at_t1)   # doctest: +SKIP
+    [TopologyEvent(time=0.01, step=100, before=χ=2…, after=χ=0…)]
+
+    Notes
+    -----
+    ``measures`` is anything with ``euler_characteristic``, ``genus`` and
+    ``components`` attributes (a :class:`~eulerian_vesicle.geometry.SurfaceMeasures`,
+    a :class:`TopologyState`).  Times must increase.  A change is dated by the output
+    at which it is first seen; its true time lies between that output and the
+    previous one, so the output cadence is the resolution of the event times.
+    """
+
+    def __init__(self) -> None:
+        self._history: list[tuple[float, int, TopologyState]] = []
+        self._events: list[TopologyEvent] = []
+
+    def record(self, t: float, step: int, measures) -> list[TopologyEvent]:
+        """Record the invariants of one output and return the events it reveals.
+
+        Parameters
+        ----------
+        t : float
+            Simulation time of the output.
+        step : int
+            Step number of the output.
+        measures : object
+            Carries ``euler_characteristic``, ``genus`` and ``components``.
+
+        Returns
+        -------
+        list of TopologyEvent
+            Empty, or the one change since the previous output.
+        """
+        state = TopologyState(
+            int(measures.euler_characteristic), int(measures.genus), int(measures.components)
+        )
+        if self._history and not t > self._history[-1][0]:
+            raise ValueError(
+                f"TopologyTracker.record: time {t!r} does not increase past {self._history[-1][0]!r}"
+            )
+        new: list[TopologyEvent] = []
+        if self._history and self._history[-1][2] != state:
+            prev_t, _, prev_state = self._history[-1]
+            new.append(TopologyEvent(float(t), int(step), prev_state, state, prev_t))
+        self._history.append((float(t), int(step), state))
+        self._events.extend(new)
+        return new
+
+    @property
+    def events(self) -> tuple[TopologyEvent, ...]:
+        """All events so far, in time order."""
+        return tuple(self._events)
+
+    @property
+    def history(self) -> tuple[tuple[float, int, TopologyState], ...]:
+        """Every recorded ``(time, step, state)``."""
+        return tuple(self._history)
+
+    @property
+    def current(self) -> TopologyState | None:
+        """The last recorded state (``None`` before the first record)."""
+        return self._history[-1][2] if self._history else None

@@ -1,0 +1,129 @@
+"""Initial shapes (as signed distances) and initial or prescribed velocity fields.
+
+Velocity fields are periodic and divergence-free on the box ``[-L/2, L/2)^3``:
+
+``zero``
+    ``u = 0``.
+``jet``
+    The paper's jet (§3): ``u = (0, 0, A exp(−s (x² + y²)))``, ``A = 50π``,
+    ``s = 48/π²`` by default (its width, ``π/√48 ≈ 0.45``, is far below the box, so
+    the Gaussian is periodic to round-off on the default box).
+``shear``
+    A periodic shear ``u_x = (rate L_y/2π) sin(2π y/L_y)``: rate ``rate`` at ``y = 0``
+    (a linear shear is not periodic).
+``extension``
+    A periodic planar strain, the 2D Taylor–Green cell
+    ``u = (rate/k)(sin kx cos ky, −cos kx sin ky, 0)``, ``k = 2π/L``, which is
+    ``rate·(x, −y, 0)`` near the origin: stretching along x, compression along y.
+``taylor-green``
+    ``u = A (sin x cos y cos z, −cos x sin y cos z, 0)`` scaled to the box.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Callable, Mapping
+
+import numpy as np
+from scipy import optimize
+
+from . import shapes
+from .grid import Grid
+
+__all__ = ["velocity_field", "initial_distance", "disc_semi_axes", "oblate_area"]
+
+
+def velocity_field(kind: str, params: Mapping[str, Any], grid: Grid) -> np.ndarray:
+    """The velocity ``(3, *grid.shape)`` of a scene's ``[flow]`` table."""
+    x, y, z = grid.coords
+    zeros = np.zeros(grid.shape)
+    kx, ky, kz = (2 * math.pi / l for l in grid.lengths)
+    if kind == "zero":
+        return np.zeros((3, *grid.shape))
+    if kind == "jet":
+        w = params["amplitude"] * np.exp(-params["sharpness"] * (x**2 + y**2)) + 0 * z
+        return np.stack([zeros, zeros, w])
+    if kind == "shear":
+        ux = params["rate"] / ky * np.sin(ky * y) + 0 * x + 0 * z
+        return np.stack([ux, zeros, zeros])
+    if kind == "extension":
+        r = params["rate"]
+        ux = r / kx * np.sin(kx * x) * np.cos(ky * y) + 0 * z
+        uy = -r / ky * np.cos(kx * x) * np.sin(ky * y) + 0 * z
+        return np.stack([ux, uy, zeros])
+    if kind == "taylor-green":
+        a = params["amplitude"]
+        ux = a * np.sin(kx * x) * np.cos(ky * y) * np.cos(kz * z)
+        uy = -a * (kx / ky) * np.cos(kx * x) * np.sin(ky * y) * np.cos(kz * z)
+        return np.stack([ux, uy, zeros + 0 * ux])
+    raise ValueError(f"flow kind {kind!r} is unknown")
+
+
+def oblate_area(a: float, c: float) -> float:
+    """Area of the spheroid with equatorial semi-axis ``a`` and polar ``c`` (closed form)."""
+    if abs(a - c) < 1e-12 * a:
+        return 4 * math.pi * a * a
+    if c < a:
+        e = math.sqrt(1 - (c / a) ** 2)
+        return 2 * math.pi * a * a * (1 + (1 - e * e) / e * math.atanh(e))
+    e = math.sqrt(1 - (a / c) ** 2)
+    return 2 * math.pi * a * a * (1 + c / (a * e) * math.asin(e))
+
+
+def disc_semi_axes(area: float, volume: float) -> tuple[float, float]:
+    """Semi-axes ``(a, c)``, ``c ≤ a``, of the oblate spheroid with this area and volume.
+
+    Raises ``ValueError`` if the reduced volume ``v = V/((4π/3) R0³)``,
+    ``R0 = √(A/4π)``, is not in ``(0, 1]`` (no spheroid has it).
+    """
+    if not (area > 0 and volume > 0):
+        raise ValueError(f"area and volume must be > 0, got {area!r}, {volume!r}")
+    r0 = math.sqrt(area / (4 * math.pi))
+    v = volume / (4 * math.pi / 3 * r0**3)
+    if v > 1 + 1e-12:
+        raise ValueError(f"reduced volume {v:.4g} > 1: no surface has this area and volume")
+    if v >= 1 - 1e-12:
+        return r0, r0
+
+    def residual(ratio: float) -> float:  # ratio = c/a; volume fixes a
+        a = (volume / (4 * math.pi / 3 * ratio)) ** (1 / 3)
+        return oblate_area(a, ratio * a) - area
+
+    ratio = optimize.brentq(residual, 1e-6, 1.0 - 1e-12, xtol=1e-15, rtol=1e-15)
+    a = (volume / (4 * math.pi / 3 * ratio)) ** (1 / 3)
+    return a, ratio * a
+
+
+def initial_distance(kind: str, params: Mapping[str, Any], grid: Grid) -> np.ndarray:
+    """Signed distance (positive inside) of a scene's ``[shape]`` on the periodic grid.
+
+    Each shape is evaluated with minimum-image coordinates about its centre, so it may
+    cross the box boundary.
+    """
+    x, y, z = grid.coords
+    L = grid.lengths
+    c = params.get("center", (0.0, 0.0, 0.0))
+
+    def periodic(fn: Callable, *args: float, center=c) -> np.ndarray:
+        return np.broadcast_to(shapes.periodic_image(x, y, z, L, fn, *args, center=center), grid.shape).copy()
+
+    if kind == "sphere":
+        return periodic(shapes.sphere, params["radius"])
+    if kind == "spheroid":
+        return periodic(shapes.spheroid, params["equatorial"], params["polar"])
+    if kind == "torus":
+        return periodic(shapes.torus, params["major"], params["minor"])
+    if kind == "disc":
+        a, cc = disc_semi_axes(params["area"], params["volume"])
+        return periodic(shapes.spheroid, a, cc)
+    if kind == "two-spheres":
+        offset = np.zeros(3)
+        offset[params["axis"]] = params["separation"] / 2
+        c0 = np.asarray(c) - offset
+        c1 = np.asarray(c) + offset
+        return shapes.union(periodic(shapes.sphere, params["radius"], center=c0),
+                            periodic(shapes.sphere, params["radius"], center=c1))
+    if kind == "file":
+        with np.load(params["path"], allow_pickle=False) as data:
+            return np.array(data["field"], dtype=float)
+    raise ValueError(f"shape kind {kind!r} is unknown")

@@ -1,0 +1,161 @@
+"""Runs end to end: the run directory, restarts, Ctrl-C and blow-ups (issue 6)."""
+
+import csv
+import json
+import math
+import tomllib
+
+import numpy as np
+import pytest
+
+from eulerian_vesicle.cli import main
+from eulerian_vesicle.outputs import DIAGNOSTIC_COLUMNS, load_checkpoint
+from eulerian_vesicle.scene import load_scene
+from eulerian_vesicle.simulation import Run
+
+SMALL = ["grid.n=16", "numerics.planner=FFTW_ESTIMATE"]
+
+
+def _rows(run_dir):
+    with open(run_dir / "diagnostics.csv", newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def _numeric(rows, drop=("wall_time",)):
+    out = []
+    for r in rows:
+        out.append([float(r[c]) if r[c] != "" else math.nan for c in DIAGNOSTIC_COLUMNS if c not in drop])
+    return np.array(out)
+
+
+def test_phasefield_run_writes_a_well_formed_directory(tmp_path):
+    scene = load_scene("ellipsoid_relaxation", overrides=SMALL + ["time.t_end=0.2", "time.output_interval=0.05"])
+    result = Run(scene, tmp_path / "run", quiet=True).execute()
+    d = result.run_dir
+    assert result.status == "completed"
+    rows = _rows(d)
+    assert tuple(rows[0].keys()) == DIAGNOSTIC_COLUMNS
+    assert [int(r["step"]) for r in rows] == [0, 5, 10, 15, 20]
+    assert [float(r["t"]) for r in rows] == pytest.approx([0, 0.05, 0.1, 0.15, 0.2], abs=1e-12)
+    assert rows[0]["ledger_residual"] == "" and all(r["ledger_residual"] != "" for r in rows[1:])
+    for r in rows:
+        assert int(r["euler_characteristic"]) == 2 and int(r["components"]) == 1 and int(r["genus"]) == 0
+        assert float(r["mesh_gauss_integral"]) == pytest.approx(4 * math.pi, rel=1e-9)
+        assert float(r["kinetic_energy"]) == 0.0  # fluid model "none"
+    # a relaxation: the energy decreases, the multipliers hold area and volume
+    e = [float(r["interface_energy"]) for r in rows]
+    assert all(b < a for a, b in zip(e, e[1:]))
+    assert float(rows[-1]["area"]) == pytest.approx(float(rows[0]["area"]), rel=1e-9)
+    assert float(rows[-1]["volume"]) == pytest.approx(float(rows[0]["volume"]), rel=1e-9)
+    assert sorted(p.name for p in (d / "meshes").iterdir()) == [f"mesh_{s:07d}.ply" for s in (0, 5, 10, 15, 20)]
+    summary = json.loads((d / "summary.json").read_text())
+    assert summary["status"] == "completed" and summary["steps"] == 20
+    assert summary["versions"]["numpy"] == np.__version__
+    assert summary["peak_memory_bytes"] > 0 and summary["wall_time_s"] > 0
+    resolved = tomllib.loads((d / "scene.toml").read_text())
+    assert resolved["grid"]["n"] == 16 and resolved["backend"]["name"] == "phasefield"
+    header, arrays = load_checkpoint(d / "checkpoint.npz")
+    assert header["step"] == 20 and arrays["interface/phi"].shape == (16, 16, 16)
+    assert (d / "events.csv").read_text().splitlines()[0].startswith("t,step,previous_t")
+
+
+def test_fluid_only_run(tmp_path):
+    code = main(["run", "taylor_green", "--out", str(tmp_path / "tg"), "--quiet", "--set", "grid.n=16",
+                 "--set", "time.t_end=0.2", "--set", "time.output_interval=0.1"])
+    assert code == 0
+    rows = _rows(tmp_path / "tg")
+    assert len(rows) == 3 and rows[0]["area"] == "" and rows[0]["mesh_bending_energy"] == ""
+    # Taylor–Green at t = 0: Ekin = |Ω|/8 for amplitude 1
+    assert float(rows[0]["kinetic_energy"]) == pytest.approx((2 * math.pi) ** 3 / 8, rel=1e-12)
+    assert not (tmp_path / "tg" / "meshes").exists()
+
+
+@pytest.mark.parametrize("scene_name, extra", [
+    ("sphere_at_rest", ["time.t_end=0.2", "time.output_interval=0.04", "output.checkpoint_every=1"]),
+    ("taylor_green", ["time.t_end=0.4", "time.output_interval=0.08", "output.checkpoint_every=1"]),
+])
+def test_resume_equals_uninterrupted(tmp_path, monkeypatch, scene_name, extra):
+    scene = load_scene(scene_name, overrides=SMALL + extra)
+    full = Run(scene, tmp_path / "full", quiet=True).execute()
+    assert full.status == "completed"
+
+    # Interrupt (Ctrl-C) in the middle of step 13: KeyboardInterrupt from inside the step.
+    from eulerian_vesicle import coupling
+
+    original = coupling.Coupling.step
+
+    def interrupted(self, state, dt, t_new=None):
+        if state.step == 13:
+            raise KeyboardInterrupt
+        return original(self, state, dt, t_new)
+
+    monkeypatch.setattr(coupling.Coupling, "step", interrupted)
+    part = Run(scene, tmp_path / "part", quiet=True).execute()
+    assert part.status == "interrupted" and part.steps == 13
+    header, _ = load_checkpoint(tmp_path / "part" / "checkpoint.npz")
+    assert header["step"] == 13
+    monkeypatch.setattr(coupling.Coupling, "step", original)
+    resumed = Run(None, tmp_path / "part", quiet=True, resume=True).execute()
+    assert resumed.status == "completed"
+    a, b = _numeric(_rows(tmp_path / "full")), _numeric(_rows(tmp_path / "part"))
+    assert a.shape == b.shape
+    np.testing.assert_allclose(b, a, rtol=1e-9, atol=1e-12, equal_nan=True)
+
+
+def test_resume_from_an_output_checkpoint_after_a_crash(tmp_path, monkeypatch):
+    """A crash (not Ctrl-C) keeps the last output checkpoint; resuming from it drops
+    the rows written after it and reproduces them."""
+    scene = load_scene("ellipsoid_relaxation", overrides=SMALL + ["time.t_end=0.2", "time.output_interval=0.04",
+                                                                    "output.checkpoint_every=2"])
+    full = Run(scene, tmp_path / "full", quiet=True).execute()
+    from eulerian_vesicle import coupling
+
+    original = coupling.Coupling.step
+
+    def crash(self, state, dt, t_new=None):
+        if state.step == 14:
+            raise MemoryError("simulated crash")
+        return original(self, state, dt, t_new)
+
+    monkeypatch.setattr(coupling.Coupling, "step", crash)
+    with pytest.raises(MemoryError):
+        Run(scene, tmp_path / "part", quiet=True).execute()
+    header, _ = load_checkpoint(tmp_path / "part" / "checkpoint.npz")
+    assert header["step"] == 8  # outputs at 0, 4, 8, 12: checkpoints at outputs 0, 2 (steps 0, 8)
+    assert int(_rows(tmp_path / "part")[-1]["step"]) == 12
+    monkeypatch.setattr(coupling.Coupling, "step", original)
+    Run(None, tmp_path / "part", quiet=True, resume=True).execute()
+    np.testing.assert_allclose(_numeric(_rows(tmp_path / "part")), _numeric(_rows(full.run_dir)), rtol=1e-9,
+                               atol=1e-12, equal_nan=True)
+
+
+def test_blow_up_is_caught_and_reported(tmp_path, capsys):
+    """A penalty 10^4 times too stiff for the explicit step: the run must stop with the
+    step, the quantity and a cause, exit 2, and keep the good outputs."""
+    out = tmp_path / "boom"
+    code = main(["run", "ellipsoid_relaxation", "--out", str(out), "--quiet", *sum((["--set", s] for s in SMALL), []),
+                 "--set", 'membrane.volume.constraint="penalty"', "--set", "membrane.volume.stiffness=1e4",
+                 "--set", "time.t_end=2.0", "--set", "time.output_interval=0.01"])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert "blow-up at step" in err and "Likely cause" in err and "step bound" in err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "blew-up"
+    bad_step = summary["blow_up"]["step"]
+    rows = _rows(out)
+    assert rows and int(rows[-1]["step"]) < bad_step
+    assert all(math.isfinite(float(r["interface_energy"])) for r in rows)
+    header, arrays = load_checkpoint(out / "checkpoint.npz")
+    assert header["step"] < bad_step and np.all(np.isfinite(arrays["interface/phi"]))
+
+
+def test_cli_bad_input(tmp_path, capsys):
+    assert main(["run", "no_such_scene", "--out", str(tmp_path / "x")]) == 1
+    assert "neither a file nor a shipped scene" in capsys.readouterr().err
+    assert main(["run", "sphere_at_rest", "--set", "grid.n=4", "--out", str(tmp_path / "y")]) == 1
+    assert "'grid.n' = [4, 4, 4]: must be >= 8" in capsys.readouterr().err
+    assert main(["run", "--resume", str(tmp_path / "nothing")]) == 1
+    assert main(["scenes"]) == 0
+    assert "disc_in_jet" in capsys.readouterr().out
+    assert main(["info"]) == 0
+    assert "FFT threads" in capsys.readouterr().out
