@@ -81,6 +81,7 @@ def measure(n: int, repeats: int, threads: int, effort: str) -> dict:
     step = float(np.median(times))
     return {
         "N": n,
+        "threads": T.threads,
         "step_s": step,
         "fft_count": fft_count,
         "fft_s": float(fft_time),
@@ -101,21 +102,23 @@ def main() -> None:
     args = p.parse_args()
     from eulerian_vesicle.fft import default_threads
 
-    threads = args.threads or default_threads()
+    threads = args.threads  # None: default_threads(N³) per size
     if args.one:
-        print(json.dumps(measure(args.one, args.repeats, threads, args.effort)))
+        print(json.dumps(measure(args.one, args.repeats, threads or default_threads(args.one**3), args.effort)))
         return
-    print(f"machine: {platform.processor() or platform.machine()}, {platform.system()}, python {platform.python_version()}, "
-          f"numpy {np.__version__}, FFT threads {threads}, planner {args.effort}")
-    print(f"{'N':>5} {'s/step':>10} {'FFTs':>5} {'s/FFT':>10} {'ratio':>6} {'peak mem [N³ fields]':>21}")
+    import os
+
+    print(f"machine: {platform.machine()}, {os.cpu_count()} cores, {platform.system()}, python {platform.python_version()}, "
+          f"numpy {np.__version__}, FFT threads {threads or 'default per size'}, planner {args.effort}")
+    print(f"{'N':>5} {'thr':>4} {'s/step':>10} {'FFTs':>5} {'s/FFT':>10} {'ratio':>6} {'peak mem [N³ fields]':>21}")
     for n in args.sizes:
+        extra = ["--threads", str(threads)] if threads else []
         out = subprocess.run(
-            [sys.executable, __file__, "--one", str(n), "--repeats", str(args.repeats), "--threads", str(threads),
-             "--effort", args.effort],
+            [sys.executable, __file__, "--one", str(n), "--repeats", str(args.repeats), *extra, "--effort", args.effort],
             check=True, capture_output=True, text=True,
         )
         r = json.loads(out.stdout.strip().splitlines()[-1])
-        print(f"{r['N']:>5} {r['step_s']:>10.4g} {r['fft_count']:>5} {r['fft_s']:>10.4g} {r['ratio']:>6.2f} {r['peak_fields']:>21.1f}")
+        print(f"{r['N']:>5} {r['threads']:>4} {r['step_s']:>10.4g} {r['fft_count']:>5} {r['fft_s']:>10.4g} {r['ratio']:>6.2f} {r['peak_fields']:>21.1f}")
 
 
 if __name__ == "__main__":

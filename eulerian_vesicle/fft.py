@@ -76,12 +76,17 @@ class Transform(Protocol):
         ...
 
     def backward(
-        self, a_hat: np.ndarray, out: np.ndarray | None = None, overwrite_input: bool = False
+        self,
+        a_hat: np.ndarray,
+        out: np.ndarray | None = None,
+        overwrite_input: bool = False,
+        normalized: bool = True,
     ) -> np.ndarray:
         """``a = irfftn(â)``: the inverse of :meth:`forward`.
 
         With ``overwrite_input=True`` the transform may destroy ``a_hat`` (it saves a
-        copy); otherwise ``a_hat`` is left untouched.
+        copy); otherwise ``a_hat`` is left untouched.  ``normalized=False`` skips the
+        factor ``1/N_tot`` (a caller that folds it into its own kernel saves a pass).
         """
         ...
 
@@ -203,7 +208,11 @@ class FFTWTransform:
         return out
 
     def backward(
-        self, a_hat: np.ndarray, out: np.ndarray | None = None, overwrite_input: bool = False
+        self,
+        a_hat: np.ndarray,
+        out: np.ndarray | None = None,
+        overwrite_input: bool = False,
+        normalized: bool = True,
     ) -> np.ndarray:
         batch = self._batch(a_hat.shape, self.spectral_shape, "backward input")
         plan = self._plan("backward", batch)
@@ -227,7 +236,8 @@ class FFTWTransform:
             plan.execute()
             if not direct:
                 out[...] = buf_out
-        out *= 1.0 / n
+        if normalized:
+            out *= 1.0 / n
         return out
 
     def empty_real(self, batch: tuple[int, ...] = ()) -> np.ndarray:
@@ -261,11 +271,15 @@ class ScipyTransform:
         return out
 
     def backward(
-        self, a_hat: np.ndarray, out: np.ndarray | None = None, overwrite_input: bool = False
+        self,
+        a_hat: np.ndarray,
+        out: np.ndarray | None = None,
+        overwrite_input: bool = False,
+        normalized: bool = True,
     ) -> np.ndarray:
         res = self._fft.irfftn(
             a_hat, s=self.real_shape, axes=self._axes, workers=self.threads,
-            overwrite_x=overwrite_input,
+            overwrite_x=overwrite_input, norm="backward" if normalized else "forward",
         )
         if out is None:
             return res

@@ -193,10 +193,11 @@ class NavierStokes:
         kx, ky, kz = self._kx, self._ky, self._kz
         u0, u1, u2 = u_hat
         w = self._w_hat
-        ne.evaluate("1j * (ky * u2 - kz * u1)", out=w[0])
-        ne.evaluate("1j * (kz * u0 - kx * u2)", out=w[1])
-        ne.evaluate("1j * (kx * u1 - ky * u0)", out=w[2])
-        return self.transform.backward(w, out=self._omega, overwrite_input=True)
+        c = 1j / self.grid.size  # the inverse FFT's 1/N folded into the kernel
+        ne.evaluate("c * (ky * u2 - kz * u1)", out=w[0])
+        ne.evaluate("c * (kz * u0 - kx * u2)", out=w[1])
+        ne.evaluate("c * (kx * u1 - ky * u0)", out=w[2])
+        return self.transform.backward(w, out=self._omega, overwrite_input=True, normalized=False)
 
     def _energetics(self, u: np.ndarray, omega: np.ndarray | None, force: np.ndarray | None) -> FluidReport:
         """``½∫|u|²``, ``ν∫|ω|² (= ν∫|∇u|²)`` and ``∫f·u`` as dot products."""
@@ -268,7 +269,11 @@ class NavierStokes:
         """
         n_hat, report = self._explicit(state, force)
         u_hat = self._update(state.u_hat, n_hat, state.explicit_prev_hat, dt, state.dt_prev)
-        u = self.transform.backward(u_hat)
+        # The new velocity: û/N written once into the work buffer, which the c2r
+        # transform may then destroy (no copy, no separate normalization pass).
+        scaled, inv_n = self._w_hat, 1.0 / self.grid.size
+        ne.evaluate("u_hat * inv_n", out=scaled)
+        u = self.transform.backward(scaled, overwrite_input=True, normalized=False)
         new = FluidState(t=state.t + dt, u_hat=u_hat, u=u, explicit_prev_hat=n_hat, dt_prev=dt)
         return new, report
 

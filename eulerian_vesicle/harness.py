@@ -1,0 +1,196 @@
+"""The study harness: run a product of scene variants, in parallel, once each.
+
+A *variant* is a scene plus ``key.path=value`` overrides (the backend switch is the
+override ``backend.name=…``).  :func:`variant_grid` builds the Cartesian product of
+axes (backend × N × ε/h × Δt × any scene key); :class:`Study` runs the variants in
+worker processes, reuses every variant already computed (its run directory is keyed
+by a hash of the *resolved* scene, so a changed default or override is a new run),
+shows progress, and collects each run's final diagnostics and cost (wall time, peak
+memory, steps) into one table.
+
+Example
+-------
+>>> study = Study("out/curvature", workers=2)                       # doctest: +SKIP
+>>> vs = variant_grid("sphere_at_rest", {"backend.name": ["phasefield", "levelset"],
+...                                       "grid.n": [32, 48, 64]})   # doctest: +SKIP
+>>> table = study.run(vs)                                           # doctest: +SKIP
+>>> study.write_table(table, "results.csv")                         # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import itertools
+import json
+import os
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable, Mapping, Sequence
+
+from .outputs import atomic_write_text, read_csv
+
+__all__ = ["Variant", "variant_grid", "Study", "scene_hash"]
+
+
+@dataclass(frozen=True)
+class Variant:
+    """A scene (shipped name or path) with overrides; ``label`` names it in tables."""
+
+    scene: str
+    overrides: tuple[str, ...] = ()
+    label: Mapping[str, Any] = field(default_factory=dict, compare=False, hash=False)
+
+
+def variant_grid(scene: str, axes: Mapping[str, Sequence[Any]], fixed: Iterable[str] = ()) -> list[Variant]:
+    """The Cartesian product of ``axes`` (scene key → values), each with ``fixed``
+    overrides; values are written in TOML syntax (strings quoted)."""
+    keys = list(axes)
+    out = []
+    for values in itertools.product(*(axes[k] for k in keys)):
+        ov = list(fixed) + [f"{k}={_toml_value(v)}" for k, v in zip(keys, values)]
+        out.append(Variant(scene, tuple(ov), dict(zip(keys, values))))
+    return out
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    return repr(v)
+
+
+def scene_hash(raw: Mapping[str, Any]) -> str:
+    """16 hex digits of the SHA-256 of the resolved scene document (canonical JSON)."""
+    return hashlib.sha256(json.dumps(raw, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def _resolve(variant: Variant, extra: Sequence[str]):
+    import warnings
+
+    from .scene import SceneWarning, load_scene
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", SceneWarning)
+        return load_scene(variant.scene, overrides=[*variant.overrides, *extra])
+
+
+def _run_one(variant: Variant, run_dir: str, extra: Sequence[str]) -> dict[str, Any]:
+    """Worker: run one variant (in its own process) and return its summary."""
+    from .simulation import Run
+
+    scene = _resolve(variant, extra)
+    result = Run(scene, run_dir, quiet=True).execute()
+    return result.summary
+
+
+class Study:
+    """Runs variants into ``out_dir/runs/<hash>/`` and tabulates them.
+
+    Parameters
+    ----------
+    out_dir : path
+    workers : int
+        Worker processes (default: the CPU count).  With several workers each run is
+        given one FFT thread (``numerics.threads = 1``), so workers do not fight for
+        cores; that override is part of the hash.
+    quiet : bool
+        No progress bar.
+    """
+
+    def __init__(self, out_dir: str | Path, workers: int | None = None, quiet: bool = False):
+        self.out_dir = Path(out_dir)
+        self.workers = max(1, workers or os.cpu_count() or 1)
+        self.quiet = quiet
+
+    @property
+    def extra_overrides(self) -> tuple[str, ...]:
+        return ("numerics.threads=1",) if self.workers > 1 else ()
+
+    def run_dir(self, variant: Variant) -> Path:
+        scene = _resolve(variant, self.extra_overrides)
+        return self.out_dir / "runs" / f"{scene.name}-{scene_hash(scene.raw)}"
+
+    def _cached(self, run_dir: Path) -> dict[str, Any] | None:
+        path = run_dir / "summary.json"
+        if path.exists():
+            summary = json.loads(path.read_text())
+            if summary.get("status") in ("completed", "blew-up"):
+                return summary
+        return None
+
+    def run(self, variants: Sequence[Variant]) -> list[dict[str, Any]]:
+        """Run (or reuse) every variant; returns one table row per variant, in order."""
+        dirs = [self.run_dir(v) for v in variants]
+        summaries: dict[int, dict[str, Any]] = {}
+        todo = []
+        for i, d in enumerate(dirs):
+            cached = self._cached(d)
+            if cached is not None:
+                summaries[i] = {**cached, "reused": True}
+            else:
+                todo.append(i)
+        bar = None
+        if not self.quiet and todo:
+            from tqdm import tqdm
+
+            bar = tqdm(total=len(todo), desc=f"{self.out_dir.name}: runs", unit="run")
+        if todo:
+            if self.workers == 1 or len(todo) == 1:
+                for i in todo:
+                    summaries[i] = {**_run_one(variants[i], str(dirs[i]), self.extra_overrides), "reused": False}
+                    if bar is not None:
+                        bar.update()
+            else:
+                with ProcessPoolExecutor(max_workers=min(self.workers, len(todo))) as pool:
+                    futures = {pool.submit(_run_one, variants[i], str(dirs[i]), self.extra_overrides): i for i in todo}
+                    for fut in as_completed(futures):
+                        i = futures[fut]
+                        summaries[i] = {**fut.result(), "reused": False}
+                        if bar is not None:
+                            bar.update()
+        if bar is not None:
+            bar.close()
+        return [self._row(variants[i], dirs[i], summaries[i]) for i in range(len(variants))]
+
+    @staticmethod
+    def _row(variant: Variant, run_dir: Path, summary: Mapping[str, Any]) -> dict[str, Any]:
+        row: dict[str, Any] = {**{k: v for k, v in variant.label.items()}}
+        row.update(
+            run_dir=str(run_dir), status=summary["status"], steps=summary["steps"], t=summary["t"],
+            wall_time_s=summary["wall_time_s"], seconds_per_step=summary["seconds_per_step"],
+            peak_memory_bytes=summary["peak_memory_bytes"], max_abs_ledger_residual=summary["max_abs_ledger_residual"],
+            reused=summary.get("reused", False), events=len(summary.get("events", [])),
+        )
+        for k, v in summary.get("final", {}).items():
+            row[f"final_{k}"] = v
+        if summary.get("events"):
+            first = summary["events"][0]
+            row["first_event_t"] = float(first["t"])
+            row["first_event_previous_t"] = float(first["previous_t"])
+        if "blow_up" in summary:
+            row["blow_up_step"] = summary["blow_up"]["step"]
+            row["blow_up_quantity"] = summary["blow_up"]["quantity"]
+        return row
+
+    @staticmethod
+    def diagnostics(row: Mapping[str, Any]) -> list[dict[str, str]]:
+        """The full ``diagnostics.csv`` of a table row's run."""
+        return read_csv(Path(row["run_dir"]) / "diagnostics.csv")
+
+    @staticmethod
+    def write_table(rows: Sequence[Mapping[str, Any]], path: str | Path) -> Path:
+        """Write rows (union of their keys as columns) as CSV, atomically."""
+        cols: list[str] = []
+        for r in rows:
+            cols.extend(k for k in r if k not in cols)
+        buf = io.StringIO()
+        w = csv.DictWriter(buf, fieldnames=cols, lineterminator="\n")
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: r.get(k, "") for k in cols})
+        atomic_write_text(Path(path), buf.getvalue())
+        return Path(path)
