@@ -7,7 +7,7 @@ Four models, so that a scene pays only for what it needs:
 ``navier-stokes``
     The full equations.  Advection in rotational form ``u×ω`` (the gradient
     ``∇|u|²/2`` joins the pressure), products dealiased by the 2/3 rule, pressure by
-    Leray projection, viscosity integrated exactly by ETD2 (:mod:`.timestepping`).
+    Leray projection, viscosity integrated exactly by ETD3 (:mod:`.timestepping`).
 ``stokes``
     Unsteady Stokes: no advection, same scheme.
 ``prescribed``
@@ -74,16 +74,17 @@ class FluidState:
         Velocity coefficients (``None`` for the ``none`` model and prescribed flows).
     u : (d, *shape) float array or None
         The same velocity in physical space (kept so a step never transforms twice).
-    explicit_prev_hat : array or None
-        The projected explicit term ``N⁻¹`` of the previous step (ETD2 history).
+    history : tuple of (array, float)
+        The (unprojected) explicit terms of earlier levels with the step that followed
+        each, newest first (the multistep scheme's memory; empty at the start).
     dt_prev : float or None
-        The previous step, paired with ``explicit_prev_hat``.
+        The step that produced this level.
     """
 
     t: float
     u_hat: np.ndarray | None
     u: np.ndarray | None
-    explicit_prev_hat: np.ndarray | None = None
+    history: tuple = ()
     dt_prev: float | None = None
 
 
@@ -128,10 +129,10 @@ class NavierStokes:
 
     Notes
     -----
-    The step is ``û⁺ = E û + P(A N̂ − B N̂⁻¹)`` with ``N̂ = F[u×ω + f]`` (ETD2,
-    :mod:`.timestepping`; the 2/3 mask folded into ``A, B``).  The Leray projector
-    ``P`` commutes with the scalar multipliers ``E, A, B``, so it is applied once, to
-    the combination, and the history ``N̂⁻¹`` is stored unprojected.  The elementwise
+    The step is ``û⁺ = E û + P(Σ_j C_j N̂⁻ʲ)`` with ``N̂ = F[u×ω + f]`` (ETD3 by
+    default, :mod:`.timestepping`; the 2/3 mask folded into the ``C_j``).  The Leray
+    projector ``P`` commutes with the scalar multipliers ``E, C_j``, so it is applied
+    once, to the combination, and the history is stored unprojected.  The elementwise
     work is done by fused, threaded numexpr kernels (no temporaries): a step is
     memory-bound outside its 9 FFTs, and fusing cuts that traffic about threefold.
     """
@@ -232,34 +233,31 @@ class NavierStokes:
             ne.evaluate("u0 * w1 - u1 * w0 + f2", out=rhs[2])
         return self.transform.forward(rhs), report
 
-    def _update(self, u_hat: np.ndarray, n_hat: np.ndarray | None, n_prev: np.ndarray | None, dt: float,
-                dt_prev: float | None) -> np.ndarray:
-        """``û⁺ = E û + P(A N̂ − B N̂⁻¹)`` in two fused passes (the divergence of the
-        combination, then the update with its gradient removed)."""
-        c = self.integrator.coefficients(dt, dt_prev if n_prev is not None else None)
-        E = c.E
+    def _update(self, u_hat: np.ndarray, n_hat: np.ndarray | None, history: tuple, dt: float) -> np.ndarray:
+        """``û⁺ = E û + P(Σ_j C_j N̂⁻ʲ)`` in fused passes: the divergence of the
+        combination, then the update with its gradient removed."""
         out = self.transform.empty_spectral((3,))
         if n_hat is None:
+            E = self.integrator.coefficients(dt).E
             for a in range(3):
                 ua = u_hat[a]
                 ne.evaluate("E * ua", out=out[a])
             return out
-        A = c.A
-        kx, ky, kz, inv_k2 = self._kx, self._ky, self._kz, self._inv_k2
-        n0, n1, n2 = n_hat
+        history = history[: self.integrator.history_length]
+        c = self.integrator.coefficients(dt, *(h for _, h in history))
+        terms = [n_hat, *(n for n, _ in history)]
+        env = {"E": c.E, "kx": self._kx, "ky": self._ky, "kz": self._kz, "inv_k2": self._inv_k2}
+        for j, (cj, nj) in enumerate(zip(c.C, terms)):
+            env[f"C{j}"] = cj
+            for a in range(3):
+                env[f"n{j}_{a}"] = nj[a]
+        combo = [" + ".join(f"C{j} * n{j}_{a}" for j in range(len(terms))) for a in range(3)]
         s = self._s_hat
-        if c.B is None:
-            ne.evaluate("A * (kx * n0 + ky * n1 + kz * n2) * inv_k2", out=s)
-            for a, ka in enumerate((kx, ky, kz)):
-                ua, na = u_hat[a], n_hat[a]
-                ne.evaluate("E * ua + A * na - ka * s", out=out[a])
-            return out
-        B = c.B
-        p0, p1, p2 = n_prev
-        ne.evaluate("(A * (kx * n0 + ky * n1 + kz * n2) - B * (kx * p0 + ky * p1 + kz * p2)) * inv_k2", out=s)
-        for a, ka in enumerate((kx, ky, kz)):
-            ua, na, pa = u_hat[a], n_hat[a], n_prev[a]
-            ne.evaluate("E * ua + A * na - B * pa - ka * s", out=out[a])
+        ne.evaluate(f"(kx * ({combo[0]}) + ky * ({combo[1]}) + kz * ({combo[2]})) * inv_k2", local_dict=env, out=s)
+        env["s"] = s
+        for a, k in enumerate(("kx", "ky", "kz")):
+            env["ua"] = u_hat[a]
+            ne.evaluate(f"E * ua + {combo[a]} - {k} * s", local_dict=env, out=out[a])
         return out
 
     def step(self, state: FluidState, force: np.ndarray | None, dt: float) -> tuple[FluidState, FluidReport]:
@@ -268,13 +266,14 @@ class NavierStokes:
         ``force`` is ``f`` at the old time level, physical ``(3, *shape)`` or ``None``.
         """
         n_hat, report = self._explicit(state, force)
-        u_hat = self._update(state.u_hat, n_hat, state.explicit_prev_hat, dt, state.dt_prev)
+        u_hat = self._update(state.u_hat, n_hat, state.history, dt)
         # The new velocity: û/N written once into the work buffer, which the c2r
         # transform may then destroy (no copy, no separate normalization pass).
         scaled, inv_n = self._w_hat, 1.0 / self.grid.size
         ne.evaluate("u_hat * inv_n", out=scaled)
         u = self.transform.backward(scaled, overwrite_input=True, normalized=False)
-        new = FluidState(t=state.t + dt, u_hat=u_hat, u=u, explicit_prev_hat=n_hat, dt_prev=dt)
+        history = () if n_hat is None else self.integrator.push(state.history, n_hat, dt, self.integrator.history_length)
+        new = FluidState(t=state.t + dt, u_hat=u_hat, u=u, history=history, dt_prev=dt)
         return new, report
 
     def report(self, state: FluidState, force: np.ndarray | None) -> FluidReport:
@@ -396,7 +395,7 @@ def make_fluid(
     viscosity: float = 0.0,
     velocity_fn: Callable[[float], np.ndarray] | None = None,
     steady: bool = True,
-    scheme: str = "etd2",
+    scheme: str = "etd3",
 ) -> FluidSolver:
     """Build the fluid model a scene names."""
     try:

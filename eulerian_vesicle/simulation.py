@@ -159,8 +159,8 @@ class Run:
         fs = state.fluid
         if fs.u_hat is not None:
             arrays["fluid/u_hat"] = fs.u_hat
-        if fs.explicit_prev_hat is not None:
-            arrays["fluid/explicit_prev_hat"] = fs.explicit_prev_hat
+        for j, (n_hat, _) in enumerate(fs.history):
+            arrays[f"fluid/history{j}"] = n_hat
         if self.backend is not None:
             for k, v in self.backend.to_arrays(state.interface).items():
                 arrays[f"interface/{k}"] = v
@@ -169,6 +169,7 @@ class Run:
             "t": state.t,
             "fluid_t": fs.t,
             "fluid_dt_prev": fs.dt_prev,
+            "fluid_history_steps": [h for _, h in fs.history],
             **extra,
         }
         save_checkpoint(self.run_dir / "checkpoint.npz", header, arrays)
@@ -182,8 +183,8 @@ class Run:
             u = self.fluid.initial_state(None, header["fluid_t"]).u
         else:
             u = None
-        fs = FluidState(t=header["fluid_t"], u_hat=u_hat, u=u, explicit_prev_hat=arrays.get("fluid/explicit_prev_hat"),
-                        dt_prev=header["fluid_dt_prev"])
+        history = tuple((arrays[f"fluid/history{j}"], h) for j, h in enumerate(header["fluid_history_steps"]))
+        fs = FluidState(t=header["fluid_t"], u_hat=u_hat, u=u, history=history, dt_prev=header["fluid_dt_prev"])
         iface = None
         if self.backend is not None:
             iface = self.backend.from_arrays({k[10:]: v for k, v in arrays.items() if k.startswith("interface/")})

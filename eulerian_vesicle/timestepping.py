@@ -18,13 +18,29 @@ Schemes (a registry by literature name, as Dedalus does):
     ``y⁺ = e^{ch} y + h φ₁ N⁰ + (h²/h_p) φ₂ (N⁰ − N⁻¹)``, from interpolating ``N``
     linearly through the two last time levels; second order, one evaluation of ``N``
     per step.
+``etd3``
+    The three-step scheme of the same paper (eq. (8)), for variable steps: ``N`` is
+    interpolated quadratically through the last three levels (Newton form with divided
+    differences) and the polynomial is integrated exactly against ``e^{c(h−s)}``:
+    ``y⁺ = e^{ch} y + h φ₁ N⁰ + h² φ₂ N'(0) + h³ φ₃ N''(0)``.  Third order; reduces to
+    Adams–Bashforth 3 for ``c = 0``.
 
-with ``φ₁(z) = (e^z − 1)/z`` and ``φ₂(z) = (e^z − 1 − z)/z²`` (``φ₁(0) = 1``,
-``φ₂(0) = 1/2``: the scheme reduces to Adams–Bashforth 2 for ``c = 0``).
+with ``φ₁(z) = (e^z − 1)/z``, ``φ₂(z) = (e^z − 1 − z)/z²``,
+``φ₃(z) = (e^z − 1 − z − z²/2)/z³`` (``φ_j(0) = 1/j!``).  A multistep scheme starts
+with the lower-order members (``etd3``: one ``etd1`` step, one ``etd2`` step); the
+exponential-Euler start has a local error ``O(h²)``, so from a cold start any multistep
+run is second order globally (``etd3`` with a smaller constant than ``etd2``).
+
+Why the default is ``etd3``: explicit advection puts eigenvalues ``iθ`` on the
+imaginary axis, ``θ = |u| k_max Δt = π·CFL`` for spectral derivatives.  Adams–Bashforth 2
+amplifies them for every θ (``|g| − 1 ≈ θ⁴/4``: ×2.4 per step at CFL 0.5, 0.24 % at
+CFL 0.1), whereas Adams–Bashforth 3 damps them up to ``θ = 0.72`` (CFL ≈ 0.23); the
+extra cost is one stored explicit term.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -37,11 +53,11 @@ __all__ = ["phi_functions", "ETDCoefficients", "ExponentialIntegrator", "SCHEMES
 PHI_SERIES_THRESHOLD = 1e-2
 
 #: Scheme name → (order, steps of history it uses).
-SCHEMES = {"etd1": (1, 0), "etd2": (2, 1)}
+SCHEMES = {"etd1": (1, 0), "etd2": (2, 1), "etd3": (3, 2)}
 
 
-def phi_functions(z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(e^z, φ₁(z), φ₂(z))`` elementwise for real ``z``, accurate to round-off.
+def phi_functions(z: np.ndarray, with_phi3: bool = False):
+    """``(e^z, φ₁(z), φ₂(z))`` (and ``φ₃(z)`` if asked) for real ``z``, to round-off.
 
     Parameters
     ----------
@@ -50,43 +66,54 @@ def phi_functions(z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """
     z = np.asarray(z, dtype=float)
     ez = np.exp(z)
-    small = np.abs(z) < PHI_SERIES_THRESHOLD
+    # φ₃'s closed form cancels like eps/z³: switch to the series at a larger |z|.
+    threshold = PHI_SERIES_THRESHOLD * (20.0 if with_phi3 else 1.0)
+    small = np.abs(z) < threshold
     zs = np.where(small, 1.0, z)
     em1 = np.expm1(zs)
-    phi1 = em1 / zs
-    phi2 = (em1 - zs) / zs**2
+    phis = [em1 / zs, (em1 - zs) / zs**2]
+    if with_phi3:
+        phis.append((em1 - zs - 0.5 * zs * zs) / zs**3)
     if np.any(small):
         zz = z[small]
-        # φ_j(z) = Σ_m z^m / (m + j)!
-        s1 = np.zeros_like(zz)
-        s2 = np.zeros_like(zz)
-        term1 = np.ones_like(zz)  # z^m / (m+1)!
-        term2 = np.full_like(zz, 0.5)  # z^m / (m+2)!
-        for m in range(8):
-            s1 += term1
-            s2 += term2
-            term1 = term1 * zz / (m + 2)
-            term2 = term2 * zz / (m + 3)
-        phi1 = np.where(small, 0.0, phi1)
-        phi2 = np.where(small, 0.0, phi2)
-        phi1[small] = s1
-        phi2[small] = s2
-    return ez, phi1, phi2
+        # φ_j(z) = Σ_m z^m / (m + j)!; 12 terms reach round-off for |z| < 0.2
+        for j, phi in enumerate(phis, start=1):
+            term = np.full_like(zz, 1.0 / math.factorial(j))
+            total = np.zeros_like(zz)
+            for m in range(12):
+                total += term
+                term = term * zz / (m + j + 1)
+            phi = np.where(small, 0.0, phi)
+            phi[small] = total
+            phis[j - 1] = phi
+    return (ez, *phis)
 
 
 @dataclass(frozen=True)
 class ETDCoefficients:
-    """Precomputed multipliers of one step: ``y⁺ = E y + A N⁰ − B N⁻¹``.
+    """Precomputed multipliers of one step: ``y⁺ = E y + Σ_j C_j N⁻ʲ``.
 
-    ``B`` is ``None`` for the first-order (starting) step.  A mask (the 2/3 rule) may
-    be folded into ``A`` and ``B`` so that the explicit terms are dealiased for free.
+    ``C[0]`` multiplies the newest explicit term; there are as many as the step uses
+    (fewer while a multistep scheme starts).  ``A = C[0]`` and ``B = −C[1]`` name the
+    two-step case.  A mask (the 2/3 rule) may be folded into the ``C_j`` so that the
+    explicit terms are dealiased for free.
     """
 
-    dt: float
-    dt_prev: float | None
+    steps: tuple[float, ...]
     E: np.ndarray
-    A: np.ndarray
-    B: np.ndarray | None
+    C: tuple[np.ndarray, ...]
+
+    @property
+    def dt(self) -> float:
+        return self.steps[0]
+
+    @property
+    def A(self) -> np.ndarray:
+        return self.C[0]
+
+    @property
+    def B(self) -> np.ndarray | None:
+        return None if len(self.C) < 2 else -self.C[1]
 
 
 class ExponentialIntegrator:
@@ -97,7 +124,7 @@ class ExponentialIntegrator:
     symbol : array of float
         The diagonal linear operator ``c(k)`` (broadcasts against ``y``).
     scheme : str
-        ``'etd2'`` (default, second order) or ``'etd1'``.
+        ``'etd3'``, ``'etd2'`` or ``'etd1'`` (module docstring); default ``'etd2'``.
     explicit_mask : array of bool, optional
         Folded into the explicit-term multipliers (dealiasing).
 
@@ -117,24 +144,65 @@ class ExponentialIntegrator:
         self._mask = None if explicit_mask is None else np.asarray(explicit_mask, dtype=float)
         self._cache: ETDCoefficients | None = None
 
-    def coefficients(self, dt: float, dt_prev: float | None) -> ETDCoefficients:
-        """Multipliers for a step ``dt`` following a step ``dt_prev`` (``None``: first step)."""
-        if self.scheme == "etd1":
-            dt_prev = None
+    @property
+    def history_length(self) -> int:
+        """Explicit terms of earlier steps the scheme uses (0, 1 or 2)."""
+        return SCHEMES[self.scheme][1]
+
+    def coefficients(self, dt: float, *previous_steps: float | None) -> ETDCoefficients:
+        """Multipliers for a step ``dt`` after the steps ``previous_steps`` (newest
+        first; ``None`` or fewer entries while the scheme starts)."""
+        prev = tuple(p for p in previous_steps[: self.history_length] if p is not None)
+        key = (float(dt), *map(float, prev))
         cached = self._cache
-        if cached is not None and cached.dt == dt and cached.dt_prev == dt_prev:
+        if cached is not None and cached.steps == key:
             return cached
-        E, phi1, phi2 = phi_functions(self.symbol * dt)
-        if dt_prev is None:
-            A, B = dt * phi1, None
+        third = len(prev) >= 2
+        E, *phis = phi_functions(self.symbol * dt, with_phi3=third)
+        h = dt
+        if not prev:
+            C = (h * phis[0],)
+        elif len(prev) == 1:
+            h1 = prev[0]
+            b = (h * h / h1) * phis[1]
+            C = (h * phis[0] + b, -b)
         else:
-            B = (dt * dt / dt_prev) * phi2
-            A = dt * phi1 + B
+            h1, h2 = prev
+            # N(s) = N0 + s d01 + s(s + h1) D2 (Newton form), integrated exactly:
+            # y⁺ = E y + h φ1 N0 + h² φ2 (d01 + h1 D2) + 2 h³ φ3 D2
+            q = h * h * h1 * phis[1] + 2 * h**3 * phis[2]  # multiplies D2
+            r = h * h * phis[1]  # multiplies d01
+            s12 = h1 + h2
+            C = (
+                h * phis[0] + r / h1 + q / (h1 * s12),
+                -r / h1 - q * (1 / h1 + 1 / h2) / s12,
+                q / (h2 * s12),
+            )
         if self._mask is not None:
-            A = A * self._mask
-            B = None if B is None else B * self._mask
-        self._cache = ETDCoefficients(dt, dt_prev, E, A, B)
+            C = tuple(c * self._mask for c in C)
+        self._cache = ETDCoefficients(key, E, C)
         return self._cache
+
+    def advance(self, y_hat: np.ndarray, explicit_hat: np.ndarray,
+                history: tuple[tuple[np.ndarray, float], ...], dt: float) -> np.ndarray:
+        """One step with the explicit term ``explicit_hat`` of this level and
+        ``history = ((N⁻¹, h₁), (N⁻², h₂))`` of earlier ones (newest first; ``h_j`` is
+        the step that *followed* ``N⁻ʲ``).  Returns the new ``y_hat``."""
+        history = history[: self.history_length]
+        c = self.coefficients(dt, *(h for _, h in history))
+        out = c.E * y_hat
+        tmp = c.C[0] * explicit_hat
+        out += tmp
+        for cj, (nj, _) in zip(c.C[1:], history):
+            np.multiply(cj, nj, out=tmp)
+            out += tmp
+        return out
+
+    @staticmethod
+    def push(history: tuple[tuple[np.ndarray, float], ...], explicit_hat: np.ndarray, dt: float,
+             keep: int) -> tuple[tuple[np.ndarray, float], ...]:
+        """The history after a step ``dt`` whose explicit term was ``explicit_hat``."""
+        return ((explicit_hat, dt), *history)[:keep] if keep > 0 else ()
 
     def step(
         self,
@@ -149,13 +217,5 @@ class ExponentialIntegrator:
         ``explicit_prev_hat``/``dt_prev`` are the previous step's explicit term and
         step; ``None`` starts the multistep scheme with exponential Euler.
         """
-        if explicit_prev_hat is None:
-            dt_prev = None
-        c = self.coefficients(dt, dt_prev)
-        out = c.E * y_hat
-        tmp = c.A * explicit_hat
-        out += tmp
-        if c.B is not None:
-            np.multiply(c.B, explicit_prev_hat, out=tmp)
-            out -= tmp
-        return out
+        history = () if explicit_prev_hat is None else ((explicit_prev_hat, dt_prev),)
+        return self.advance(y_hat, explicit_hat, history, dt)

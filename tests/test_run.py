@@ -134,7 +134,7 @@ def test_blow_up_is_caught_and_reported(tmp_path, capsys):
     step, the quantity and a cause, exit 2, and keep the good outputs."""
     out = tmp_path / "boom"
     code = main(["run", "ellipsoid_relaxation", "--out", str(out), "--quiet", *sum((["--set", s] for s in SMALL), []),
-                 "--set", 'membrane.volume.constraint="penalty"', "--set", "membrane.volume.stiffness=1e4",
+                 "--set", 'membrane.area.constraint="penalty"', "--set", "membrane.area.stiffness=1e4",
                  "--set", "time.t_end=2.0", "--set", "time.output_interval=0.01"])
     err = capsys.readouterr().err
     assert code == 2

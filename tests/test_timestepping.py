@@ -22,14 +22,19 @@ def test_phi_functions_accurate_on_both_sides_of_the_series_switch():
 
 
 def _run(integrator, y0, forcing, t_end, dt):
-    """Integrate y' = c y + forcing(t) with a fixed step."""
+    """Integrate y' = c y + forcing(t) with a fixed step.
+
+    The forcing does not depend on y, so the history of a warm start is exact:
+    ``N(−h), N(−2h)``.  (A cold start begins with etd1, whose local O(h²) error caps a
+    multistep run at global order 2 — see ``test_cold_start_caps_etd3_at_order_two``.)
+    """
     y = np.array(y0, dtype=float)
-    prev = None
+    history = tuple((forcing(-j * dt) * np.ones_like(y), dt) for j in (1, 2))[: integrator.history_length]
     n = int(round(t_end / dt))
     for i in range(n):
         f = forcing(i * dt) * np.ones_like(y)
-        y = integrator.step(y, f, prev, dt, dt if prev is not None else None)
-        prev = f
+        y = integrator.advance(y, f, history, dt)
+        history = integrator.push(history, f, dt, integrator.history_length)
     return y
 
 
@@ -37,12 +42,12 @@ def test_constant_forcing_is_integrated_exactly():
     c = np.array([-100.0, -1.0, 0.0, -1e-9])
     y0 = np.array([1.0, 2.0, 3.0, 4.0])
     exact = np.where(c != 0, np.exp(c * 1.0) * y0 + 0.7 * np.expm1(c * 1.0) / np.where(c != 0, c, 1.0), y0 + 0.7)
-    for scheme in ("etd1", "etd2"):
+    for scheme in ("etd1", "etd2", "etd3"):
         y = _run(ExponentialIntegrator(c, scheme), y0, lambda t: 0.7, 1.0, 0.1)
         assert np.abs(y - exact).max() < 1e-13
 
 
-@pytest.mark.parametrize("scheme,order", [("etd1", 1), ("etd2", 2)])
+@pytest.mark.parametrize("scheme,order", [("etd1", 1), ("etd2", 2), ("etd3", 3)])
 def test_observed_order_on_stiff_oscillatory_forcing(scheme, order):
     """y' = c y + sin t with a stiff, a moderate and a nearly neutral mode."""
     c = np.array([-50.0, -2.0, -0.01])
@@ -56,24 +61,77 @@ def test_observed_order_on_stiff_oscillatory_forcing(scheme, order):
     assert np.all(rates > order - 0.1), rates
 
 
-def test_variable_step_keeps_second_order():
-    """Steps alternating h and h/2 (a CFL-controlled run) stay second order."""
+@pytest.mark.parametrize("scheme,order", [("etd2", 2), ("etd3", 3)])
+def test_variable_step_keeps_the_order(scheme, order):
+    """Steps cycling h, h/2, 3h/4 (a CFL-controlled run) keep the design order."""
     c = np.array([-5.0, -0.5])
     y0 = np.array([1.0, 1.0])
     t_end = 1.5
     exact = np.exp(c * t_end) * y0 + (np.exp(c * t_end) - c * np.sin(t_end) - np.cos(t_end)) / (1 + c**2)
     errs = []
-    for h in (0.03, 0.015, 0.0075):
-        integ = ExponentialIntegrator(c, "etd2")
-        y, t, prev, hp, i = y0.copy(), 0.0, None, None, 0
+    for h in (0.04, 0.02, 0.01):
+        integ = ExponentialIntegrator(c, scheme)
+        # warm start (see _run): levels at −0.75h and −1.25h, as if the cycle had run
+        y, t, i = y0.copy(), 0.0, 0
+        history = ((np.sin(-0.75 * h) * np.ones(2), 0.75 * h), (np.sin(-1.25 * h) * np.ones(2), 0.5 * h))
+        history = history[: integ.history_length]
         while t < t_end - 1e-12:
-            dt = min(h if i % 2 == 0 else h / 2, t_end - t)
+            dt = min(h * (1.0, 0.5, 0.75)[i % 3], t_end - t)
             f = np.sin(t) * np.ones(2)
-            y = integ.step(y, f, prev, dt, hp)
-            prev, hp, t, i = f, dt, t + dt, i + 1
+            y = integ.advance(y, f, history, dt)
+            history = integ.push(history, f, dt, integ.history_length)
+            t, i = t + dt, i + 1
         errs.append(np.abs(y - exact).max())
     rates = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
-    assert np.all(rates > 1.9), (errs, rates)
+    assert np.all(rates > order - 0.1), (errs, rates)
+
+
+def test_cold_start_caps_etd3_at_order_two():
+    """From a cold start (etd1, then etd2, then etd3) the start's local O(h²) error
+    makes etd3 second order globally, with a smaller constant than etd2 (documented in
+    :mod:`eulerian_vesicle.timestepping`)."""
+    c = np.array([-50.0, -2.0])
+    y0 = np.array([1.0, -1.0])
+    t = 2.0
+    exact = np.exp(c * t) * y0 + (np.exp(c * t) - c * np.sin(t) - np.cos(t)) / (1 + c**2)
+
+    def cold(scheme, dt):
+        integ = ExponentialIntegrator(c, scheme)
+        y, hist = y0.copy(), ()
+        for i in range(int(round(t / dt))):
+            f = np.sin(i * dt) * np.ones(2)
+            y = integ.advance(y, f, hist, dt)
+            hist = integ.push(hist, f, dt, integ.history_length)
+        return np.abs(y - exact).max()
+
+    e3 = [cold("etd3", dt) for dt in (0.02, 0.01, 0.005)]
+    rates = np.log2(np.array(e3[:-1]) / np.array(e3[1:]))
+    assert np.all(np.abs(rates - 2) < 0.15), rates
+    assert e3[-1] < cold("etd2", 0.005)
+
+
+def test_adams_bashforth_limits_and_imaginary_axis():
+    """With c = 0 the schemes are Adams–Bashforth 1–3; on the imaginary axis (explicit
+    advection) AB2 amplifies every mode while AB3 damps up to θ ≈ 0.72 — the reason
+    etd3 is the default."""
+    integ = ExponentialIntegrator(np.zeros(1), "etd3")
+    c = integ.coefficients(0.1, 0.1, 0.1)
+    assert [float(x[0]) for x in c.C] == pytest.approx([0.1 * 23 / 12, -0.1 * 16 / 12, 0.1 * 5 / 12], rel=1e-13)
+    c2 = ExponentialIntegrator(np.zeros(1), "etd2").coefficients(0.1, 0.1)
+    assert [float(x[0]) for x in c2.C] == pytest.approx([0.15, -0.05], rel=1e-13)
+
+    def growth(scheme, theta, steps=400):
+        integ = ExponentialIntegrator(np.zeros(1), scheme)
+        y, hist = np.array([1.0 + 0j]), ()
+        for _ in range(steps):
+            n = 1j * theta * y
+            y = integ.advance(y, n, hist, 1.0)
+            hist = integ.push(hist, n, 1.0, integ.history_length)
+        return abs(y[0]) ** (1 / steps)
+
+    assert growth("etd2", 0.5) > 1.02
+    assert growth("etd3", 0.5) < 1.0
+    assert growth("etd3", 0.7) < 1.0  # AB3 is stable on the imaginary axis for θ ≤ 0.7236
 
 
 def test_unknown_scheme():
