@@ -125,7 +125,8 @@ class NavierStokes:
     advection : bool
         ``False`` gives the Stokes model.
     scheme : str
-        ``'etd2'`` (default) or ``'etd1'``.
+        ``'etd3'`` (default: stable for explicit advection up to CFL ≈ 0.23, see
+        :mod:`.timestepping`), ``'etd2'`` or ``'etd1'``.
 
     Notes
     -----
@@ -143,7 +144,7 @@ class NavierStokes:
         transform: Transform,
         viscosity: float,
         advection: bool = True,
-        scheme: str = "etd2",
+        scheme: str = "etd3",
     ) -> None:
         if not viscosity >= 0:
             raise ValueError(f"viscosity must be >= 0, got {viscosity!r}")
