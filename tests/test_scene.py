@@ -61,7 +61,7 @@ def test_paper_scene_numbers():
     assert s.flow.kind == "jet" and s.flow.params["amplitude"] == pytest.approx(50 * math.pi)
     assert s.flow.params["sharpness"] == pytest.approx(48 / math.pi**2)
     assert s.membrane.area.mode == s.membrane.volume.mode == "penalty"
-    assert s.membrane.area.target == 45.99 and s.membrane.volume.target == -202.21
+    assert s.membrane.area.target is None and s.membrane.volume.target is None  # initial values: the paper's
     assert s.time.t_end == 0.0257
 
 
@@ -169,3 +169,20 @@ def test_field_file_shape(tmp_path):
     scene.write_text(scene.read_text().replace("ok.npz", "pickled.npz"))
     with pytest.raises(SceneError, match="cannot read it as .npz without pickle"):
         load_scene(scene)
+
+
+def test_paper_disc_reproduces_the_papers_functionals():
+    """The shipped disc, built on the scene's grid with the phase field's ε, has the
+    paper's S_ε = 45.99 and V(φ) = −202.21 (§3) — the numbers the penalties then hold."""
+    from eulerian_vesicle.backend import make_backend
+    from eulerian_vesicle.fft import make_transform
+    from eulerian_vesicle.grid import Grid
+    from eulerian_vesicle.initial import initial_distance
+
+    s = load_scene("disc_in_jet")
+    grid = Grid(s.grid.shape, s.grid.lengths)
+    T = make_transform(grid.shape, planner_effort="FFTW_ESTIMATE")
+    backend = make_backend("phasefield", grid, T, s.membrane, s.backend.params)
+    state = backend.initialize(initial_distance(s.shape.kind, s.shape.params, grid))
+    assert state.terms.area == pytest.approx(45.99, abs=1e-6)
+    assert state.terms.volume == pytest.approx(-202.21, abs=1e-6)
