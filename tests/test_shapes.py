@@ -112,7 +112,11 @@ def _torus_brute_force(p, big, small):
 
     def point(t, ph):
         return np.array(
-            [(big + small * np.cos(t)) * np.cos(ph), (big + small * np.cos(t)) * np.sin(ph), small * np.sin(t)]
+            [
+                (big + small * np.cos(t)) * np.cos(ph),
+                (big + small * np.cos(t)) * np.sin(ph),
+                small * np.sin(t),
+            ]
         )
 
     surf = point(tt, pp).reshape(3, -1).T
@@ -142,7 +146,9 @@ def test_torus_sphere_cylinder_distances_are_brute_force_distances():
     ds = shapes.sphere(*p.T, 1.3, center=center)
     np.testing.assert_allclose(ds, 1.3 - np.linalg.norm(p - center, axis=1), atol=DISTANCE_TOL)
     dc = shapes.cylinder(*p.T, 0.8, axis=0, center=center)
-    np.testing.assert_allclose(dc, 0.8 - np.hypot(p[:, 1] - center[1], p[:, 2] - center[2]), atol=DISTANCE_TOL)
+    np.testing.assert_allclose(
+        dc, 0.8 - np.hypot(p[:, 1] - center[1], p[:, 2] - center[2]), atol=DISTANCE_TOL
+    )
     with pytest.raises(ValueError, match="axis"):
         shapes.cylinder(*p.T, 0.8, axis=3)
 
@@ -224,9 +230,16 @@ def test_spheroid_reference(a, c):
     assert ref.area == pytest.approx(_spheroid_area_closed_form(a, c), rel=1e-12)
     assert ref.volume == pytest.approx(4 / 3 * math.pi * a * a * c, rel=1e-15)
     # Gauss–Bonnet by quadrature of k_m k_p: an independent check of the curvatures.
-    gauss = 2 * integrate.quad(
-        lambda b: np.prod(shapes.spheroid_principal_curvatures(a, c, b)), 0, math.pi / 2, epsabs=0, epsrel=1e-13
-    )[0]
+    gauss = (
+        2
+        * integrate.quad(
+            lambda b: np.prod(shapes.spheroid_principal_curvatures(a, c, b)),
+            0,
+            math.pi / 2,
+            epsabs=0,
+            epsrel=1e-13,
+        )[0]
+    )
     assert gauss == pytest.approx(4 * math.pi, rel=1e-12)
     # Sphere ≤ spheroid: a sphere minimises ∫H² among genus-0 surfaces (Willmore).
     assert ref.bending_energy > 2 * math.pi
@@ -261,7 +274,9 @@ def test_torus_reference_against_quadrature(big, small):
         return {"area": ds, "bend": 0.5 * (0.5 * (k1 + k2)) ** 2 * ds, "gauss": k1 * k2 * ds}[what]
 
     opts = dict(epsabs=1e-14, epsrel=1e-13)
-    assert ref.area == pytest.approx(integrate.quad(dens, 0, 2 * math.pi, args=("area",), **opts)[0], rel=1e-12)
+    assert ref.area == pytest.approx(
+        integrate.quad(dens, 0, 2 * math.pi, args=("area",), **opts)[0], rel=1e-12
+    )
     assert ref.bending_energy == pytest.approx(
         integrate.quad(dens, 0, 2 * math.pi, args=("bend",), **opts)[0], rel=1e-12
     )

@@ -22,9 +22,15 @@ Curvature from the marching-cubes triangles alone does not converge (cotangent a
 ball measures stall at 2–12 %, see :mod:`.curvature`).  The ruler instead takes
 curvature from the field — a local degree-5 Lagrange interpolant (:mod:`.interpolation`)
 — and integrates it over the curved surface through the exact closest-point map of
-each flat triangle (:mod:`.curvature`).  On the test shapes at N = 64 the relative
-errors are ≲ 1e-7 in area and volume and ≲ 1e-4 in ``∫½H²``, converging at fourth
-order or better (``tests/test_geometry.py`` prints the tables).
+each flat triangle (:mod:`.curvature`).  On the test shapes at N = 64 (signed
+distances, and tanh phase fields with ``ε = 2.5 h`` measured with ``profile="tanh"``)
+the relative errors are ≤ 2.5e-7 in area and volume and ≤ 5.1e-4 in ``∫½H²`` (the
+paper's oblate vesicle 2.403 : 0.948; 1.3e-4 for a 2:1 oblate spheroid, 7e-6 for the
+Clifford torus, 4e-9 for a sphere), falling at about fourth order (≥ 3.8) from N = 64
+to 128 (``tests/test_geometry.py`` prints the tables).
+
+Phase fields: pass ``profile="tanh"``.  On φ itself the curvature error does not fall
+with h at fixed ``ε/h`` (``∫½H²`` stalls near −3e-3); see :func:`measure_surface`.
 
 scikit-image and trimesh are imported only inside this subpackage.
 """

@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
+
+from ..outputs import atomic_write_bytes
 
 __all__ = ["export_ply"]
 
@@ -31,16 +31,5 @@ def export_ply(measures_or_mesh, path) -> Path:
     """
     mesh = getattr(measures_or_mesh, "mesh", measures_or_mesh)
     path = Path(path)
-    data = mesh.export(file_type="ply", encoding="binary")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            handle.write(data)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    atomic_write_bytes(path, mesh.export(file_type="ply", encoding="binary"))
     return path

@@ -10,6 +10,7 @@ their error orders; ``tests/test_geometry.py`` measures them against exact answe
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 from dataclasses import field as dataclass_field
 
@@ -30,6 +31,12 @@ PROFILES = ("identity", "tanh")
 #: values that saturate or overshoot ``±1`` (far from the interface, where the
 #: stencils of the measurement never reach) stay finite.
 PHASE_FIELD_CLIP = 1e-12
+
+#: ``measure_surface`` warns when a quadrature point stays farther than this many grid
+#: spacings from the level set after the closest-point iteration: the surface has
+#: features (thin necks, near-critical levels) that the grid does not resolve, and the
+#: curvature integrals are unreliable there.
+RESIDUAL_WARNING = 1e-6
 
 #: Width, in grid spacings, of the linear ramp of the smoothed indicator used for the
 #: volume only when a component wraps around the box (``volume_exact = False``).
@@ -74,7 +81,8 @@ class SurfaceMeasures:
         Some component wraps around the periodic box (closed on the torus only).
     surface_residual : float
         Largest ``|f − level|/|∇f|`` at the quadrature points (a distance; round-off
-        when the closest-point projection converged).
+        when the closest-point projection converged; above
+        :data:`RESIDUAL_WARNING` grid spacings a ``RuntimeWarning`` is issued).
     mesh_area : float
         Area of the flat triangles through the projected vertices (for reference).
     component_euler_characteristics : tuple of int
@@ -218,6 +226,15 @@ def measure_surface(
 
     volume, volume_exact = _volume(mesh, lifted, quad, wraps, field, level, cell_volume)
 
+    residual = float(np.max(quad.residual))
+    if residual > RESIDUAL_WARNING * float(np.min(h)):
+        warnings.warn(
+            f"measure_surface: {np.count_nonzero(quad.residual > RESIDUAL_WARNING * np.min(h))} quadrature "
+            f"points did not reach the level set (largest distance {residual:.2e}, h = {np.min(h):.3g}): "
+            "the surface is under-resolved there",
+            RuntimeWarning,
+            stacklevel=2,
+        )
     gauss = angle_defect_sum(corners, mesh.n_vertices)
     flat_area = float(
         0.5
@@ -238,7 +255,7 @@ def measure_surface(
         gauss_integral_field=gauss_field,
         volume_exact=volume_exact,
         wraps=bool(wraps.any()),
-        surface_residual=float(np.max(quad.residual)),
+        surface_residual=residual,
         mesh_area=flat_area,
         component_euler_characteristics=topo.component_euler_characteristics,
     )

@@ -168,14 +168,15 @@ class PeriodicMesh:
         ncomp, labels = self.component_labels()
         edges, _ = self.edges()
         n = self.n_vertices
-        both = np.vstack([edges, edges[:, ::-1]])
-        graph = sparse.csr_matrix((np.ones(len(both)), (both[:, 0], both[:, 1])), shape=(n, n))
-        parent = np.full(n, -1)
+        # One breadth-first search from a virtual root (index n) joined to one vertex
+        # of every component gives a spanning forest in O(V), however many components.
         roots = np.unique(labels, return_index=True)[1]
-        for root in roots:
-            _, pred = csgraph.breadth_first_order(graph, root, directed=False, return_predecessors=True)
-            reached = pred >= 0
-            parent[reached] = pred[reached]
+        rows = np.concatenate([edges[:, 0], np.full(len(roots), n)])
+        cols = np.concatenate([edges[:, 1], roots])
+        graph = sparse.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(n + 1, n + 1))
+        _, pred = csgraph.breadth_first_order(graph, n, directed=False, return_predecessors=True)
+        parent = pred[:n]
+        parent[parent == n] = -1  # component roots
         # Shift of v relative to its parent, then accumulate to the root by pointer
         # jumping (log depth passes, all vectorized).
         has_parent = parent >= 0
