@@ -1,0 +1,109 @@
+"""Energy-law study: both backends, the paper's scene and a relaxation scene.
+
+* Energy components and the ledger residual over time on the paper's disc in a jet
+  (``disc_in_jet``) for each backend — the residual is ``ΔE/Δt`` plus the dissipation
+  over the step (``eulerian_vesicle.energy``): the discrete energy law (2.18) / (5.4).
+* The residual's order in Δt on a relaxation in a viscous fluid (``ellipsoid_relaxation``
+  with Navier–Stokes, ν = 1, fixed Δt halved twice): the largest |residual| after the
+  start-up steps, against Δt.
+
+Run: ``python studies/energy_law.py --out studies/results/energy_law [--quick]``
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import numpy as np  # noqa: E402
+from _common import available_backends, figure, floats, markdown_table, parse_args, save_figure, write_summary  # noqa: E402
+
+from eulerian_vesicle.harness import Study, variant_grid  # noqa: E402
+
+
+def main() -> None:
+    args = parse_args(__doc__.splitlines()[0], "studies/results/energy_law")
+    backends = available_backends()
+    study = Study(args.out, workers=args.workers)
+    if args.quick:
+        paper_fixed = ["grid.n=24", "time.t_end=0.003", "time.output_interval=0.0005", "output.ply=false"]
+        relax_fixed = ["grid.n=16", "time.t_end=0.08", "time.output_interval=0.02"]
+        dts = [0.004, 0.002, 0.001]
+    else:
+        paper_fixed = ["output.ply=false"]
+        relax_fixed = ["grid.n=32", "time.t_end=0.4", "time.output_interval=0.05"]
+        dts = [0.01, 0.005, 0.0025]
+    relax_fixed += ['fluid.model="navier-stokes"', "fluid.viscosity=1.0", "numerics.planner=\"FFTW_ESTIMATE\""]
+    paper = study.run(variant_grid("disc_in_jet", {"backend.name": backends}, fixed=paper_fixed))
+    relax = study.run(variant_grid("ellipsoid_relaxation", {"backend.name": backends, "time.dt": dts}, fixed=relax_fixed))
+
+    # 1. time series on the paper's scene
+    fig, axes = figure(2, len(backends), size=(5.2, 3.4))
+    series_rows = []
+    for j, (b, row) in enumerate(zip(backends, paper)):
+        d = Study.diagnostics(row)
+        t = floats(d, "t")
+        ax = axes[0][j]
+        ek, ei = floats(d, "kinetic_energy"), floats(d, "interface_energy")
+        ax.plot(t, ek, label="E_kin")
+        ax.plot(t, ei, label="E_interface")
+        ax.plot(t, np.add(ek, ei), "k--", label="total")
+        ax.set_title(f"{b}: disc in a jet ({row['status']})")
+        ax.set_xlabel("t")
+        ax.legend(fontsize=7)
+        ax = axes[1][j]
+        res = np.abs(floats(d, "ledger_residual"))
+        diss = np.add(floats(d, "viscous_dissipation"), floats(d, "interface_dissipation"))
+        ax.semilogy(t, res, "o-", ms=3, label="|ledger residual|")
+        ax.semilogy(t, diss, label="dissipation rate")
+        ax.set_xlabel("t")
+        ax.legend(fontsize=7)
+        finite = res[np.isfinite(res)]
+        series_rows.append({"backend": b, "status": row["status"], "steps": row["steps"],
+                            "max abs residual": float(finite.max()) if finite.size else math.nan,
+                            "max dissipation": float(np.nanmax(diss)),
+                            "E0": (ek[0] + ei[0]), "E_end": (ek[-1] + ei[-1]), "wall_s": row["wall_time_s"]})
+    save_figure(fig, args.out / "energy_paper_scene.png")
+
+    # 2. residual order in Δt
+    order_rows = []
+    fig2, axes2 = figure(1, 1)
+    for b in backends:
+        sub = [r for r in relax if r["backend.name"] == b]
+        worst = []
+        for r in sub:
+            d = Study.diagnostics(r)
+            res = np.abs(floats(d, "ledger_residual")[2:])  # rows after the start-up steps
+            worst.append(float(np.nanmax(res)) if res.size else math.nan)
+        rates = [math.log2(a / c) if a > 0 and c > 0 else math.nan for a, c in zip(worst, worst[1:])]
+        for r, w in zip(sub, worst):
+            order_rows.append({"backend": b, "dt": r["time.dt"], "max abs residual": w, "status": r["status"]})
+        for k, rate in enumerate(rates):
+            order_rows[-len(sub) + k + 1]["rate"] = rate
+        axes2[0][0].loglog([r["time.dt"] for r in sub], worst, "o-", label=b)
+    dt_arr = np.array(dts)
+    if order_rows and np.isfinite(order_rows[0]["max abs residual"]):
+        axes2[0][0].loglog(dt_arr, order_rows[0]["max abs residual"] * (dt_arr / dt_arr[0]) ** 2, "k:", label="Δt²")
+    axes2[0][0].set_xlabel("Δt")
+    axes2[0][0].set_ylabel("max |ledger residual| after start-up")
+    axes2[0][0].legend()
+    axes2[0][0].grid(True, which="both", alpha=0.3)
+    save_figure(fig2, args.out / "residual_order.png")
+    Study.write_table(paper + relax, args.out / "energy_law.csv")
+    Study.write_table(order_rows, args.out / "residual_order.csv")
+    sections = [
+        "## The paper's scene\n\n" + markdown_table(series_rows, list(series_rows[0]), {"max abs residual": ".3e", "max dissipation": ".3e"}),
+        "## Ledger residual against Δt (relaxation in a viscous fluid)\n\n" + markdown_table(
+            order_rows, ["backend", "dt", "max abs residual", "rate", "status"], {"max abs residual": ".3e", "rate": ".2f"}),
+        "The residual of each step is O(Δt²) for the coupled ETD step with the trapezoidal ledger; "
+        "the start-up steps (exponential Euler, then ETD2) are excluded from the order.",
+        "Figures: `energy_paper_scene.png`, `residual_order.png`; data: `energy_law.csv`, `residual_order.csv`.",
+    ]
+    write_summary(args.out, "Energy laws of both backends", f"python studies/energy_law.py --out {args.out}" + (" --quick" if args.quick else ""), sections)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,128 @@
+"""Speed against accuracy: what each backend's error costs, on the paper's scene.
+
+For each backend, over N, ε/h (phase field) and the CFL number, the errors at the end
+of the run against the finest run of the same backend:
+
+* bending energy of the zero level (the common ruler, ``mesh_bending_energy``);
+* drift of the membrane area and enclosed volume over the run (mesh, relative);
+* the time at which the hole opens (χ 2 → 0), when it does;
+
+against wall time and peak memory.  Outputs the Pareto front of each backend (error
+vs wall time) in one figure and the cheapest setting that reaches 1 %, 5 % and 10 %.
+
+Run: ``python studies/speed_accuracy.py --out studies/results/speed_accuracy [--quick]``
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from _common import available_backends, figure, floats, markdown_table, parse_args, save_figure, write_summary  # noqa: E402
+from topology import hole_opening  # noqa: E402
+
+from eulerian_vesicle.harness import Study, Variant, variant_grid  # noqa: E402
+
+LEVELS = (0.01, 0.05, 0.10)
+
+
+def end_metrics(row) -> dict:
+    d = Study.diagnostics(row)
+    eb = [v for v in floats(d, "mesh_bending_energy") if math.isfinite(v)]
+    area = [v for v in floats(d, "mesh_area") if math.isfinite(v)]
+    vol = [v for v in floats(d, "mesh_volume") if math.isfinite(v)]
+    return {
+        "bending_end": eb[-1] if eb else math.nan,
+        "area_drift": (area[-1] - area[0]) / area[0] if area else math.nan,
+        "volume_drift": (vol[-1] - vol[0]) / vol[0] if vol else math.nan,
+        "hole_t": hole_opening(row)[0],
+    }
+
+
+def pareto(points):
+    """Points (cost, error, row) not dominated in both."""
+    front, best = [], math.inf
+    for c, e, r in sorted(points, key=lambda p: (p[0], p[1])):
+        if e < best:
+            front.append((c, e, r))
+            best = e
+    return front
+
+
+def main() -> None:
+    args = parse_args(__doc__.splitlines()[0], "studies/results/speed_accuracy")
+    backends = available_backends()
+    if args.quick:
+        sizes, finest, widths, cfls = [24, 32], 40, [2.5, 3.0], [0.2]
+        fixed = ["time.t_end=0.003", "time.output_interval=0.0005", "output.ply=false"]
+    else:
+        sizes, finest, widths, cfls = [32, 48, 64], 96, [2.0, 2.5, 3.0], [0.1, 0.2]
+        fixed = ["output.ply=false"]
+    study = Study(args.out, workers=args.workers)
+    variants: list[Variant] = []
+    for b in backends:
+        axes = {"backend.name": [b], "grid.n": sizes, "time.cfl": cfls}
+        if b == "phasefield":
+            axes["phasefield.interface_width_cells"] = widths
+        variants += variant_grid("disc_in_jet", axes, fixed=fixed)
+    refs = {b: Variant("disc_in_jet", tuple(fixed) + (f'backend.name="{b}"', f"grid.n={finest}", "time.cfl=0.1"),
+                       {"backend.name": b, "grid.n": finest, "time.cfl": 0.1}) for b in backends}
+    rows = study.run(variants + list(refs.values()))
+    ref_rows = {b: rows[len(variants) + k] for k, b in enumerate(backends)}
+    table = []
+    for r in rows[: len(variants)]:
+        b = r["backend.name"]
+        m, ref = end_metrics(r), end_metrics(ref_rows[b])
+        err_e = abs(m["bending_end"] - ref["bending_end"]) / abs(ref["bending_end"]) if r["status"] == "completed" else math.inf
+        err_t = abs(m["hole_t"] - ref["hole_t"]) / ref["hole_t"] if math.isfinite(m["hole_t"] + ref["hole_t"]) else math.nan
+        err = max(err_e, abs(m["area_drift"] - ref["area_drift"]), abs(m["volume_drift"] - ref["volume_drift"]),
+                  0.0 if math.isnan(err_t) else err_t)
+        table.append({"backend": b, "N": r["grid.n"], "eps/h": r.get("phasefield.interface_width_cells", ""),
+                      "cfl": r["time.cfl"], "status": r["status"], "bending error": err_e,
+                      "area drift": m["area_drift"], "volume drift": m["volume_drift"], "hole t error": err_t,
+                      "error": err if r["status"] == "completed" else math.inf, "wall_s": r["wall_time_s"],
+                      "peak MiB": r["peak_memory_bytes"] / 2**20})
+    Study.write_table(table, args.out / "speed_accuracy.csv")
+    fig, axes = figure(1, 2, size=(5.2, 4.0))
+    cheapest = []
+    for b in backends:
+        pts = [(t["wall_s"], t["error"], t) for t in table if t["backend"] == b and math.isfinite(t["error"])]
+        if not pts:
+            continue
+        axes[0][0].loglog([p[0] for p in pts], [max(p[1], 1e-12) for p in pts], "o", alpha=0.4)
+        front = pareto(pts)
+        axes[0][0].loglog([p[0] for p in front], [max(p[1], 1e-12) for p in front], "-", lw=2, label=f"{b}: Pareto front")
+        axes[0][1].loglog([p[2]["peak MiB"] for p in pts], [max(p[1], 1e-12) for p in pts], "o", label=b)
+        for level in LEVELS:
+            ok = [p for p in pts if p[1] <= level]
+            if ok:
+                c = min(ok, key=lambda p: p[0])[2]
+                cheapest.append({"backend": b, "error ≤": f"{level:.0%}", "N": c["N"], "eps/h": c["eps/h"], "cfl": c["cfl"],
+                                 "wall_s": c["wall_s"], "error": c["error"]})
+            else:
+                cheapest.append({"backend": b, "error ≤": f"{level:.0%}", "N": "not reached"})
+    for ax, xl in ((axes[0][0], "wall time [s]"), (axes[0][1], "peak memory [MiB]")):
+        ax.set_xlabel(xl)
+        ax.set_ylabel("error against the finest run")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7)
+    save_figure(fig, args.out / "pareto.png")
+    sections = [
+        f"Reference: the finest run of each backend (N = {finest}, CFL 0.1).  Error = the largest of the "
+        "bending-energy error, the area and volume drift differences and the hole-time error.",
+        "## Cheapest setting per error level\n\n" + markdown_table(cheapest, ["backend", "error ≤", "N", "eps/h", "cfl", "wall_s", "error"],
+                                                                   {"wall_s": ".1f", "error": ".2e"}),
+        "## All runs\n\n" + markdown_table(table, ["backend", "N", "eps/h", "cfl", "status", "bending error", "area drift",
+                                                    "volume drift", "hole t error", "wall_s", "peak MiB"],
+                                           {"bending error": ".2e", "area drift": "+.2e", "volume drift": "+.2e",
+                                            "hole t error": ".2e", "wall_s": ".1f", "peak MiB": ".0f"}),
+        "Figure: `pareto.png`; data: `speed_accuracy.csv`.",
+    ]
+    write_summary(args.out, "Speed against accuracy", f"python studies/speed_accuracy.py --out {args.out}" + (" --quick" if args.quick else ""), sections)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,115 @@
+"""Stability maps: stable / inaccurate / unstable, for both backends.
+
+1. Δt × ε/h (fixed steps) on a relaxation in a viscous fluid: the explicit parts of each
+   scheme (advection, penalties, the level set's bending force) set a Δt limit;
+   *inaccurate* = completed but the final interface energy is off the smallest-Δt run
+   by more than :data:`INACCURATE`.
+2. ν (down to nearly inviscid) × the jet's speed on the paper's scene, with the
+   adaptive (CFL) step: where the coupled scheme stops being stable, and *how the code
+   reports it* (the blow-up quantity of ``summary.json``).
+
+Run: ``python studies/stability.py --out studies/results/stability [--quick]``
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import numpy as np  # noqa: E402
+from _common import available_backends, figure, markdown_table, parse_args, save_figure, write_summary  # noqa: E402
+
+from eulerian_vesicle.harness import Study, variant_grid  # noqa: E402
+
+#: Relative departure of the final interface energy from the finest-Δt run above which a
+#: completed run counts as inaccurate.
+INACCURATE = 0.05
+CODES = {"stable": 0, "inaccurate": 1, "unstable": 2}
+
+
+def classify(row, ref_energy: float | None) -> str:
+    if row["status"] != "completed":
+        return "unstable"
+    e = float(row.get("final_interface_energy", "nan"))
+    if ref_energy is not None and math.isfinite(ref_energy) and abs(e - ref_energy) > INACCURATE * abs(ref_energy):
+        return "inaccurate"
+    return "stable"
+
+
+def draw(ax, grid, xs, ys, xlabel, ylabel, title):
+    from matplotlib.colors import ListedColormap
+
+    ax.imshow(np.array(grid, dtype=float).T, origin="lower", cmap=ListedColormap(["#4caf50", "#ffb300", "#e53935"]),
+              vmin=0, vmax=2, aspect="auto")
+    ax.set_xticks(range(len(xs)), [f"{x:.3g}" for x in xs], rotation=45, fontsize=7)
+    ax.set_yticks(range(len(ys)), [f"{y:.3g}" for y in ys], fontsize=7)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title + "  (green stable, amber inaccurate, red unstable)", fontsize=8)
+
+
+def main() -> None:
+    args = parse_args(__doc__.splitlines()[0], "studies/results/stability")
+    backends = available_backends()
+    study = Study(args.out, workers=args.workers)
+    if args.quick:
+        n, dts, widths = 16, [0.002, 0.008, 0.032, 0.128], [1.5, 2.5]
+        relax_fixed = ["grid.n=16", "time.t_end=0.256", "time.output_interval=0.128", "output.ply=false"]
+        nus, speeds = [1.0, 1e-3], [0.5, 2.0]
+        paper_fixed = ["grid.n=24", "time.t_end=0.002", "time.output_interval=0.001", "output.ply=false", "output.mesh_every=0"]
+    else:
+        n, dts, widths = 32, [0.00125, 0.0025, 0.005, 0.01, 0.02, 0.04, 0.08], [1.5, 2.0, 2.5, 3.0, 4.0]
+        relax_fixed = ["grid.n=32", "time.t_end=0.64", "time.output_interval=0.16", "output.ply=false"]
+        nus, speeds = [1.0, 0.1, 0.01, 1e-3, 1e-5], [0.25, 0.5, 1.0, 2.0, 4.0]
+        paper_fixed = ["time.t_end=0.01", "time.output_interval=0.001", "output.ply=false", "output.mesh_every=0"]
+    relax_fixed += ['fluid.model="navier-stokes"', "fluid.viscosity=1.0"]
+    sections, table = [], []
+    fig, axes = figure(2, len(backends), size=(5.0, 3.8))
+    for j, b in enumerate(backends):
+        ax_names = {"time.dt": dts}
+        if b == "phasefield":
+            ax_names["phasefield.interface_width_cells"] = widths
+        rows = study.run(variant_grid("ellipsoid_relaxation", {"backend.name": [b], **ax_names}, fixed=relax_fixed))
+        ys = widths if b == "phasefield" else [float("nan")]
+        grid = [[0] * len(ys) for _ in dts]
+        for iy, w in enumerate(ys):
+            col = [r for r in rows if b != "phasefield" or r["phasefield.interface_width_cells"] == w]
+            ref = next((float(r["final_interface_energy"]) for r in col if r["status"] == "completed"), None)
+            for ix, r in enumerate(col):
+                c = classify(r, ref)
+                grid[ix][iy] = CODES[c]
+                table.append({"map": "dt x eps/h", "backend": b, "dt": r["time.dt"], "eps/h": w, "class": c,
+                              "reported": r.get("blow_up_quantity", ""), "at step": r.get("blow_up_step", "")})
+        draw(axes[0][j], grid, dts, ys, "Δt", "ε/h" if b == "phasefield" else "", f"{b}: relaxation, fixed Δt")
+        prow = study.run(variant_grid("disc_in_jet", {"backend.name": [b], "fluid.viscosity": nus,
+                                                      "flow.amplitude": [s * 50 * math.pi for s in speeds]}, fixed=paper_fixed))
+        grid2 = [[0] * len(speeds) for _ in nus]
+        for r in prow:
+            c = classify(r, None)
+            if c == "stable" and r["max_abs_ledger_residual"] > 0:
+                diss = float(r.get("final_viscous_dissipation", "nan")) + float(r.get("final_interface_dissipation", 0) or 0)
+                if math.isfinite(diss) and r["max_abs_ledger_residual"] > 0.1 * abs(diss):
+                    c = "inaccurate"
+            ix, iy = nus.index(r["fluid.viscosity"]), [round(s * 50 * math.pi, 9) for s in speeds].index(round(r["flow.amplitude"], 9))
+            grid2[ix][iy] = CODES[c]
+            table.append({"map": "nu x jet", "backend": b, "nu": r["fluid.viscosity"], "jet / 50π": r["flow.amplitude"] / (50 * math.pi),
+                          "class": c, "reported": r.get("blow_up_quantity", ""), "at step": r.get("blow_up_step", "")})
+        draw(axes[1][j], grid2, nus, speeds, "ν", "jet speed / 50π", f"{b}: disc in a jet, CFL step")
+    save_figure(fig, args.out / "stability_maps.png")
+    Study.write_table(table, args.out / "stability.csv")
+    sections.append(f"Inaccurate: final interface energy more than {INACCURATE:.0%} off the smallest-Δt run (map 1); "
+                    "ledger residual above 10 % of the dissipation (map 2).  'reported' is what the run's blow-up guard "
+                    "named when it stopped the run (see `eulerian_vesicle.simulation.BlowUp`).")
+    sections.append("## Δt × ε/h\n\n" + markdown_table([t for t in table if t["map"] == "dt x eps/h"],
+                                                        ["backend", "dt", "eps/h", "class", "reported", "at step"]))
+    sections.append("## ν × jet speed\n\n" + markdown_table([t for t in table if t["map"] == "nu x jet"],
+                                                             ["backend", "nu", "jet / 50π", "class", "reported", "at step"]))
+    sections.append("Figure: `stability_maps.png`; data: `stability.csv`.")
+    write_summary(args.out, "Stability maps", f"python studies/stability.py --out {args.out}" + (" --quick" if args.quick else ""), sections)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,78 @@
+"""Topology study: the paper's disc in a jet on both backends; χ and genus over time and
+the time at which the jet opens the hole (χ: 2 → 0), over N.
+
+The event time is bracketed by two outputs (``previous_t``, ``t``]; the study reports
+the bracket's midpoint and half-width, and the differences between successive grids,
+to say whether the opening time converges.  (At fixed ε/h the phase field's interface
+narrows with h, so its sequence tests the joint limit h, ε → 0.)
+
+Run: ``python studies/topology.py --out studies/results/topology [--quick]``
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from _common import available_backends, figure, floats, markdown_table, parse_args, save_figure, write_summary  # noqa: E402
+
+from eulerian_vesicle.harness import Study, variant_grid  # noqa: E402
+
+
+def hole_opening(row) -> tuple[float, float]:
+    """(midpoint, half-width) of the first χ 2 → 0 event, NaN if none."""
+    d = Study.diagnostics(row)
+    chi = floats(d, "euler_characteristic")
+    t = floats(d, "t")
+    for k in range(1, len(chi)):
+        if chi[k - 1] == 2 and chi[k] <= 0:
+            return 0.5 * (t[k] + t[k - 1]), 0.5 * (t[k] - t[k - 1])
+    return math.nan, math.nan
+
+
+def main() -> None:
+    args = parse_args(__doc__.splitlines()[0], "studies/results/topology")
+    backends = available_backends()
+    sizes = [24, 32] if args.quick else [64, 96, 128]
+    fixed = ["output.ply=false"] + (["time.t_end=0.004", "time.output_interval=0.0005"] if args.quick else [])
+    study = Study(args.out, workers=args.workers)
+    rows = study.run(variant_grid("disc_in_jet", {"backend.name": backends, "grid.n": sizes}, fixed=fixed))
+    fig, axes = figure(2, 1, size=(7.0, 3.0))
+    table = []
+    for r in rows:
+        d = Study.diagnostics(r)
+        lab = f"{r['backend.name']} N={r['grid.n']}"
+        axes[0][0].step(floats(d, "t"), floats(d, "euler_characteristic"), where="post", label=lab)
+        axes[1][0].step(floats(d, "t"), floats(d, "genus"), where="post", label=lab)
+        mid, half = hole_opening(r)
+        table.append({"backend": r["backend.name"], "N": r["grid.n"], "status": r["status"], "steps": r["steps"],
+                      "hole opens at t": mid, "± (output spacing)": half, "wall_s": r["wall_time_s"]})
+    for b in backends:
+        sub = [x for x in table if x["backend"] == b]
+        for prev, cur in zip(sub, sub[1:]):
+            cur["change from previous N"] = cur["hole opens at t"] - prev["hole opens at t"]
+    axes[0][0].set_ylabel("χ")
+    axes[1][0].set_ylabel("genus")
+    axes[1][0].set_xlabel("t")
+    axes[0][0].legend(fontsize=7)
+    for ax in (axes[0][0], axes[1][0]):
+        for ts in (0.0099, 0.0109, 0.0114, 0.0139, 0.0163, 0.0183, 0.0257):
+            ax.axvline(ts, color="0.85", lw=0.8, zorder=0)
+    save_figure(fig, args.out / "topology.png")
+    Study.write_table(rows, args.out / "topology_runs.csv")
+    Study.write_table(table, args.out / "hole_opening.csv")
+    sections = [
+        "Grey lines: the paper's snapshot times (Fig. 3.1).",
+        "## Hole opening (first χ 2 → 0)\n\n" + markdown_table(
+            table, ["backend", "N", "status", "steps", "hole opens at t", "± (output spacing)", "change from previous N", "wall_s"],
+            {"hole opens at t": ".5f", "± (output spacing)": ".1e", "change from previous N": "+.2e", "wall_s": ".0f"}),
+        "Figure: `topology.png`; data: `hole_opening.csv`, `topology_runs.csv`.",
+    ]
+    write_summary(args.out, "Topology of the disc in a jet", f"python studies/topology.py --out {args.out}" + (" --quick" if args.quick else ""), sections)
+
+
+if __name__ == "__main__":
+    main()
