@@ -46,6 +46,7 @@ writes ``epsilon_bias.csv``, ``epsilon_bias.png`` and ``summary.md`` into ``DIR`
 from __future__ import annotations
 
 import argparse
+import os
 import csv
 import math
 import sys
@@ -448,7 +449,14 @@ def main(argv: list[str] | None = None) -> int:
                     and r["shape"] == "clifford_torus"),
         "",
     ]
-    (args.out / "summary.md").write_text("\n".join(lines))
+    import platform
+
+    from eulerian_vesicle.outputs import atomic_write_text
+
+    command = f"python studies/phasefield_epsilon_bias.py --out {args.out}" + (" --quick" if args.quick else "")
+    lines[1:1] = ["", f"Machine: {platform.machine()}, {os.cpu_count()} cores, python {platform.python_version()}.", "",
+                  "Regenerate with:", "", "```bash", command, "```"]
+    atomic_write_text(args.out / "summary.md", "\n".join(lines))
     print("\n".join(lines))
     return 0
 
