@@ -49,6 +49,15 @@ def _info(args: argparse.Namespace) -> int:
     print(f"numexpr {numexpr.__version__}, threads {numexpr.get_num_threads()}")
     print(f"FFT threads: {default_threads()} for grids of {SMALL_TRANSFORM_NODES} nodes or more, 1 below "
           "(override with EULERIAN_VESICLE_FFT_THREADS or [numerics] threads)")
+    from .fft import wisdom_path
+
+    path = wisdom_path()
+    if path is None:
+        print("FFTW plan cache: off (EULERIAN_VESICLE_FFTW_WISDOM is empty)")
+    elif path.exists():
+        print(f"FFTW plan cache: {path} ({path.stat().st_size} bytes of wisdom)")
+    else:
+        print(f"FFTW plan cache: {path} (empty; filled by the first measured plan)")
     return EXIT_OK
 
 

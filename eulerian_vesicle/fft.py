@@ -6,7 +6,8 @@ unnormalized, ``numpy.fft.rfftn`` convention) and ``backward`` (its exact invers
 
 * :class:`FFTWTransform` (default): pyfftw plans built once per array shape on
   SIMD-aligned buffers and reused every call; the planner effort and thread count
-  are parameters.
+  are parameters.  The planner's measurements ("wisdom") are cached on disk
+  (:func:`wisdom_path`), so a second run of the same size plans in milliseconds.
 * :class:`ScipyTransform`: ``scipy.fft`` with ``workers`` threads — the documented
   fallback when pyfftw cannot be installed (chosen explicitly, never silently).
 
@@ -17,7 +18,10 @@ imports pyfftw.
 
 from __future__ import annotations
 
+import json
 import os
+import tempfile
+from pathlib import Path
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -40,6 +44,42 @@ PLANNER_EFFORTS = ("FFTW_ESTIMATE", "FFTW_MEASURE", "FFTW_PATIENT", "FFTW_EXHAUS
 #: Below this many grid nodes one FFT thread is faster than several (thread start-up
 #: and synchronization outweigh the work; measured at 32³ on 2 cores).
 SMALL_TRANSFORM_NODES = 48**3
+
+
+def wisdom_path() -> Path | None:
+    """Where FFTW wisdom (the planner's measurements) is cached between runs:
+    ``$EULERIAN_VESICLE_FFTW_WISDOM``, else ``~/.cache/eulerian-vesicle/fftw-wisdom``;
+    ``None`` when the variable is set to an empty string (no cache)."""
+    env = os.environ.get("EULERIAN_VESICLE_FFTW_WISDOM")
+    if env is not None:
+        return Path(env) if env else None
+    return Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "eulerian-vesicle" / "fftw-wisdom"
+
+
+def _load_wisdom(pyfftw) -> None:
+    path = wisdom_path()
+    if path is None or not path.exists():
+        return
+    try:
+        data = json.loads(path.read_text())
+        pyfftw.import_wisdom(tuple(bytes.fromhex(w) for w in data["wisdom"]))
+    except (OSError, ValueError, KeyError, TypeError):  # a stale or foreign cache is ignored
+        pass
+
+
+def _save_wisdom(pyfftw) -> None:
+    path = wisdom_path()
+    if path is None:
+        return
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        payload = json.dumps({"pyfftw": pyfftw.__version__, "wisdom": [w.hex() for w in pyfftw.export_wisdom()]})
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".wisdom.", suffix=".tmp")
+        with os.fdopen(fd, "w") as fh:
+            fh.write(payload)
+        os.replace(tmp, path)
+    except OSError:  # a read-only home costs only planning time
+        pass
 
 
 def default_threads(nodes: int | None = None) -> int:
@@ -144,6 +184,8 @@ class FFTWTransform:
                 f"planner_effort={planner_effort!r} is not one of {', '.join(PLANNER_EFFORTS)}"
             )
         self._pyfftw = pyfftw
+        if planner_effort != "FFTW_ESTIMATE":
+            _load_wisdom(pyfftw)
         self.real_shape = tuple(int(n) for n in real_shape)
         self.spectral_shape = _spectral_shape(self.real_shape)
         self.threads = int(threads) if threads is not None else default_threads(int(np.prod(self.real_shape)))
@@ -174,6 +216,8 @@ class FFTWTransform:
                 )
             self._plans[key] = plan
             self._buffers[key] = (plan.input_array, plan.output_array)
+            if self.planner_effort != "FFTW_ESTIMATE":
+                _save_wisdom(pyfftw)
         return plan
 
     @property

@@ -186,3 +186,23 @@ def test_spectral_convergence_on_smooth_periodic_field(transform_factory):
     gains = [errs[n] / errs[n + 8] for n in (8, 16, 24, 32)]
     assert all(g > 40 for g in gains), gains
     assert all(b > a for a, b in zip(gains, gains[1:])), gains
+
+
+def test_fftw_wisdom_is_cached_between_transforms(tmp_path, monkeypatch):
+    """A measured plan leaves wisdom on disk; a new transform of the same size loads it
+    and gives the same result; an empty setting turns the cache off."""
+    cache = tmp_path / "wisdom.json"
+    monkeypatch.setenv("EULERIAN_VESICLE_FFTW_WISDOM", str(cache))
+    a = np.random.default_rng(1).standard_normal((24, 20, 18))
+    T1 = FFTWTransform(a.shape, threads=1, planner_effort="FFTW_MEASURE")
+    r1 = T1.forward(a)
+    assert cache.exists() and cache.stat().st_size > 0
+    import json
+
+    assert json.loads(cache.read_text())["wisdom"]
+    T2 = FFTWTransform(a.shape, threads=1, planner_effort="FFTW_MEASURE")
+    assert np.abs(T2.forward(a) - r1).max() < 1e-12 * np.abs(r1).max()
+    monkeypatch.setenv("EULERIAN_VESICLE_FFTW_WISDOM", "")
+    from eulerian_vesicle.fft import wisdom_path
+
+    assert wisdom_path() is None
