@@ -3,9 +3,11 @@
 The geometry of all level sets of ρ and the averaged Helfrich energy with its force on
 the fluid.  ρ is positive inside (MODEL.md).
 
-Transport, reinitialization and the backend class come later (issue 5).
+The backend (:class:`LevelSetBackend`) transports ρ spectrally and books its upkeep
+(reinitialization, :mod:`levelset.reinit`, imported on use).
 """
 
+from .backend import LevelSetBackend, LevelSetState
 from .energy import BendingForce, averaged_bending_energy, bending_force, helfrich_potential
 from .geometry import (
     LevelSetGeometry,
@@ -17,6 +19,8 @@ from .geometry import (
 )
 
 __all__ = [
+    "LevelSetBackend",
+    "LevelSetState",
     "LevelSetParameters",
     "LocalizationWindow",
     "LevelSetGeometry",

@@ -5,40 +5,86 @@ State: the phase field ``φ`` (``+1`` inside, ``−1`` outside).  Dynamics, (2.2
     φ_t + u·∇φ = −γ ξ,        ξ = G_ε'(φ) + λ + μ S_ε'(φ),        f = ξ ∇φ  (on the fluid)
 
 with ``λ, μ`` Lagrange multipliers, penalty slopes ``M_V (V − V0)``, ``M_A (S_ε − A0)``,
-or zero, per constraint (:class:`~eulerian_vesicle.backend.ConstraintSpec`).
+or zero, per constraint (:class:`~eulerian_vesicle.backend.ConstraintSpec`).  The
+energy of the law (2.18) is ``G_ε`` plus, for penalties, ``(M_A/2)(S_ε − A0)²`` and
+``(M_V/2)(V − V0)²``; its dissipation is ``γ∫ξ²``.
 
 Time stepping
 -------------
 Exponential time differencing (ETD2, :mod:`eulerian_vesicle.timestepping`) with the
 stiff linear part ``c(k) = −γ σ (ε/c0)(|k|² + 2/ε²)²`` taken exactly and everything
-else explicit: ``N = −u·∇φ − γξ − cφ``.  ``(ε/c0)(Δ − 2/ε²)²`` is the linearization
-of ``G_ε'`` about the bulk phases ``φ = ±1`` (where ``3φ² − 1 = 2``), so in the bulk
-the explicit remainder vanishes; across the interface ``3φ² − 1`` ranges over
-``[−1, 2]`` and the remainder is at most ``1/σ`` of ``|c|`` (the ratio
-``(6a + 3)/(a + 2)²`` with ``a = ε²|k|²`` peaks at 1 for ``a = 1``).  The
-stabilization factor ``σ`` (``stabilization``, default 2) keeps that ratio at ½.  Why
-ETD rather than a stabilized semi-implicit (IMEX) step: ETD is exact for the linear
-part, so fixed points of the full equation are fixed points of the scheme (an
-equilibrium stays put at any Δt) and the Δt bound set by ``h⁴`` disappears (Cox &
-Matthews 2002; Kassam & Trefethen 2005).  Same scheme as the fluid, so the coupled
-step is one consistent second-order ETD2 step (:mod:`eulerian_vesicle.coupling`).
+else explicit: ``N = −u·∇φ − γξ − cφ``.  ``(ε/c0)(Δ − 2/ε²)²`` is the Hessian of
+``G_ε`` at the bulk phases ``φ = ±1`` (where ``3φ² − 1 = 2``).  With frozen
+coefficients across the interface (``q = 3φ² − 1 ∈ [−1, 2]``, ``a = ε²|k|²``) the
+Hessian's symbol is ``(a + q)²/(a + 2)²`` times that of the bulk, in ``[0, 1]``, so the
+explicit remainder is ``ρ = 1 − (a + q)²/(σ(a + 2)²) ∈ [1 − 1/σ, 1]`` of ``|c|``.
+Scalar ETD2 for ``y' = c y + ρ|c| y`` is stable at *every* ``Δt`` for
+``−1/3 < ρ < 1`` (its large-step limit is ``ζ² − 2ρζ + ρ = 0``), so any ``σ ≥ 1``
+removes the ``h⁴`` bound.  The default ``σ = 1`` makes ``c`` the exact bulk Hessian: the
+remainder vanishes away from the interface (``ρ = 0``: both large-step roots are 0,
+no overshoot).  A larger ``σ`` leaves ``ρ = 1 − 1/σ`` in the bulk, whose large-step
+roots are complex with modulus ``√(1 − 1/σ)``: the stiff modes approach their
+equilibrium with oscillations, and ``G_ε`` stops decreasing monotonically at smaller
+steps (measured on a relaxing prolate spheroid, 32³: monotone up to ``γΔt ≈ 0.06`` at
+``σ = 1``, a fraction of that at ``σ = 2, 4``; ``studies/phasefield_stability.py``).
+Why ETD rather than a stabilized semi-implicit (IMEX) step or a scalar auxiliary
+variable: ETD integrates the linear part exactly, so fixed points of the semi-discrete
+equation are fixed points of the scheme at any ``Δt`` (an equilibrium stays put),
+the stiff decay is not distorted (IMEX damps it as ``1/(1 + |c|Δt)``), and it is the
+fluid's family of schemes, so the coupled step is one consistent ETD step
+(:mod:`eulerian_vesicle.coupling`); SAV would give unconditional decay of a
+*modified* energy, not of ``G_ε`` itself, which is what the ledger checks (Cox &
+Matthews 2002; Kassam & Trefethen 2005).  Why ETD2 and not the fluid's ETD3: with the
+split above, ETD3's large-step limit ``ζ³ − 3ρζ² + 3ρζ − ρ`` has roots outside the
+unit disc for ``ρ ≳ 0.6`` (the interface modes), which would bring a stiff step bound
+back; ETD2's advective amplification (``θ⁴/4`` per step) is damped by ``c`` at the
+largest wavenumbers and negligible at the CFL numbers the fluid needs.
 
 Constraints with multipliers
 ----------------------------
-Asking ``dV/dt = 0`` and ``dS_ε/dt = 0`` along the (semi-discrete) transport gives
-(``⟨·⟩`` the grid integral, ``S' = S_ε'``, ``G' = G_ε'``)::
+Asking ``dV/dt = 0`` and ``dS_ε/dt = 0`` along the (semi-discrete) transport,
+``⟨E', φ_t⟩ = 0`` with ``φ_t = −u·∇φ − γξ`` (``⟨·⟩`` the grid integral,
+``S' = S_ε'``, ``G' = G_ε'``), gives::
 
-    λ |Ω|   + μ ⟨S'⟩  = −⟨G'⟩                          (⟨u·∇φ⟩ = 0 exactly: u is
-    λ ⟨S'⟩  + μ ⟨S'²⟩ = −⟨G' S'⟩ − γ⁻¹ ⟨S' u·∇φ⟩         divergence-free, band-limited)
+    λ |Ω|   + μ ⟨S'⟩  = −⟨G'⟩     − γ⁻¹ ⟨u·∇φ⟩
+    λ ⟨S'⟩  + μ ⟨S'²⟩ = −⟨G' S'⟩  − γ⁻¹ ⟨S' u·∇φ⟩
 
-The second right-hand side has a *minus* before ``γ⁻¹`` (the scanned paper prints +;
-MODEL.md asks to derive it: ``dS/dt = ⟨S' φ_t⟩ = −⟨S' u·∇φ⟩ − γ⟨S'ξ⟩``).  The
-determinant ``|Ω|⟨S'²⟩ − ⟨S'⟩²`` is positive by Cauchy–Schwarz unless ``S'`` is
-constant.  A multiplier held only at the start of each step lets the constraint drift
-by ``O(Δt²)`` per unit time; ``constraint_projection`` (default on) removes it after
-each step by a Newton correction ``φ ← φ + a + b S'(φ)`` along the same two directions
-(two or three iterations to ``1e-12``).  Its energy change, ``⟨G'(φ⁺) δφ⟩`` to second
-order in the tiny correction, is booked as upkeep in the ledger.
+(the scanned paper prints ``+γ⁻¹`` in the second row; MODEL.md asks to derive it).
+``⟨u·∇φ⟩`` vanishes for a band-limited divergence-free ``u`` (it is kept: a prescribed
+flow need not be band-limited).  The determinant ``|Ω|⟨S'²⟩ − ⟨S'⟩²`` is positive by
+Cauchy–Schwarz unless ``S'`` is constant.
+
+The velocity terms make the multipliers of level ``n+1`` depend on ``u^{n+1}``, which
+the interface does not know in the Jacobi-coupled step (it advances with ``u^n``).
+Using ``u^n`` (a lag of one step) makes ``dS_ε/dt`` wrong by ``O(Δt)``, and with it
+the energy law: the ledger residual is then first order.  The backend therefore
+extrapolates, ``ũ^{n+1} = u^n + (Δt_n/Δt_{n−1})(u^n − u^{n−1})`` (second order; the
+first step uses ``u^n``), and the same ``ξ^{n+1}`` drives the force on the fluid and
+the transport, so the exchange terms ``⟨ξ ∇φ·u⟩`` of both sides agree exactly.
+Pass ``velocity`` to :meth:`PhaseFieldBackend.initialize` so that level 0 sees
+``u^0``.  The tension ``μ`` then reacts to the flow one step late: the feedback
+``u → μ → f`` has the rate ``Λ = ‖P(S'∇φ)‖²/(γ(⟨S'²⟩ − ⟨S'⟩²/|Ω|))`` (``P`` the
+Leray projector), and the lagged, extrapolated loop is stable for ``ΛΔt < 0.2755``
+when the fluid is ETD3 (Adams–Bashforth 3 weights; ``0.40`` with ETD2), against
+``0.545`` (``1``) if the multiplier saw ``u^{n+1}``.  Measured (32³, γ = 1e-4, Stokes,
+Λ = 96.8): stable at ``ΛΔt = 0.25``, unstable at 0.30 (ETD3); stable at 0.40, unstable at
+0.50 (ETD2).  :meth:`~PhaseFieldBackend.max_stable_dt` includes this bound; it matters
+for small ``γ`` (``Λ ∝ 1/γ``).
+
+Constraints with penalties
+--------------------------
+The slopes ``M_V (V − V0)`` and ``M_A (S_ε − A0)`` enter ``ξ`` explicitly.  The volume
+penalty's slope is linear in the mean mode alone (``V = |Ω| φ̂_0/N``), so its part
+``−γ M_V |Ω|`` is added to ``c(0)`` and integrated exactly: no step bound (explicit, it
+would need ``γ M_V |Ω| Δt < 1``: ``Δt < 4e-5`` for ``γ = 1, M_V = 100`` at 32³, measured).
+The area penalty's Hessian ``M_A S'⊗S'`` is not diagonal in Fourier space and stays
+explicit: ``γ M_A ⟨S'²⟩ Δt < 1``.
+
+A multiplier held at each level still lets the constraint drift by the scheme's
+truncation error, ``O(Δt²)`` over a fixed time.  ``constraint_projection`` (default
+on) removes it after each step by a Newton correction ``φ ← φ + a + b S'(φ)`` along
+the directions the multipliers act in; the exact energy change
+``E(φ_projected) − E(φ_step)`` is booked as upkeep in the ledger.
 
 Notes
 -----
@@ -46,10 +92,13 @@ Spontaneous curvature: the sharp limit of (2.1) has spontaneous curvature ``√2
 (see :mod:`phasefield.functional`), so the backend passes ``κ_pf = κ/√2`` for the
 project's ``E = ∫ ½ (H − κ)² dS``.
 
-FFTs per step: ``∇φ`` 3, the functional 3, the explicit term 1, the new ``φ`` 1 (8),
-plus 2 per projection iteration.  Products are evaluated on the nodes (collocation,
-no dealiasing), which keeps ``G_h'`` the exact gradient of the discrete ``G_h`` and
-makes the exchange terms ``⟨ξ ∇φ·u⟩`` of the fluid and of the interface identical.
+FFTs per step: the explicit term 1, the new ``φ`` 1, the functional at the new level 3,
+and ``∇φ`` 3 when there is a flow (8; 5 without one); the projection adds 2 (``Δφ``
+before the correction and ``φ̂`` after it; 4 more per further Newton iteration, which
+the ``O(Δt³)`` corrections do not need).  Products are evaluated on the nodes
+(collocation, no dealiasing), which keeps ``G_h'`` the exact gradient of the discrete
+``G_h`` and makes the exchange terms ``⟨ξ ∇φ·u⟩`` of the fluid and of the interface
+identical.
 """
 
 from __future__ import annotations
@@ -58,27 +107,81 @@ import math
 from dataclasses import dataclass, replace
 from typing import ClassVar, Mapping
 
+import numexpr as ne
 import numpy as np
 
 from eulerian_vesicle import spectral
-from eulerian_vesicle.backend import ConstraintSpec, InterfaceMeasures, MembranePhysics
+from eulerian_vesicle.backend import InterfaceMeasures, MembranePhysics
 from eulerian_vesicle.fft import Transform
 from eulerian_vesicle.grid import Grid
 from eulerian_vesicle.shapes import tanh_profile
 from eulerian_vesicle.timestepping import ExponentialIntegrator
 
+from . import functional as _functional
 from .functional import BENDING_NORMALIZATION, FunctionalTerms, PhaseFieldParameters, functional_terms
 
-__all__ = ["PhaseFieldBackend", "PhaseFieldState"]
+__all__ = [
+    "PhaseFieldBackend",
+    "PhaseFieldState",
+    "DEFAULT_MOBILITY",
+    "DEFAULT_STABILIZATION",
+    "DEFAULT_INTERFACE_WIDTH_CELLS",
+    "DEFAULT_CFL",
+]
+
+#: ``ε/h`` by default: the paper's ``ε = 0.2454`` at ``64³`` on ``[−π, π)³``; the
+#: discretization error of ``G_h`` is ``≲ 1e-9`` there (:mod:`phasefield.functional`).
+DEFAULT_INTERFACE_WIDTH_CELLS = 2.5
+
+#: Default mobility ``γ`` (length⁴ per energy·time).  The paper's asymptotics (§4) need
+#: ``γ ≪ ε³`` (``ε³ = 0.0148`` at the paper's ``ε``) so that the relaxation does not
+#: compete with transport; ``1e-3`` is ``ε³/15`` there, while the profile still relaxes
+#: at the rate ``γ·4/(c0 ε³) ≈ 0.07`` per unit time.  Scenes with strong flows need a
+#: larger ``γ`` to keep the profile resolved (``studies/phasefield_paper_scene.py``).
+DEFAULT_MOBILITY = 1e-3
+
+#: Default ``σ``: 1, the exact bulk Hessian (module docstring: no bulk remainder, no
+#: large-step overshoot; the largest step with a monotone ``G_ε`` is largest there).
+DEFAULT_STABILIZATION = 1.0
+
+#: Default advective CFL number of the explicit transport ``u·∇φ``.  ETD2 treats it like
+#: Adams–Bashforth 2, which amplifies the eigenvalues ``iθ`` (``θ = π·CFL``) by
+#: ``≈ 1 + θ⁴/4`` per step unless ``c`` damps them (only for large ``γ``).  Measured on
+#: the paper's jet (64³, γ = 1e-3, prescribed flow): blow-up within 36 steps at CFL 0.3
+#: and 11 at 0.5; at 0.2, ``G_ε`` agrees with CFL 0.05 to 1e-4 over 1000 steps (32³) and
+#: the coupled scene with a quarter step to 0.2 % (``studies/phasefield_stability.py``).
+DEFAULT_CFL = 0.2
 
 #: Newton iterations and tolerance of the constraint projection (relative to the
-#: target); the correction is O(Δt³) per step, so one or two iterations reach it.
+#: target); the correction is O(Δt³) per step, so one iteration reaches it.
 PROJECTION_MAX_ITERATIONS = 6
 PROJECTION_TOLERANCE = 1e-13
 
 #: Fraction of the explicit-penalty stability limit ``1/(γ M ⟨X'²⟩)`` that
 #: :meth:`PhaseFieldBackend.max_stable_dt` allows.
 PENALTY_SAFETY = 0.5
+
+#: Stability limit of ``ΛΔt`` for the lagged multiplier–flow feedback (module
+#: docstring) with the fluid's default ETD3: ``u^{n+1} = u^n − z Σ_j b_j m^{n−j}``
+#: (``b = 23/12, −16/12, 5/12``), ``m^n = 2u^{n−1} − u^{n−2}``, has a root outside the unit
+#: disc for ``z > 0.2755`` (0.40 with ETD2's weights 3/2, −1/2).
+MULTIPLIER_FEEDBACK_LIMIT = 0.2755
+
+#: Fraction of :data:`MULTIPLIER_FEEDBACK_LIMIT` that :meth:`PhaseFieldBackend.max_stable_dt`
+#: allows (the measured threshold sits on the predicted one).
+MULTIPLIER_FEEDBACK_SAFETY = 0.8
+
+#: ``ωΔt`` allowed for the area-penalty oscillation ``ω² = M_A ‖P(S'∇φ)‖²`` (area
+#: elasticity exchanging energy with the fluid through the explicit, Jacobi-coupled
+#: tension).  Measured, not derived (32³ relaxed prolate spheroid, Stokes ν = 0.01,
+#: γ = 1e-5, M_A = 1e4, ω = 46.4): bounded over 300 steps at ωΔt = 0.40, unbounded at
+#: 0.45; the bound keeps 0.3.
+PENALTY_OSCILLATION_LIMIT = 0.3
+
+#: The Leray-projected norm ``‖P(S'∇φ)‖²`` behind the two bounds above costs 3 FFTs;
+#: :meth:`PhaseFieldBackend.max_stable_dt` refreshes it every this many calls (the
+#: shape changes little in a few steps).
+TENSION_REFRESH_CALLS = 10
 
 
 @dataclass(frozen=True, eq=False)
@@ -90,12 +193,14 @@ class PhaseFieldState:
     t : float
     phi, phi_hat : arrays
         ``φ`` on the nodes and its coefficients.
-    grad_phi : (3, *shape) array
-        ``∇φ`` on the nodes.
+    grad_phi : (3, *shape) array or None
+        ``∇φ`` on the nodes; computed with the level when there is a flow, otherwise
+        on first use by :meth:`PhaseFieldBackend.force` (a derived cache).
     terms : FunctionalTerms
         ``G_ε, S_ε, V, W, G_ε', S_ε'`` at ``φ``.
     volume_multiplier, area_multiplier : float
-        ``λ`` and ``μ`` at this level.
+        ``λ`` and ``μ`` at this level (multipliers from the predicted velocity, or
+        penalty slopes).
     xi : array
         The chemical potential ``ξ``.
     area_target, volume_target : float
@@ -104,12 +209,15 @@ class PhaseFieldState:
         ETD2 history (``None`` before the first step).
     upkeep : float
         Energy changed by the constraint projection in the step that produced it.
+    velocity_prev : (3, *shape) array or None
+        ``u^{n−1}``, the velocity of the step that produced this level (for the
+        multipliers' velocity extrapolation; ``None`` at level 0 or without a flow).
     """
 
     t: float
     phi: np.ndarray
     phi_hat: np.ndarray
-    grad_phi: np.ndarray
+    grad_phi: np.ndarray | None
     terms: FunctionalTerms
     volume_multiplier: float
     area_multiplier: float
@@ -119,6 +227,7 @@ class PhaseFieldState:
     explicit_prev_hat: np.ndarray | None = None
     dt_prev: float | None = None
     upkeep: float = 0.0
+    velocity_prev: np.ndarray | None = None
 
 
 class PhaseFieldBackend:
@@ -133,19 +242,28 @@ class PhaseFieldBackend:
     interface_width : float, optional
         ``ε`` (length).  Give this or ``interface_width_cells``.
     interface_width_cells : float, optional
-        ``ε/h``; default 2.5 (the paper's 0.2454 at 64³ on ``[−π, π)³``).
+        ``ε/h``; default :data:`DEFAULT_INTERFACE_WIDTH_CELLS`.
     mobility : float
-        ``γ > 0`` of (2.4) (length⁴ per energy·time in these units); default 1e-3.
-        Small ``γ`` keeps the motion close to material transport (the paper's
-        asymptotics need ``γ ≪ ε³``); large ``γ`` relaxes the profile quickly.
+        ``γ > 0`` of (2.4); default :data:`DEFAULT_MOBILITY` (its docstring gives the
+        reason).
     stabilization : float
-        ``σ ≥ 1`` of the implicit symbol (module docstring); default 2.
+        ``σ ≥ 1`` of the implicit symbol; default :data:`DEFAULT_STABILIZATION`.
     constraint_projection : bool
         Newton-restore multiplier constraints after each step (default True).
     cfl : float
-        Advective bound ``cfl·h/max|u|`` of the explicit transport; default 0.5.
+        Advective bound ``cfl·h/max|u|`` of the explicit transport; default
+        :data:`DEFAULT_CFL`.
     scheme : str
         ``'etd2'`` (default) or ``'etd1'``.
+
+    Notes
+    -----
+    Penalty stiffness.  At a quasi-static state a penalty's slope equals the
+    multiplier it replaces, ``M (X − X0) ≈ μ*``, so the constraint error is
+    ``μ*/M`` (``tests/test_phasefield_backend.py`` measures the ``1/M`` law).  The
+    explicit penalty is stable for ``γ M ⟨X'²⟩ Δt ≲ 1`` (``⟨1²⟩ = |Ω|`` for the
+    volume, ``⟨S'²⟩ ≈ 4.2 ε ∫H² dS`` for the area); with a fluid, the area penalty
+    also makes an oscillation ``ω² = M_A ‖P(S'∇φ)‖²`` (see :meth:`max_stable_dt`).
     """
 
     name: ClassVar[str] = "phasefield"
@@ -158,16 +276,16 @@ class PhaseFieldBackend:
         physics: MembranePhysics,
         interface_width: float | None = None,
         interface_width_cells: float | None = None,
-        mobility: float = 1e-3,
-        stabilization: float = 2.0,
+        mobility: float = DEFAULT_MOBILITY,
+        stabilization: float = DEFAULT_STABILIZATION,
         constraint_projection: bool = True,
-        cfl: float = 0.5,
+        cfl: float = DEFAULT_CFL,
         scheme: str = "etd2",
     ) -> None:
         h = min(grid.spacing)
         if interface_width is not None and interface_width_cells is not None:
             raise ValueError("give interface_width or interface_width_cells, not both")
-        eps = interface_width if interface_width is not None else h * (interface_width_cells or 2.5)
+        eps = interface_width if interface_width is not None else h * (interface_width_cells or DEFAULT_INTERFACE_WIDTH_CELLS)
         if not mobility > 0:
             raise ValueError(f"mobility must be > 0, got {mobility!r}")
         if not stabilization >= 1:
@@ -181,18 +299,58 @@ class PhaseFieldBackend:
         self.constraint_projection = bool(constraint_projection)
         self.cfl = float(cfl)
         symbol = -self.mobility * self.stabilization * (eps / BENDING_NORMALIZATION) * (grid.k2 + 2.0 / eps**2) ** 2
+        if physics.volume.mode == "penalty":
+            # The volume penalty's slope M_V (V − V0) is linear in the mean mode alone
+            # (V = |Ω| φ̂_0 / N): its part −γ M_V |Ω| of the k = 0 symbol is integrated
+            # exactly, so it sets no step bound (only the constant −γ M_V V0 is explicit).
+            symbol[spectral.mean_mode_index(grid)] -= self.mobility * physics.volume.stiffness * grid.volume
         self._symbol = symbol
         self.integrator = ExponentialIntegrator(symbol, scheme=scheme)
+        self._tension_cache: tuple[int, float] | None = None  # (calls since refresh, ‖P(S'∇φ)‖²)
 
     @property
     def interface_width(self) -> float:
         return self.params.interface_width
 
-    # -- building a complete state -------------------------------------------
-    def _multipliers(
-        self, terms: FunctionalTerms, advection: np.ndarray | None, area_target: float, volume_target: float
+    @property
+    def _holds_with_multipliers(self) -> bool:
+        return "multipliers" in (self.physics.area.mode, self.physics.volume.mode)
+
+    # -- pieces of a level ---------------------------------------------------------
+    def _gradient(self, phi_hat: np.ndarray) -> np.ndarray:
+        """``∇φ`` on the nodes (3 backward FFTs)."""
+        return self.transform.backward(spectral.gradient(self.grid, phi_hat), overwrite_input=True)
+
+    def _grad(self, state: PhaseFieldState) -> np.ndarray:
+        """``∇φ`` of ``state``, computed on first use and kept (a derived cache)."""
+        if state.grad_phi is None:
+            object.__setattr__(state, "grad_phi", self._gradient(state.phi_hat))
+        return state.grad_phi
+
+    def _flow_rates(
+        self, terms: FunctionalTerms, grad_phi: np.ndarray, velocity: np.ndarray | None,
+        velocity_prev: np.ndarray | None, ratio: float,
     ) -> tuple[float, float]:
-        """``(λ, μ)``: penalty slopes, zeros, or the solution of the multiplier system."""
+        """``(⟨ũ·∇φ⟩, ⟨S' ũ·∇φ⟩)`` for ``ũ = (1 + r) u − r u_prev`` (``u`` alone if no
+        ``u_prev``); zeros without a flow.  Dot products only, no temporaries of ũ."""
+        if velocity is None:
+            return 0.0, 0.0
+        dv = self.grid.cell_volume
+        s_grad = terms.area_variation * grad_phi  # S'∇φ
+        rate_v = spectral.dot(grad_phi, velocity) * dv
+        rate_a = spectral.dot(s_grad, velocity) * dv
+        if velocity_prev is not None and ratio != 0.0:
+            rate_v = (1.0 + ratio) * rate_v - ratio * spectral.dot(grad_phi, velocity_prev) * dv
+            rate_a = (1.0 + ratio) * rate_a - ratio * spectral.dot(s_grad, velocity_prev) * dv
+        return rate_v, rate_a
+
+    def _multipliers(
+        self, terms: FunctionalTerms, rates: tuple[float, float], area_target: float, volume_target: float
+    ) -> tuple[float, float]:
+        """``(λ, μ)``: penalty slopes, zeros, or the solution of the multiplier system.
+
+        ``rates = (⟨u·∇φ⟩, ⟨S' u·∇φ⟩)`` for the velocity the level is predicted to see.
+        """
         g = self.grid
         vol, area = self.physics.volume, self.physics.area
         lam = vol.stiffness * (terms.volume - volume_target) if vol.mode == "penalty" else 0.0
@@ -205,9 +363,8 @@ class PhaseFieldBackend:
         int_g = float(spectral.integral(g, terms.bending_variation))
         int_ss = spectral.inner(g, sp_, sp_)
         int_gs = spectral.inner(g, terms.bending_variation, sp_)
-        int_sa = 0.0 if advection is None else spectral.inner(g, sp_, advection)
         matrix = np.array([[g.volume, int_s], [int_s, int_ss]])
-        rhs = np.array([-int_g, -int_gs - int_sa / self.mobility])
+        rhs = np.array([-int_g - rates[0] / self.mobility, -int_gs - rates[1] / self.mobility])
         if unknown == ["lambda", "mu"]:
             lam, mu = np.linalg.solve(matrix, rhs)
         elif unknown == ["lambda"]:
@@ -216,40 +373,59 @@ class PhaseFieldBackend:
             mu = (rhs[1] - matrix[1, 0] * lam) / matrix[1, 1]
         return float(lam), float(mu)
 
+    def _chemical_potential(self, terms: FunctionalTerms, lam: float, mu: float) -> np.ndarray:
+        gp = terms.bending_variation
+        if mu:
+            sp_ = terms.area_variation
+            return ne.evaluate("gp + lam + mu * sp_")
+        return ne.evaluate("gp + lam")
+
     def _complete(
         self,
         t: float,
         phi: np.ndarray,
         phi_hat: np.ndarray,
-        velocity: np.ndarray | None,
+        terms: FunctionalTerms,
         area_target: float,
         volume_target: float,
+        velocity: np.ndarray | None = None,
+        velocity_prev: np.ndarray | None = None,
+        ratio: float = 0.0,
         explicit_prev_hat: np.ndarray | None = None,
         dt_prev: float | None = None,
         upkeep: float = 0.0,
-        terms: FunctionalTerms | None = None,
     ) -> PhaseFieldState:
-        g = self.grid
-        grad_phi = self.transform.backward(spectral.gradient(g, phi_hat), overwrite_input=True)
-        if terms is None:
-            terms = functional_terms(g, self.transform, phi, self.params, phi_hat)
-        advection = None if velocity is None else np.einsum("a...,a...->...", velocity, grad_phi)
-        lam, mu = self._multipliers(terms, advection, area_target, volume_target)
-        xi = terms.bending_variation + lam
-        if mu:
-            xi = xi + mu * terms.area_variation
+        """A complete level: ``∇φ`` if there is a flow, the multipliers for the velocity
+        ``(1 + ratio) velocity − ratio velocity_prev``, and ``ξ``."""
+        grad_phi = None if velocity is None else self._gradient(phi_hat)
+        rates = self._flow_rates(terms, grad_phi, velocity, velocity_prev, ratio)
+        lam, mu = self._multipliers(terms, rates, area_target, volume_target)
         return PhaseFieldState(
             t=t, phi=phi, phi_hat=phi_hat, grad_phi=grad_phi, terms=terms, volume_multiplier=lam,
-            area_multiplier=mu, xi=xi, area_target=area_target, volume_target=volume_target,
-            explicit_prev_hat=explicit_prev_hat, dt_prev=dt_prev, upkeep=upkeep,
+            area_multiplier=mu, xi=self._chemical_potential(terms, lam, mu), area_target=area_target,
+            volume_target=volume_target, explicit_prev_hat=explicit_prev_hat, dt_prev=dt_prev, upkeep=upkeep,
+            velocity_prev=velocity,
         )
 
-    # -- InterfaceBackend -------------------------------------------------------
-    def initialize(self, distance: np.ndarray, t0: float = 0.0) -> PhaseFieldState:
-        """``φ0 = tanh(d/(√2ε))`` of the signed distance ``d`` (positive inside)."""
-        return self.from_phase_field(tanh_profile(distance, self.interface_width), t0)
+    def _penalty_energy(self, area: float, volume: float, area_target: float, volume_target: float) -> float:
+        e = 0.0
+        if self.physics.area.mode == "penalty":
+            e += 0.5 * self.physics.area.stiffness * (area - area_target) ** 2
+        if self.physics.volume.mode == "penalty":
+            e += 0.5 * self.physics.volume.stiffness * (volume - volume_target) ** 2
+        return e
 
-    def from_phase_field(self, phi: np.ndarray, t0: float = 0.0) -> PhaseFieldState:
+    # -- InterfaceBackend -------------------------------------------------------
+    def initialize(self, distance: np.ndarray, t0: float = 0.0, velocity: np.ndarray | None = None) -> PhaseFieldState:
+        """``φ0 = tanh(d/(√2ε))`` of the signed distance ``d`` (positive inside).
+
+        ``velocity`` (physical ``(3, *shape)``): the fluid's ``u^0``, so that the
+        multipliers of level 0 see it (without it they see no flow, and the first
+        step's constraint rates and energy law are off by the flow's part).
+        """
+        return self.from_phase_field(tanh_profile(distance, self.interface_width), t0, velocity)
+
+    def from_phase_field(self, phi: np.ndarray, t0: float = 0.0, velocity: np.ndarray | None = None) -> PhaseFieldState:
         """A state from a given ``φ`` (targets from the scene or from ``φ`` itself)."""
         phi = np.array(phi, dtype=float)
         if phi.shape != self.grid.shape:
@@ -258,61 +434,95 @@ class PhaseFieldBackend:
         terms = functional_terms(self.grid, self.transform, phi, self.params, phi_hat)
         a0 = self.physics.area.target if self.physics.area.target is not None else terms.area
         v0 = self.physics.volume.target if self.physics.volume.target is not None else terms.volume
-        return self._complete(t0, phi, phi_hat, None, a0, v0, terms=terms)
+        state = self._complete(t0, phi, phi_hat, terms, a0, v0, velocity=velocity)
+        return replace(state, velocity_prev=None)  # level 0 has no u^{-1}
 
     def force(self, state: PhaseFieldState) -> np.ndarray:
         """``f = ξ ∇φ`` of (2.2) on the nodes."""
-        return state.xi * state.grad_phi
+        grad = self._grad(state)
+        xi = state.xi
+        out = np.empty_like(grad)
+        for a in range(grad.shape[0]):
+            ga = grad[a]
+            ne.evaluate("xi * ga", out=out[a])
+        return out
 
     def _explicit_hat(self, state: PhaseFieldState, velocity: np.ndarray | None) -> np.ndarray:
-        rhs = -self.mobility * state.xi
-        if velocity is not None:
-            rhs = rhs - np.einsum("a...,a...->...", velocity, state.grad_phi)
+        """``N̂ = F[−γξ − u·∇φ] − c φ̂`` (1 forward FFT)."""
+        g = -self.mobility
+        xi = state.xi
+        if velocity is None:
+            rhs = ne.evaluate("g * xi")
+        else:
+            u0, u1, u2 = velocity
+            d0, d1, d2 = self._grad(state)
+            rhs = ne.evaluate("g * xi - (u0 * d0 + u1 * d1 + u2 * d2)")
         n_hat = self.transform.forward(rhs)
         n_hat -= self._symbol * state.phi_hat
         return n_hat
 
-    def _project(self, phi: np.ndarray, area_target: float, volume_target: float) -> tuple[np.ndarray, np.ndarray, FunctionalTerms, np.ndarray]:
-        """Newton-restore the multiplier-held functionals; returns φ, φ̂, terms, δφ."""
-        g = self.grid
+    def _project(
+        self, phi: np.ndarray, phi_hat: np.ndarray, area_target: float, volume_target: float
+    ) -> tuple[np.ndarray, np.ndarray, FunctionalTerms, float]:
+        """Newton-restore the multiplier-held functionals.
+
+        Returns ``φ, φ̂``, the functional terms at the corrected ``φ`` and the exact energy
+        change ``E(φ_corrected) − E(φ)`` (bending plus any penalty).  The functionals at
+        the uncorrected ``φ`` need only ``Δφ`` (1 FFT): ``S, S', V`` and ``G`` are
+        pointwise in ``φ, Δφ``.
+        """
+        g, p = self.grid, self.params
         hold_v = self.physics.volume.mode == "multipliers"
         hold_a = self.physics.area.mode == "multipliers"
-        phi0 = phi
+        lap = _functional._laplacian_on_nodes(g, self.transform, phi_hat)
+        w = _functional._curvature(phi, lap, p)
+        area, sp_ = _functional._area_from_laplacian(g, phi, lap, p)
+        volume = float(spectral.integral(g, phi))
+        energy_before = p.interface_width / (2.0 * BENDING_NORMALIZATION) * spectral.inner(g, w, w)
+        energy_before += self._penalty_energy(area, volume, area_target, volume_target)
+        del lap, w
+        terms = None
         for _ in range(PROJECTION_MAX_ITERATIONS):
-            phi_hat = self.transform.forward(phi)
-            terms = functional_terms(g, self.transform, phi, self.params, phi_hat)
-            rv = terms.volume - volume_target if hold_v else 0.0
-            ra = terms.area - area_target if hold_a else 0.0
-            if abs(rv) <= PROJECTION_TOLERANCE * max(abs(volume_target), g.volume) and abs(ra) <= PROJECTION_TOLERANCE * abs(area_target):
+            rv = volume - volume_target if hold_v else 0.0
+            ra = area - area_target if hold_a else 0.0
+            if (abs(rv) <= PROJECTION_TOLERANCE * max(abs(volume_target), g.volume)
+                    and abs(ra) <= PROJECTION_TOLERANCE * abs(area_target)):
                 break
-            sp_ = terms.area_variation
             int_s = float(spectral.integral(g, sp_))
-            j = np.array([[g.volume, int_s], [int_s, spectral.inner(g, sp_, sp_)]])
             if hold_v and hold_a:
+                j = np.array([[g.volume, int_s], [int_s, spectral.inner(g, sp_, sp_)]])
                 a, b = np.linalg.solve(j, [-rv, -ra])
             elif hold_v:
                 a, b = -rv / g.volume, 0.0
             else:
-                a, b = 0.0, -ra / j[1, 1]
-            phi = phi + a + b * sp_
-        return phi, phi_hat, terms, phi - phi0
+                a, b = 0.0, -ra / spectral.inner(g, sp_, sp_)
+            phi = ne.evaluate("phi + a + b * sp_")
+            phi_hat = self.transform.forward(phi)
+            terms = functional_terms(g, self.transform, phi, p, phi_hat)
+            area, volume, sp_ = terms.area, terms.volume, terms.area_variation
+        if terms is None:  # already on the constraint: nothing changed
+            return phi, phi_hat, functional_terms(g, self.transform, phi, p, phi_hat), 0.0
+        energy_after = terms.bending_energy + self._penalty_energy(area, volume, area_target, volume_target)
+        return phi, phi_hat, terms, energy_after - energy_before
 
     def advance(self, state: PhaseFieldState, velocity: np.ndarray | None, dt: float) -> PhaseFieldState:
-        """One ETD2 step of ``φ_t = −u·∇φ − γξ`` (``u = u^n``)."""
+        """One ETD2 step of ``φ_t = −u·∇φ − γξ`` (``u = u^n``, ``ξ = ξ^n``: the same
+        ``ξ`` that made the force on the fluid)."""
         n_hat = self._explicit_hat(state, velocity)
         phi_hat = self.integrator.step(state.phi_hat, n_hat, state.explicit_prev_hat, dt, state.dt_prev)
         phi = self.transform.backward(phi_hat)
         upkeep = 0.0
-        terms = None
-        projecting = self.constraint_projection and "multipliers" in (self.physics.area.mode, self.physics.volume.mode)
-        if projecting:
-            phi, phi_hat, terms, dphi = self._project(phi, state.area_target, state.volume_target)
-            upkeep = spectral.inner(self.grid, terms.bending_variation, dphi)
-        # The multipliers of the new level see u^n (the velocity of the new level is
-        # not known to the interface in a Jacobi step); they only enter ξ^{n+1}.
+        if self.constraint_projection and self._holds_with_multipliers:
+            phi, phi_hat, terms, upkeep = self._project(phi, phi_hat, state.area_target, state.volume_target)
+        else:
+            terms = functional_terms(self.grid, self.transform, phi, self.params, phi_hat)
+        # The multipliers of the new level see the velocity extrapolated to it from
+        # u^n and u^{n-1} (the interface does not know u^{n+1} in a Jacobi step).
+        ratio = dt / state.dt_prev if (state.velocity_prev is not None and state.dt_prev) else 0.0
         return self._complete(
-            state.t + dt, phi, phi_hat, velocity, state.area_target, state.volume_target,
-            explicit_prev_hat=n_hat, dt_prev=dt, upkeep=upkeep, terms=terms,
+            state.t + dt, phi, phi_hat, terms, state.area_target, state.volume_target,
+            velocity=velocity, velocity_prev=state.velocity_prev, ratio=ratio,
+            explicit_prev_hat=n_hat, dt_prev=dt, upkeep=upkeep,
         )
 
     def energy(self, state: PhaseFieldState) -> Mapping[str, float]:
@@ -336,27 +546,83 @@ class PhaseFieldBackend:
     def measures(self, state: PhaseFieldState) -> InterfaceMeasures:
         return InterfaceMeasures(area=state.terms.area, volume=0.5 * (state.terms.volume + self.grid.volume))
 
-    def max_stable_dt(self, state: PhaseFieldState, velocity: np.ndarray | None) -> float:
-        """The smaller of the advective bound ``cfl · h / max|u|`` and the penalty bound.
+    def chemical_potential_spread(self, state: PhaseFieldState) -> tuple[float, float]:
+        """How far ``ξ`` is from constant across the interface: ``(spread, scale)``.
 
-        A penalty ``(M/2)(X − X0)²`` is explicit; its Hessian ``M X'⊗X'`` has the one
-        eigenvalue ``M⟨X'²⟩`` (``M_V|Ω|`` for the volume, ``M_A⟨S_ε'²⟩`` for the
-        area), and Adams–Bashforth-type steps of ``−γ`` times it are stable for
-        ``Δt < 1/(γ M⟨X'²⟩)``; the bound keeps :data:`PENALTY_SAFETY` of that.
+        ``spread = (∫ (ξ − ξ̄)² |∇φ|² / ∫ |∇φ|²)^{1/2}`` with ``ξ̄ = ∫ ξ|∇φ|² / ∫ |∇φ|²``
+        (the interface-weighted standard deviation of ``ξ``: zero exactly when ``ξ`` is
+        constant on the interface, i.e. at a constrained equilibrium) and
+        ``scale = (∫ G_ε'² |∇φ|² / ∫ |∇φ|²)^{1/2}`` (the same weighted size of the bending
+        part alone, which is what the multipliers balance).
         """
+        grad = self._grad(state)
+        weight = np.einsum("a...,a...->...", grad, grad)
+        wsum = float(weight.sum())
+        xi, gp = state.xi, state.terms.bending_variation
+        mean = float(np.einsum("i,i->", xi.reshape(-1), weight.reshape(-1))) / wsum
+        dev = xi - mean
+        spread = math.sqrt(float(np.einsum("i,i,i->", dev.reshape(-1), dev.reshape(-1), weight.reshape(-1))) / wsum)
+        scale = math.sqrt(float(np.einsum("i,i,i->", gp.reshape(-1), gp.reshape(-1), weight.reshape(-1))) / wsum)
+        return spread, scale
+
+    # -- step bounds ---------------------------------------------------------------
+    def tension_coupling(self, state: PhaseFieldState) -> float:
+        """``‖P(S'∇φ)‖²``: how strongly an area tension ``μ`` drives the fluid (the
+        gradient part of ``μ S'∇φ`` goes into the pressure).  3 forward FFTs."""
+        g = self.grid
+        sp_ = state.terms.area_variation
+        grad = self._grad(state)
+        w_hat = self.transform.forward(sp_ * grad)
+        spectral.leray_project(g, w_hat, out=w_hat)
+        w = g.rfft_weights
+        return float(np.sum(w * (w_hat.real**2 + w_hat.imag**2))) * g.volume / g.size**2
+
+    def _tension_coupling_cached(self, state: PhaseFieldState) -> float:
+        cache = self._tension_cache
+        if cache is None or cache[0] >= TENSION_REFRESH_CALLS:
+            cache = (0, self.tension_coupling(state))
+        self._tension_cache = (cache[0] + 1, cache[1])
+        return cache[1]
+
+    def max_stable_dt(self, state: PhaseFieldState, velocity: np.ndarray | None) -> float:
+        """The smallest of the advective, penalty and tension–flow bounds.
+
+        * Advection (explicit): ``cfl · h / max|u|``.
+        * A penalty ``(M/2)(X − X0)²`` is explicit; its Hessian ``M X'⊗X'`` has the one
+          eigenvalue ``M⟨X'²⟩`` (``M_V|Ω|`` for the volume, ``M_A⟨S_ε'²⟩`` for the
+          area), and ETD2 steps of ``−γ`` times it are stable for
+          ``Δt < 1/(γ M⟨X'²⟩)``; the bound keeps :data:`PENALTY_SAFETY` of that.
+        * With a flow, an area multiplier reacts to it one (extrapolated) step late:
+          ``Δt ≤ 0.8 ·`` :data:`MULTIPLIER_FEEDBACK_LIMIT` ``/ Λ`` with
+          ``Λ = ‖P(S'∇φ)‖²/(γ(⟨S'²⟩ − ⟨S'⟩²/|Ω|))``; an area penalty oscillates with
+          ``ω² = M_A‖P(S'∇φ)‖²``: ``Δt ≤`` :data:`PENALTY_OSCILLATION_LIMIT` ``/ ω``.
+          ``‖P(S'∇φ)‖²`` is refreshed every :data:`TENSION_REFRESH_CALLS` calls.
+        """
+        g = self.grid
         bound = float("inf")
         if velocity is not None:
             umax = max(float(np.max(np.abs(c))) for c in velocity)
             if umax > 0:
-                bound = self.cfl * min(self.grid.spacing) / umax
-        stiffness = 0.0
-        if self.physics.volume.mode == "penalty":
-            stiffness += self.physics.volume.stiffness * self.grid.volume
+                bound = self.cfl * min(g.spacing) / umax
+        stiffness = 0.0  # the volume penalty is in the implicit symbol: no bound
+        sp_ = state.terms.area_variation
+        int_ss = spectral.inner(g, sp_, sp_)
         if self.physics.area.mode == "penalty":
-            sp_ = state.terms.area_variation
-            stiffness += self.physics.area.stiffness * spectral.inner(self.grid, sp_, sp_)
+            stiffness += self.physics.area.stiffness * int_ss
         if stiffness > 0:
             bound = min(bound, PENALTY_SAFETY / (self.mobility * stiffness))
+        if velocity is not None and self.physics.area.mode in ("multipliers", "penalty"):
+            coupling = self._tension_coupling_cached(state)
+            if coupling > 0:
+                if self.physics.area.mode == "multipliers":
+                    var = int_ss
+                    if self.physics.volume.mode == "multipliers":
+                        var -= float(spectral.integral(g, sp_)) ** 2 / g.volume
+                    rate = coupling / (self.mobility * var)
+                    bound = min(bound, MULTIPLIER_FEEDBACK_SAFETY * MULTIPLIER_FEEDBACK_LIMIT / rate)
+                else:
+                    omega = math.sqrt(self.physics.area.stiffness * coupling)
+                    bound = min(bound, PENALTY_OSCILLATION_LIMIT / omega)
         return bound
 
     # -- checkpoints -------------------------------------------------------------
@@ -373,24 +639,26 @@ class PhaseFieldBackend:
         }
         if state.explicit_prev_hat is not None:
             out["explicit_prev_hat"] = state.explicit_prev_hat
+        if state.velocity_prev is not None:
+            out["velocity_prev"] = state.velocity_prev
         return out
 
     def from_arrays(self, arrays: Mapping[str, np.ndarray]) -> PhaseFieldState:
+        """Inverse of :meth:`to_arrays`.  The multipliers are part of the level (they
+        saw the velocity predicted for it) and are restored, not recomputed; ``φ̂`` is
+        recomputed from ``φ`` (equal to round-off)."""
         phi = np.array(arrays["phi"], dtype=float)
         phi_hat = self.transform.forward(phi)
         terms = functional_terms(self.grid, self.transform, phi, self.params, phi_hat)
-        state = self._complete(
-            float(arrays["t"]), phi, phi_hat, None, float(arrays["area_target"]), float(arrays["volume_target"]),
-            terms=terms,
-        )
-        # Multipliers are part of the level (they saw u^{n-1}); restore them, not recompute.
         lam, mu = float(arrays["volume_multiplier"]), float(arrays["area_multiplier"])
-        xi = terms.bending_variation + lam
-        if mu:
-            xi = xi + mu * terms.area_variation
         dt_prev = float(arrays["dt_prev"])
-        return replace(
-            state, volume_multiplier=lam, area_multiplier=mu, xi=xi,
+        velocity_prev = np.array(arrays["velocity_prev"], dtype=float) if "velocity_prev" in arrays else None
+        return PhaseFieldState(
+            t=float(arrays["t"]), phi=phi, phi_hat=phi_hat,
+            grad_phi=None if velocity_prev is None else self._gradient(phi_hat), terms=terms,
+            volume_multiplier=lam, area_multiplier=mu, xi=self._chemical_potential(terms, lam, mu),
+            area_target=float(arrays["area_target"]), volume_target=float(arrays["volume_target"]),
             explicit_prev_hat=np.array(arrays["explicit_prev_hat"]) if "explicit_prev_hat" in arrays else None,
             dt_prev=None if math.isnan(dt_prev) else dt_prev, upkeep=float(arrays["upkeep"]),
+            velocity_prev=velocity_prev,
         )

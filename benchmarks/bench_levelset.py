@@ -1,0 +1,151 @@
+"""Cost of one coupled level-set + Navier–Stokes step against its floor, the FFTs.
+
+The paper's scene at N = 32 and 64 (or ``--sizes``): the oblate disc (area 45.99,
+enclosed volume 22.92) in the jet, area and volume penalties, ν = 0.1, CFL 0.2.
+Prints, per size: seconds per coupled step (median of ``--repeats`` runs of a few
+steps each, after a warm-up), the FFTs one step does (counted by wrapping the
+transform, fluid and interface), the time of one planned FFT of that size (median of
+forward and backward, scalar), and the ratio step time ÷ (FFT count × FFT time); and
+the same for the interface alone (``force`` is part of its ``advance``: the state is
+complete at its level) and for a reinitialization.
+
+Each size runs in a fresh subprocess.  Usage::
+
+    python benchmarks/bench_levelset.py [--sizes 32 64] [--repeats 5] [--threads N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+
+class CountingTransform:
+    """Wraps a transform and counts scalar FFTs (a vector of 3 counts 3)."""
+
+    def __init__(self, inner):
+        self.inner = inner
+        self.count = 0
+        self.real_shape, self.spectral_shape, self.threads = inner.real_shape, inner.spectral_shape, inner.threads
+
+    def _tally(self, a):
+        self.count += int(np.prod(a.shape[: a.ndim - 3]))
+
+    def forward(self, a, out=None):
+        self._tally(a)
+        return self.inner.forward(a, out)
+
+    def backward(self, a_hat, out=None, overwrite_input=False, normalized=True):
+        self._tally(a_hat)
+        return self.inner.backward(a_hat, out, overwrite_input, normalized)
+
+    def empty_real(self, batch=()):
+        return self.inner.empty_real(batch)
+
+    def empty_spectral(self, batch=()):
+        return self.inner.empty_spectral(batch)
+
+
+def measure(n: int, repeats: int, threads: int, effort: str) -> dict:
+    from eulerian_vesicle.backend import ConstraintSpec, MembranePhysics
+    from eulerian_vesicle.coupling import Coupling
+    from eulerian_vesicle.fft import make_transform
+    from eulerian_vesicle.fluid import NavierStokes
+    from eulerian_vesicle.grid import Grid
+    from eulerian_vesicle.initial import initial_distance, velocity_field
+    from levelset.backend import LevelSetBackend
+    from levelset.reinit import reinitialize
+
+    grid = Grid.cube(n)
+    inner = make_transform(grid.shape, threads=threads, planner_effort=effort)
+    T = CountingTransform(inner)
+    physics = MembranePhysics(area=ConstraintSpec("penalty", None, 100.0), volume=ConstraintSpec("penalty", None, 100.0))
+    backend = LevelSetBackend(grid, T, physics)
+    fluid = NavierStokes(grid, T, viscosity=0.1)
+    c = Coupling(fluid, backend)
+    d = initial_distance("disc", {"area": 45.99, "volume": 22.92, "center": (0, 0, 0)}, grid)
+    u0 = velocity_field("jet", {"amplitude": 50 * math.pi, "sharpness": 48 / math.pi**2}, grid)
+    state = c.initial_state(fluid.initial_state(u0), backend.initialize(d))
+    dt = c.max_stable_dt(state, 0.2)
+    for _ in range(3):  # warm-up: plans, ETD coefficients, the full ETD3 history
+        state, _ = c.step(state, dt)
+    T.count = 0
+    state, _ = c.step(state, dt)
+    fft_count = T.count
+    T.count = 0
+    backend.advance(state.interface, state.fluid.u, dt)
+    interface_ffts = T.count
+    steps_per_run = max(2, 128 // n)
+    times, iface = [], []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(steps_per_run):
+            state, _ = c.step(state, dt)
+        times.append((time.perf_counter() - t0) / steps_per_run)
+        t0 = time.perf_counter()
+        backend.advance(state.interface, state.fluid.u, dt)
+        iface.append(time.perf_counter() - t0)
+    t0 = time.perf_counter()
+    reinitialize(grid, T, backend.indicator(state.interface), backend.profile_width)
+    reinit_s = time.perf_counter() - t0
+
+    a = inner.empty_real()
+    a[...] = np.random.default_rng(0).standard_normal(a.shape)
+    a_hat = inner.empty_spectral()
+    tf, tb = [], []
+    for _ in range(max(repeats, 11)):
+        t0 = time.perf_counter(); inner.forward(a, out=a_hat); tf.append(time.perf_counter() - t0)
+        b = a_hat.copy()
+        t0 = time.perf_counter(); inner.backward(b, out=a, overwrite_input=True); tb.append(time.perf_counter() - t0)
+    fft_time = 0.5 * (np.median(tf) + np.median(tb))
+    step = float(np.median(times))
+    interface = float(np.median(iface))
+    return {
+        "N": n, "threads": inner.threads, "step_s": step, "fft_count": fft_count, "fft_s": float(fft_time),
+        "ratio": step / (fft_count * fft_time), "interface_s": interface, "interface_fft_count": interface_ffts,
+        "interface_ratio": interface / (interface_ffts * fft_time), "reinitialization_s": reinit_s,
+    }
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--sizes", type=int, nargs="+", default=[32, 64])
+    p.add_argument("--repeats", type=int, default=5)
+    p.add_argument("--threads", type=int, default=None)
+    p.add_argument("--effort", default="FFTW_MEASURE")
+    p.add_argument("--one", type=int, help=argparse.SUPPRESS)
+    args = p.parse_args()
+    from eulerian_vesicle.fft import default_threads
+
+    if args.one:
+        print(json.dumps(measure(args.one, args.repeats, args.threads or default_threads(args.one**3), args.effort)))
+        return
+    print(f"machine: {platform.machine()}, {os.cpu_count()} cores, {platform.system()}, python {platform.python_version()}, "
+          f"numpy {np.__version__}, FFT threads {args.threads or 'default per size'}, planner {args.effort}")
+    print(f"{'N':>5} {'thr':>4} {'s/step':>9} {'FFTs':>5} {'s/FFT':>9} {'ratio':>6} "
+          f"{'iface s':>9} {'iFFTs':>5} {'iratio':>6} {'reinit s':>9}")
+    for n in args.sizes:
+        extra = ["--threads", str(args.threads)] if args.threads else []
+        out = subprocess.run(
+            [sys.executable, __file__, "--one", str(n), "--repeats", str(args.repeats), *extra, "--effort", args.effort],
+            check=True, capture_output=True, text=True,
+        )
+        r = json.loads(out.stdout.strip().splitlines()[-1])
+        print(f"{r['N']:>5} {r['threads']:>4} {r['step_s']:>9.4g} {r['fft_count']:>5} {r['fft_s']:>9.3g} {r['ratio']:>6.2f} "
+              f"{r['interface_s']:>9.4g} {r['interface_fft_count']:>5} {r['interface_ratio']:>6.2f} "
+              f"{r['reinitialization_s']:>9.3g}")
+
+
+if __name__ == "__main__":
+    main()
