@@ -33,7 +33,11 @@ class _Counting:
 
     def __init__(self, inner):
         self.inner, self.calls = inner, 0
-        self.real_shape, self.spectral_shape, self.threads = inner.real_shape, inner.spectral_shape, inner.threads
+        self.real_shape, self.spectral_shape, self.threads = (
+            inner.real_shape,
+            inner.spectral_shape,
+            inner.threads,
+        )
 
     def forward(self, a, out=None):
         self.calls += 1 if a.ndim == len(self.real_shape) else a.shape[0]
@@ -63,7 +67,9 @@ def _setup(n, mode, transform):
     x, y, z = grid.coords
     d = np.broadcast_to(shapes.spheroid(x, y, z, 1.2, 1.8), grid.shape).copy()
     stiff = 100.0 if mode == "penalty" else 0.0
-    physics = MembranePhysics(area=ConstraintSpec(mode, stiffness=stiff), volume=ConstraintSpec(mode, stiffness=stiff))
+    physics = MembranePhysics(
+        area=ConstraintSpec(mode, stiffness=stiff), volume=ConstraintSpec(mode, stiffness=stiff)
+    )
     backend = PhaseFieldBackend(grid, transform, physics, mobility=1e-2)
     fluid = make_fluid("navier-stokes", grid, transform, viscosity=0.1)
     fs = fluid.initial_state(velocity_field("extension", {"rate": 1.0}, grid))
@@ -74,6 +80,7 @@ def _setup(n, mode, transform):
 
 
 def measure(n: int, repeats: int, threads: int | None, effort: str) -> dict:
+    """Time both constraint modes at ``n³`` (in this process) and count their FFTs."""
     from eulerian_vesicle.fft import make_transform
 
     T = make_transform((n, n, n), threads=threads, planner_effort=effort)
@@ -117,9 +124,13 @@ def measure(n: int, repeats: int, threads: int | None, effort: str) -> dict:
     a_hat = T.empty_spectral()
     tf, tb = [], []
     for _ in range(max(repeats, 11)):
-        t0 = time.perf_counter(); T.forward(a, out=a_hat); tf.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        T.forward(a, out=a_hat)
+        tf.append(time.perf_counter() - t0)
         b = a_hat.copy()
-        t0 = time.perf_counter(); T.backward(b, out=a, overwrite_input=True); tb.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        T.backward(b, out=a, overwrite_input=True)
+        tb.append(time.perf_counter() - t0)
     out["fft_s"] = float(0.5 * (np.median(tf) + np.median(tb)))
     for mode in ("multipliers", "penalty"):
         out[mode]["ratio"] = out[mode]["step_s"] / (out[mode]["fft_count"] * out["fft_s"])
@@ -127,6 +138,7 @@ def measure(n: int, repeats: int, threads: int | None, effort: str) -> dict:
 
 
 def main() -> None:
+    """Run each size in a fresh subprocess and print the table."""
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--sizes", type=int, nargs="+", default=[32, 64, 128])
     p.add_argument("--repeats", type=int, default=5)
@@ -137,21 +149,40 @@ def main() -> None:
     if args.one:
         print(json.dumps(measure(args.one, args.repeats, args.threads, args.effort)))
         return
-    print(f"machine: {platform.machine()}, {os.cpu_count()} cores, {platform.system()}, python {platform.python_version()}, "
-          f"numpy {np.__version__}, FFT threads {args.threads or 'default per size'}, planner {args.effort}")
-    print(f"{'N':>5} {'thr':>4} {'mode':>12} {'s/step':>10} {'fluid':>10} {'interface':>10} {'FFTs':>5} "
-          f"{'s/FFT':>10} {'ratio':>6}")
+    print(
+        f"machine: {platform.machine()}, {os.cpu_count()} cores, {platform.system()}, "
+        f"python {platform.python_version()}, "
+        f"numpy {np.__version__}, FFT threads {args.threads or 'default per size'}, planner {args.effort}"
+    )
+    print(
+        f"{'N':>5} {'thr':>4} {'mode':>12} {'s/step':>10} {'fluid':>10} {'interface':>10} {'FFTs':>5} "
+        f"{'s/FFT':>10} {'ratio':>6}"
+    )
     for n in args.sizes:
         extra = ["--threads", str(args.threads)] if args.threads else []
         proc = subprocess.run(
-            [sys.executable, __file__, "--one", str(n), "--repeats", str(args.repeats), *extra, "--effort", args.effort],
-            check=True, capture_output=True, text=True,
+            [
+                sys.executable,
+                __file__,
+                "--one",
+                str(n),
+                "--repeats",
+                str(args.repeats),
+                *extra,
+                "--effort",
+                args.effort,
+            ],
+            check=True,
+            capture_output=True,
+            text=True,
         )
         r = json.loads(proc.stdout.strip().splitlines()[-1])
         for mode in ("multipliers", "penalty"):
             m = r[mode]
-            print(f"{n:>5} {r['threads']:>4} {mode:>12} {m['step_s']:>10.4g} {m['fluid_s']:>10.4g} "
-                  f"{m['interface_s']:>10.4g} {m['fft_count']:>5} {r['fft_s']:>10.3g} {m['ratio']:>6.2f}")
+            print(
+                f"{n:>5} {r['threads']:>4} {mode:>12} {m['step_s']:>10.4g} {m['fluid_s']:>10.4g} "
+                f"{m['interface_s']:>10.4g} {m['fft_count']:>5} {r['fft_s']:>10.3g} {m['ratio']:>6.2f}"
+            )
 
 
 if __name__ == "__main__":

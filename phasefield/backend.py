@@ -24,9 +24,12 @@ removes the ``h⁴`` bound.  The default ``σ = 1`` makes ``c`` the exact bulk H
 remainder vanishes away from the interface (``ρ = 0``: both large-step roots are 0,
 no overshoot).  A larger ``σ`` leaves ``ρ = 1 − 1/σ`` in the bulk, whose large-step
 roots are complex with modulus ``√(1 − 1/σ)``: the stiff modes approach their
-equilibrium with oscillations, and ``G_ε`` stops decreasing monotonically at smaller
-steps (measured on a relaxing prolate spheroid, 32³: monotone up to ``γΔt ≈ 0.06`` at
-``σ = 1``, a fraction of that at ``σ = 2, 4``; ``studies/phasefield_stability.py``).
+equilibrium with oscillations, and the interface terms then break stability too.
+Measured on a prolate spheroid relaxing from its tanh profile (32³, ε = 2.5h, 80 steps,
+``studies/phasefield_stability.py``): ``G_ε`` decreases at every step up to
+``γΔt = 0.060`` at ``σ = 1``, 0.0035 at 1.5, 0.0013 at 2 and not even at 0.001 at 4;
+the run stays bounded up to ``γΔt ≥ 23`` (the whole scan) at ``σ = 1`` but only to
+0.0070, 0.0041 and 0.0033 at ``σ = 1.5, 2, 4``.
 Why ETD rather than a stabilized semi-implicit (IMEX) step or a scalar auxiliary
 variable: ETD integrates the linear part exactly, so fixed points of the semi-discrete
 equation are fixed points of the scheme at any ``Δt`` (an equilibrium stays put),
@@ -285,7 +288,8 @@ class PhaseFieldBackend:
         h = min(grid.spacing)
         if interface_width is not None and interface_width_cells is not None:
             raise ValueError("give interface_width or interface_width_cells, not both")
-        eps = interface_width if interface_width is not None else h * (interface_width_cells or DEFAULT_INTERFACE_WIDTH_CELLS)
+        cells = interface_width_cells or DEFAULT_INTERFACE_WIDTH_CELLS
+        eps = interface_width if interface_width is not None else h * cells
         if not mobility > 0:
             raise ValueError(f"mobility must be > 0, got {mobility!r}")
         if not stabilization >= 1:
@@ -298,7 +302,8 @@ class PhaseFieldBackend:
         self.stabilization = float(stabilization)
         self.constraint_projection = bool(constraint_projection)
         self.cfl = float(cfl)
-        symbol = -self.mobility * self.stabilization * (eps / BENDING_NORMALIZATION) * (grid.k2 + 2.0 / eps**2) ** 2
+        bulk_hessian = (eps / BENDING_NORMALIZATION) * (grid.k2 + 2.0 / eps**2) ** 2
+        symbol = -self.mobility * self.stabilization * bulk_hessian
         if physics.volume.mode == "penalty":
             # The volume penalty's slope M_V (V − V0) is linear in the mean mode alone
             # (V = |Ω| φ̂_0 / N): its part −γ M_V |Ω| of the k = 0 symbol is integrated
@@ -310,6 +315,7 @@ class PhaseFieldBackend:
 
     @property
     def interface_width(self) -> float:
+        """``ε`` (length)."""
         return self.params.interface_width
 
     @property
@@ -331,8 +337,11 @@ class PhaseFieldBackend:
         self, terms: FunctionalTerms, grad_phi: np.ndarray, velocity: np.ndarray | None,
         velocity_prev: np.ndarray | None, ratio: float,
     ) -> tuple[float, float]:
-        """``(⟨ũ·∇φ⟩, ⟨S' ũ·∇φ⟩)`` for ``ũ = (1 + r) u − r u_prev`` (``u`` alone if no
-        ``u_prev``); zeros without a flow.  Dot products only, no temporaries of ũ."""
+        """``(⟨ũ·∇φ⟩, ⟨S' ũ·∇φ⟩)`` for ``ũ = (1 + r) u − r u_prev``.
+
+        ``u`` alone if there is no ``u_prev``; zeros without a flow.  Dot products only,
+        no temporaries of ũ.
+        """
         if velocity is None:
             return 0.0, 0.0
         dv = self.grid.cell_volume
@@ -374,11 +383,8 @@ class PhaseFieldBackend:
         return float(lam), float(mu)
 
     def _chemical_potential(self, terms: FunctionalTerms, lam: float, mu: float) -> np.ndarray:
-        gp = terms.bending_variation
-        if mu:
-            sp_ = terms.area_variation
-            return ne.evaluate("gp + lam + mu * sp_")
-        return ne.evaluate("gp + lam")
+        env = {"gp": terms.bending_variation, "sp": terms.area_variation, "lam": lam, "mu": mu}
+        return ne.evaluate("gp + lam + mu * sp" if mu else "gp + lam", local_dict=env)
 
     def _complete(
         self,
@@ -395,8 +401,11 @@ class PhaseFieldBackend:
         dt_prev: float | None = None,
         upkeep: float = 0.0,
     ) -> PhaseFieldState:
-        """A complete level: ``∇φ`` if there is a flow, the multipliers for the velocity
-        ``(1 + ratio) velocity − ratio velocity_prev``, and ``ξ``."""
+        """Build a complete level.
+
+        ``∇φ`` if there is a flow, the multipliers for the velocity
+        ``(1 + ratio) velocity − ratio velocity_prev``, and ``ξ``.
+        """
         grad_phi = None if velocity is None else self._gradient(phi_hat)
         rates = self._flow_rates(terms, grad_phi, velocity, velocity_prev, ratio)
         lam, mu = self._multipliers(terms, rates, area_target, volume_target)
@@ -416,7 +425,9 @@ class PhaseFieldBackend:
         return e
 
     # -- InterfaceBackend -------------------------------------------------------
-    def initialize(self, distance: np.ndarray, t0: float = 0.0, velocity: np.ndarray | None = None) -> PhaseFieldState:
+    def initialize(
+        self, distance: np.ndarray, t0: float = 0.0, velocity: np.ndarray | None = None
+    ) -> PhaseFieldState:
         """``φ0 = tanh(d/(√2ε))`` of the signed distance ``d`` (positive inside).
 
         ``velocity`` (physical ``(3, *shape)``): the fluid's ``u^0``, so that the
@@ -425,8 +436,13 @@ class PhaseFieldBackend:
         """
         return self.from_phase_field(tanh_profile(distance, self.interface_width), t0, velocity)
 
-    def from_phase_field(self, phi: np.ndarray, t0: float = 0.0, velocity: np.ndarray | None = None) -> PhaseFieldState:
-        """A state from a given ``φ`` (targets from the scene or from ``φ`` itself)."""
+    def from_phase_field(
+        self, phi: np.ndarray, t0: float = 0.0, velocity: np.ndarray | None = None
+    ) -> PhaseFieldState:
+        """Build the state of a given ``φ`` (targets from the scene or from ``φ`` itself).
+
+        ``velocity`` as in :meth:`initialize`.
+        """
         phi = np.array(phi, dtype=float)
         if phi.shape != self.grid.shape:
             raise ValueError(f"phase field has shape {phi.shape}, expected {self.grid.shape}")
@@ -440,23 +456,21 @@ class PhaseFieldBackend:
     def force(self, state: PhaseFieldState) -> np.ndarray:
         """``f = ξ ∇φ`` of (2.2) on the nodes."""
         grad = self._grad(state)
-        xi = state.xi
         out = np.empty_like(grad)
         for a in range(grad.shape[0]):
-            ga = grad[a]
-            ne.evaluate("xi * ga", out=out[a])
+            ne.evaluate("xi * ga", local_dict={"xi": state.xi, "ga": grad[a]}, out=out[a])
         return out
 
     def _explicit_hat(self, state: PhaseFieldState, velocity: np.ndarray | None) -> np.ndarray:
         """``N̂ = F[−γξ − u·∇φ] − c φ̂`` (1 forward FFT)."""
-        g = -self.mobility
-        xi = state.xi
+        env = {"g": -self.mobility, "xi": state.xi}
         if velocity is None:
-            rhs = ne.evaluate("g * xi")
+            rhs = ne.evaluate("g * xi", local_dict=env)
         else:
-            u0, u1, u2 = velocity
-            d0, d1, d2 = self._grad(state)
-            rhs = ne.evaluate("g * xi - (u0 * d0 + u1 * d1 + u2 * d2)")
+            grad = self._grad(state)
+            env.update({f"u{a}": velocity[a] for a in range(3)})
+            env.update({f"d{a}": grad[a] for a in range(3)})
+            rhs = ne.evaluate("g * xi - (u0 * d0 + u1 * d1 + u2 * d2)", local_dict=env)
         n_hat = self.transform.forward(rhs)
         n_hat -= self._symbol * state.phi_hat
         return n_hat
@@ -496,7 +510,7 @@ class PhaseFieldBackend:
                 a, b = -rv / g.volume, 0.0
             else:
                 a, b = 0.0, -ra / spectral.inner(g, sp_, sp_)
-            phi = ne.evaluate("phi + a + b * sp_")
+            phi = ne.evaluate("phi + a + b * sp", local_dict={"phi": phi, "a": a, "b": b, "sp": sp_})
             phi_hat = self.transform.forward(phi)
             terms = functional_terms(g, self.transform, phi, p, phi_hat)
             area, volume, sp_ = terms.area, terms.volume, terms.area_variation
@@ -506,8 +520,10 @@ class PhaseFieldBackend:
         return phi, phi_hat, terms, energy_after - energy_before
 
     def advance(self, state: PhaseFieldState, velocity: np.ndarray | None, dt: float) -> PhaseFieldState:
-        """One ETD2 step of ``φ_t = −u·∇φ − γξ`` (``u = u^n``, ``ξ = ξ^n``: the same
-        ``ξ`` that made the force on the fluid)."""
+        """Take one ETD2 step of ``φ_t = −u·∇φ − γξ``.
+
+        ``u = u^n`` and ``ξ = ξ^n``: the same ``ξ`` that made the force on the fluid.
+        """
         n_hat = self._explicit_hat(state, velocity)
         phi_hat = self.integrator.step(state.phi_hat, n_hat, state.explicit_prev_hat, dt, state.dt_prev)
         phi = self.transform.backward(phi_hat)
@@ -526,11 +542,13 @@ class PhaseFieldBackend:
         )
 
     def energy(self, state: PhaseFieldState) -> Mapping[str, float]:
-        out = {"bending": state.terms.bending_energy}
-        if self.physics.area.mode == "penalty":
-            out["area_penalty"] = 0.5 * self.physics.area.stiffness * (state.terms.area - state.area_target) ** 2
-        if self.physics.volume.mode == "penalty":
-            out["volume_penalty"] = 0.5 * self.physics.volume.stiffness * (state.terms.volume - state.volume_target) ** 2
+        """``bending`` (``G_ε``) and, per penalized constraint, ``(M/2)(X − X0)²``."""
+        terms, area, volume = state.terms, self.physics.area, self.physics.volume
+        out = {"bending": terms.bending_energy}
+        if area.mode == "penalty":
+            out["area_penalty"] = 0.5 * area.stiffness * (terms.area - state.area_target) ** 2
+        if volume.mode == "penalty":
+            out["volume_penalty"] = 0.5 * volume.stiffness * (terms.volume - state.volume_target) ** 2
         return out
 
     def dissipation(self, state: PhaseFieldState) -> float:
@@ -538,12 +556,15 @@ class PhaseFieldBackend:
         return self.mobility * spectral.inner(self.grid, state.xi, state.xi)
 
     def upkeep_energy_change(self, state: PhaseFieldState) -> float:
+        """The exact energy change of the constraint projection that produced ``state``."""
         return state.upkeep
 
     def indicator(self, state: PhaseFieldState) -> np.ndarray:
+        """``φ`` itself (positive inside, profile ``tanh``)."""
         return state.phi
 
     def measures(self, state: PhaseFieldState) -> InterfaceMeasures:
+        """``S_ε`` and the enclosed volume ``(V + |Ω|)/2``."""
         return InterfaceMeasures(area=state.terms.area, volume=0.5 * (state.terms.volume + self.grid.volume))
 
     def chemical_potential_spread(self, state: PhaseFieldState) -> tuple[float, float]:
@@ -561,14 +582,17 @@ class PhaseFieldBackend:
         xi, gp = state.xi, state.terms.bending_variation
         mean = float(np.einsum("i,i->", xi.reshape(-1), weight.reshape(-1))) / wsum
         dev = xi - mean
-        spread = math.sqrt(float(np.einsum("i,i,i->", dev.reshape(-1), dev.reshape(-1), weight.reshape(-1))) / wsum)
-        scale = math.sqrt(float(np.einsum("i,i,i->", gp.reshape(-1), gp.reshape(-1), weight.reshape(-1))) / wsum)
+        w = weight.reshape(-1)
+        spread = math.sqrt(float(np.einsum("i,i,i->", dev.reshape(-1), dev.reshape(-1), w)) / wsum)
+        scale = math.sqrt(float(np.einsum("i,i,i->", gp.reshape(-1), gp.reshape(-1), w)) / wsum)
         return spread, scale
 
     # -- step bounds ---------------------------------------------------------------
     def tension_coupling(self, state: PhaseFieldState) -> float:
-        """``‖P(S'∇φ)‖²``: how strongly an area tension ``μ`` drives the fluid (the
-        gradient part of ``μ S'∇φ`` goes into the pressure).  3 forward FFTs."""
+        """Return ``‖P(S'∇φ)‖²``: how strongly an area tension ``μ`` drives the fluid.
+
+        The gradient part of ``μ S'∇φ`` goes into the pressure.  3 forward FFTs.
+        """
         g = self.grid
         sp_ = state.terms.area_variation
         grad = self._grad(state)
@@ -627,6 +651,7 @@ class PhaseFieldBackend:
 
     # -- checkpoints -------------------------------------------------------------
     def to_arrays(self, state: PhaseFieldState) -> dict[str, np.ndarray]:
+        """The level as named arrays: ``φ``, targets, multipliers, ETD2 and velocity history."""
         out = {
             "t": np.array(state.t),
             "phi": state.phi,
@@ -644,21 +669,27 @@ class PhaseFieldBackend:
         return out
 
     def from_arrays(self, arrays: Mapping[str, np.ndarray]) -> PhaseFieldState:
-        """Inverse of :meth:`to_arrays`.  The multipliers are part of the level (they
-        saw the velocity predicted for it) and are restored, not recomputed; ``φ̂`` is
-        recomputed from ``φ`` (equal to round-off)."""
+        """Inverse of :meth:`to_arrays`.
+
+        The multipliers are part of the level (they saw the velocity predicted for it)
+        and are restored, not recomputed; ``φ̂`` is recomputed from ``φ`` (equal to
+        round-off).
+        """
         phi = np.array(arrays["phi"], dtype=float)
         phi_hat = self.transform.forward(phi)
         terms = functional_terms(self.grid, self.transform, phi, self.params, phi_hat)
         lam, mu = float(arrays["volume_multiplier"]), float(arrays["area_multiplier"])
         dt_prev = float(arrays["dt_prev"])
-        velocity_prev = np.array(arrays["velocity_prev"], dtype=float) if "velocity_prev" in arrays else None
+        velocity_prev = None
+        if "velocity_prev" in arrays:
+            velocity_prev = np.array(arrays["velocity_prev"], dtype=float)
         return PhaseFieldState(
             t=float(arrays["t"]), phi=phi, phi_hat=phi_hat,
             grad_phi=None if velocity_prev is None else self._gradient(phi_hat), terms=terms,
             volume_multiplier=lam, area_multiplier=mu, xi=self._chemical_potential(terms, lam, mu),
             area_target=float(arrays["area_target"]), volume_target=float(arrays["volume_target"]),
-            explicit_prev_hat=np.array(arrays["explicit_prev_hat"]) if "explicit_prev_hat" in arrays else None,
+            explicit_prev_hat=np.array(arrays["explicit_prev_hat"]) if "explicit_prev_hat" in arrays
+            else None,
             dt_prev=None if math.isnan(dt_prev) else dt_prev, upkeep=float(arrays["upkeep"]),
             velocity_prev=velocity_prev,
         )

@@ -75,14 +75,17 @@ DEFAULT_VOLUME_STIFFNESS = 1e3
 def matched_disc(grid: Grid, eps: float, transform, iterations: int = 3) -> tuple[np.ndarray, dict]:
     """The signed distance of the oblate spheroid whose tanh profile has
     ``S_ε = AREA_TARGET`` and ``V = VOLUME_TARGET`` (Newton on the sharp area and
-    enclosed volume with a finite-difference Jacobian; the biases vary slowly)."""
+    enclosed volume with a finite-difference Jacobian; the biases vary slowly).
+    """
     params = pf.PhaseFieldParameters(eps)
     omega = grid.volume
 
     def functionals(area, vol):
         d = initial_distance("disc", {"area": area, "volume": vol, "center": (0.0, 0.0, 0.0)}, grid)
         phi = tanh_profile(d, eps)
-        return d, np.array([pf.area_functional(grid, transform, phi, params), pf.volume_functional(grid, phi)])
+        return d, np.array(
+            [pf.area_functional(grid, transform, phi, params), pf.volume_functional(grid, phi)]
+        )
 
     target = np.array([AREA_TARGET, VOLUME_TARGET])
     x = np.array([AREA_TARGET, 0.5 * (VOLUME_TARGET + omega)])  # the sharp numbers as a start
@@ -98,16 +101,35 @@ def matched_disc(grid: Grid, eps: float, transform, iterations: int = 3) -> tupl
             jac[:, j] = (functionals(*(x + dx))[1] - f) / dx[j]
         x = x + np.linalg.solve(jac, target - f)
         d, f = functionals(*x)
-    info = {"sharp_area": float(x[0]), "sharp_volume": float(x[1]), "S_eps_of_sharp_targets": float(first[0]),
-            "enclosed_volume_of_sharp_targets": float(0.5 * (first[1] + omega)), "S_eps": float(f[0]), "V": float(f[1])}
+    info = {
+        "sharp_area": float(x[0]),
+        "sharp_volume": float(x[1]),
+        "S_eps_of_sharp_targets": float(first[0]),
+        "enclosed_volume_of_sharp_targets": float(0.5 * (first[1] + omega)),
+        "S_eps": float(f[0]),
+        "V": float(f[1]),
+    }
     return d, info
 
 
-def run_scene(n: int, gamma: float, nu: float, area_stiffness: float, volume_stiffness: float, cfl: float,
-              t_end: float, measure_every: float | None = None, eps: float | None = None, dt: float | None = None,
-              slices: bool = True, measure: bool = True, stop_on_blowup: bool = True) -> dict:
+def run_scene(
+    n: int,
+    gamma: float,
+    nu: float,
+    area_stiffness: float,
+    volume_stiffness: float,
+    cfl: float,
+    t_end: float,
+    measure_every: float | None = None,
+    eps: float | None = None,
+    dt: float | None = None,
+    slices: bool = True,
+    measure: bool = True,
+    stop_on_blowup: bool = True,
+) -> dict:
     """One run of the scene at fixed ``Δt = cfl·h/(50π)`` (or ``dt``), adjusted to end at
-    ``t_end`` exactly.  Returns the time series, the snapshots and the timings."""
+    ``t_end`` exactly.  Returns the time series, the snapshots and the timings.
+    """
     grid = Grid.cube(n)
     T = make_transform(grid.shape, planner_effort="FFTW_ESTIMATE")
     eps = INTERFACE_WIDTH if eps is None else eps
@@ -129,8 +151,7 @@ def run_scene(n: int, gamma: float, nu: float, area_stiffness: float, volume_sti
         dt = cfl * h / JET["amplitude"]
     steps = max(1, int(math.ceil(t_end / dt - 1e-9)))
     dt = t_end / steps
-    bounds = {"advective_cfl1": h / float(np.abs(fs.u).max()),
-              "backend": backend.max_stable_dt(state0, fs.u)}
+    bounds = {"advective_cfl1": h / float(np.abs(fs.u).max()), "backend": backend.max_stable_dt(state0, fs.u)}
     ledger = EnergyLedger(True, False)
     series, snaps, topo = [], {}, []
     wanted = sorted(set(SNAPSHOTS) | ({t_end} if t_end not in SNAPSHOTS else set()))
@@ -140,22 +161,37 @@ def run_scene(n: int, gamma: float, nu: float, area_stiffness: float, volume_sti
         measure_times = list(np.arange(measure_every, t_end + 1e-12, measure_every))
 
     def surface(st):
-        from eulerian_vesicle.geometry import measure_surface
         import warnings
+
+        from eulerian_vesicle.geometry import measure_surface
 
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             m = measure_surface(st.interface.phi, grid.spacing, grid.origin, profile="tanh")
-        return {"t": st.t, "chi": m.euler_characteristic, "genus": m.genus, "components": m.components,
-                "mesh_area": m.area, "mesh_volume": m.volume}
+        return {
+            "t": st.t,
+            "chi": m.euler_characteristic,
+            "genus": m.genus,
+            "components": m.components,
+            "mesh_area": m.area,
+            "mesh_volume": m.volume,
+        }
 
     def level_row(rec, row):
         e = dict(rec.interface_energy)
-        return {"step": rec.step, "t": rec.t, "kinetic_energy": rec.kinetic_energy, "bending": e.get("bending", 0.0),
-                "area_penalty": e.get("area_penalty", 0.0), "volume_penalty": e.get("volume_penalty", 0.0),
-                "viscous_dissipation": rec.viscous_dissipation, "interface_dissipation": rec.interface_dissipation,
-                "area": rec.area, "enclosed_volume": rec.volume,
-                "ledger_residual": float("nan") if row is None else row.ledger_residual}
+        return {
+            "step": rec.step,
+            "t": rec.t,
+            "kinetic_energy": rec.kinetic_energy,
+            "bending": e.get("bending", 0.0),
+            "area_penalty": e.get("area_penalty", 0.0),
+            "volume_penalty": e.get("volume_penalty", 0.0),
+            "viscous_dissipation": rec.viscous_dissipation,
+            "interface_dissipation": rec.interface_dissipation,
+            "area": rec.area,
+            "enclosed_volume": rec.volume,
+            "ledger_residual": float("nan") if row is None else row.ledger_residual,
+        }
 
     def snapshot(st):
         if slices:
@@ -190,11 +226,28 @@ def run_scene(n: int, gamma: float, nu: float, area_stiffness: float, volume_sti
         rec = coupling.record(state)
         series.append(level_row(rec, ledger.add(rec)))
     loop_s = time.perf_counter() - t_loop
-    return {"n": n, "gamma": gamma, "nu": nu, "area_stiffness": area_stiffness, "volume_stiffness": volume_stiffness,
-            "dt": dt, "steps": steps, "eps": eps, "status": status, "series": series, "snapshots": snaps,
-            "topology": sorted(topo, key=lambda r: r["t"]), "disc": disc, "bounds": bounds,
-            "setup_s": setup_s, "loop_s": loop_s, "measure_s": measure_s, "stepping_s": loop_s - measure_s,
-            "final_state": state, "backend": backend}
+    return {
+        "n": n,
+        "gamma": gamma,
+        "nu": nu,
+        "area_stiffness": area_stiffness,
+        "volume_stiffness": volume_stiffness,
+        "dt": dt,
+        "steps": steps,
+        "eps": eps,
+        "status": status,
+        "series": series,
+        "snapshots": snaps,
+        "topology": sorted(topo, key=lambda r: r["t"]),
+        "disc": disc,
+        "bounds": bounds,
+        "setup_s": setup_s,
+        "loop_s": loop_s,
+        "measure_s": measure_s,
+        "stepping_s": loop_s - measure_s,
+        "final_state": state,
+        "backend": backend,
+    }
 
 
 def _nearest(series, t):
@@ -202,9 +255,12 @@ def _nearest(series, t):
 
 
 def main() -> None:
+    """Run the scene once and write its CSVs, figures and summary."""
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", default="studies/results/phasefield_paper_scene")
-    p.add_argument("--quick", action="store_true", help="32³ at the paper's ε: well under a minute, same outputs")
+    p.add_argument(
+        "--quick", action="store_true", help="32³ at the paper's ε: well under a minute, same outputs"
+    )
     p.add_argument("--n", type=int, default=64)
     p.add_argument("--gamma", type=float, default=DEFAULT_MOBILITY)
     p.add_argument("--nu", type=float, default=DEFAULT_VISCOSITY)
@@ -219,8 +275,17 @@ def main() -> None:
     n, eps = args.n, None
     if args.quick:  # the paper's ε on 32³ (ε/h = 1.25): the same biases, a quarter of the cost
         n, args.measure_every = 32, max(args.measure_every, 0.002)
-    r = run_scene(n, args.gamma, args.nu, args.area_stiffness, args.volume_stiffness, args.cfl, args.t_end,
-                  measure_every=args.measure_every, eps=eps)
+    r = run_scene(
+        n,
+        args.gamma,
+        args.nu,
+        args.area_stiffness,
+        args.volume_stiffness,
+        args.cfl,
+        args.t_end,
+        measure_every=args.measure_every,
+        eps=eps,
+    )
     series, topo = r["series"], r["topology"]
 
     keys = list(series[0])
@@ -240,27 +305,52 @@ def main() -> None:
             continue
         s = _nearest(series, ts)
         tp = min(topo, key=lambda q: abs(q["t"] - ts))
-        snap_rows.append({"t": ts, "Ekin": s["kinetic_energy"], "G_eps": s["bending"], "area penalty": s["area_penalty"],
-                          "volume penalty": s["volume_penalty"], "S_eps": s["area"], "enclosed volume": s["enclosed_volume"],
-                          "chi": tp["chi"], "components": tp["components"], "genus": tp["genus"]})
-    changes = [(a, b) for a, b in zip(topo[:-1], topo[1:]) if (a["chi"], a["components"]) != (b["chi"], b["components"])]
+        snap_rows.append(
+            {
+                "t": ts,
+                "Ekin": s["kinetic_energy"],
+                "G_eps": s["bending"],
+                "area penalty": s["area_penalty"],
+                "volume penalty": s["volume_penalty"],
+                "S_eps": s["area"],
+                "enclosed volume": s["enclosed_volume"],
+                "chi": tp["chi"],
+                "components": tp["components"],
+                "genus": tp["genus"],
+            }
+        )
+    changes = [
+        (a, b)
+        for a, b in zip(topo[:-1], topo[1:])
+        if (a["chi"], a["components"]) != (b["chi"], b["components"])
+    ]
 
     # figures: energies, χ, and the mid-plane cuts
     fig, axes = figure(1, 3, size=(5.0, 3.8))
     t = np.array([s["t"] for s in series])
     ax = axes[0][0]
-    for k, lab in (("bending", "G_ε"), ("area_penalty", "area penalty"), ("volume_penalty", "volume penalty")):
+    for k, lab in (
+        ("bending", "G_ε"),
+        ("area_penalty", "area penalty"),
+        ("volume_penalty", "volume penalty"),
+    ):
         ax.plot(t, [s[k] for s in series], label=lab)
-    ax.set_xlabel("t"); ax.set_ylabel("energy"); ax.set_yscale("symlog", linthresh=1e-2); ax.legend(fontsize=7)
+    ax.set_xlabel("t")
+    ax.set_ylabel("energy")
+    ax.set_yscale("symlog", linthresh=1e-2)
+    ax.legend(fontsize=7)
     ax2 = axes[0][1]
     ax2.plot(t, [s["kinetic_energy"] for s in series], label="Ekin")
-    ax2.set_xlabel("t"); ax2.set_ylabel("Ekin"); ax2.legend(fontsize=7)
+    ax2.set_xlabel("t")
+    ax2.set_ylabel("Ekin")
+    ax2.legend(fontsize=7)
     ax3 = axes[0][2]
     ax3.step([q["t"] for q in topo], [q["chi"] for q in topo], where="post", label="χ")
     ax3.step([q["t"] for q in topo], [q["components"] for q in topo], where="post", label="components")
     for ts in SNAPSHOTS:
         ax3.axvline(ts, color="0.8", lw=0.5)
-    ax3.set_xlabel("t"); ax3.legend(fontsize=7)
+    ax3.set_xlabel("t")
+    ax3.legend(fontsize=7)
     save_figure(fig, out / "paper_scene_energies.png")
     snaps = sorted(r["snapshots"].items())
     fig, axes = figure(2, (len(snaps) + 1) // 2, size=(3.0, 3.0))
@@ -268,7 +358,8 @@ def main() -> None:
     for ax, (ts, sl) in zip(axes.flat, snaps):
         ax.imshow(sl.T, origin="lower", extent=[-L, L, -L, L], cmap="RdBu_r", vmin=-1, vmax=1)
         ax.set_title(f"t = {ts:.4f}", fontsize=8)
-        ax.set_xticks([]); ax.set_yticks([])
+        ax.set_xticks([])
+        ax.set_yticks([])
     save_figure(fig, out / "paper_scene_cuts.png")
 
     disc = r["disc"]
@@ -276,32 +367,58 @@ def main() -> None:
         "## Parameters\n\n"
         f"N = {n}, ε = {r['eps']:.4g} (ε/h = {r['eps'] / (2 * math.pi / n):.3g}), γ = {args.gamma:g} (γ/ε³ = "
         f"{args.gamma / r['eps'] ** 3:.3g}), ν = {args.nu:g}, M_A = {args.area_stiffness:g}, M_V = "
-        f"{args.volume_stiffness:g}, Δt = {r['dt']:.4g} ({r['steps']} steps; CFL {args.cfl:g} of the jet's 50π), "
+        f"{args.volume_stiffness:g}, Δt = {r['dt']:.4g} ({r['steps']} steps; "
+        f"CFL {args.cfl:g} of the jet's 50π), "
         f"t_end = {args.t_end:g}; fully periodic.  Step bounds at t = 0: advective (CFL 1) "
         f"{r['bounds']['advective_cfl1']:.3g}, backend {r['bounds']['backend']:.3g}.",
         "## Initial disc matched to the functionals\n\n"
-        f"The sharp targets (area 45.99, volume 22.92) give S_ε = {disc['S_eps_of_sharp_targets']:.4f} and enclosed "
+        "The sharp targets (area 45.99, volume 22.92) give "
+        f"S_ε = {disc['S_eps_of_sharp_targets']:.4f} and enclosed "
         f"volume {disc['enclosed_volume_of_sharp_targets']:.4f}; the oblate spheroid with sharp area "
         f"{disc['sharp_area']:.4f} and volume {disc['sharp_volume']:.4f} gives S_ε = {disc['S_eps']:.6f}, "
         f"V = {disc['V']:.6f} (targets 45.99, −202.21).",
         "## Cost\n\n"
-        f"Status: {r['status']}.  Wall time: setup {r['setup_s']:.1f} s, time stepping {r['stepping_s']:.1f} s "
+        f"Status: {r['status']}.  Wall time: setup {r['setup_s']:.1f} s, "
+        f"time stepping {r['stepping_s']:.1f} s "
         f"({r['stepping_s'] / max(r['steps'], 1):.3f} s/step), surface measurements {r['measure_s']:.1f} s "
         f"({len(topo)} of them).",
-        "## Snapshots (the paper's times)\n\n" + markdown_table(
-            snap_rows, ["t", "Ekin", "G_eps", "area penalty", "volume penalty", "S_eps", "enclosed volume", "chi",
-                        "components", "genus"]),
-        "## Topology changes\n\n" + ("\n".join(
-            f"- between t = {a['t']:.4f} and {b['t']:.4f}: χ {a['chi']} → {b['chi']}, components "
-            f"{a['components']} → {b['components']}" for a, b in changes) or
-            f"None: χ = {topo[-1]['chi']} with {topo[-1]['components']} component(s) at every measurement "
-            f"(every {args.measure_every:g} and at the snapshots)."),
+        "## Snapshots (the paper's times)\n\n"
+        + markdown_table(
+            snap_rows,
+            [
+                "t",
+                "Ekin",
+                "G_eps",
+                "area penalty",
+                "volume penalty",
+                "S_eps",
+                "enclosed volume",
+                "chi",
+                "components",
+                "genus",
+            ],
+        ),
+        "## Topology changes\n\n"
+        + (
+            "\n".join(
+                f"- between t = {a['t']:.4f} and {b['t']:.4f}: χ {a['chi']} → {b['chi']}, components "
+                f"{a['components']} → {b['components']}"
+                for a, b in changes
+            )
+            or f"None: χ = {topo[-1]['chi']} with {topo[-1]['components']} component(s) at every measurement "
+            f"(every {args.measure_every:g} and at the snapshots)."
+        ),
     ]
-    write_summary(out, "The paper's scene (Fig. 3.1) with the phase-field backend",
-                  "python studies/phasefield_paper_scene.py --out " + str(out) + (" --quick" if args.quick else "")
-                  + f" --gamma {args.gamma:g} --nu {args.nu:g} --area-stiffness {args.area_stiffness:g} "
-                  f"--volume-stiffness {args.volume_stiffness:g} --cfl {args.cfl:g} --t-end {args.t_end:g}",
-                  sections)
+    write_summary(
+        out,
+        "The paper's scene (Fig. 3.1) with the phase-field backend",
+        "python studies/phasefield_paper_scene.py --out "
+        + str(out)
+        + (" --quick" if args.quick else "")
+        + f" --gamma {args.gamma:g} --nu {args.nu:g} --area-stiffness {args.area_stiffness:g} "
+        f"--volume-stiffness {args.volume_stiffness:g} --cfl {args.cfl:g} --t-end {args.t_end:g}",
+        sections,
+    )
     print((out / "summary.md").read_text())
 
 

@@ -62,8 +62,10 @@ def _relaxation(n: int, sigma: float, gamma_dt: float, mode: str, area_stiffness
     if mode == "multipliers":
         physics = MembranePhysics(area=ConstraintSpec("multipliers"), volume=ConstraintSpec("multipliers"))
     else:
-        physics = MembranePhysics(area=ConstraintSpec("penalty", stiffness=area_stiffness),
-                                  volume=ConstraintSpec("penalty", stiffness=1e4))
+        physics = MembranePhysics(
+            area=ConstraintSpec("penalty", stiffness=area_stiffness),
+            volume=ConstraintSpec("penalty", stiffness=1e4),
+        )
     b = PhaseFieldBackend(grid, T, physics, mobility=1.0, stabilization=sigma)
     s = b.initialize(d)
     bound = b.max_stable_dt(s, None)
@@ -79,13 +81,21 @@ def _relaxation(n: int, sigma: float, gamma_dt: float, mode: str, area_stiffness
                 break
     inc = np.diff(energies)
     monotone = stable and bool(np.all(inc <= 1e-12 * abs(energies[0])))
-    return {"stable": stable, "monotone": monotone, "max_increase": float(np.nanmax(inc)) if inc.size else 0.0,
-            "final_energy": energies[-1], "bound": bound}
+    return {
+        "stable": stable,
+        "monotone": monotone,
+        "max_increase": float(np.nanmax(inc)) if inc.size else 0.0,
+        "final_energy": energies[-1],
+        "bound": bound,
+    }
 
 
-def _limit(predicate, start: float = 1e-3, stop: float = 30.0, factor: float = math.sqrt(2.0), halvings: int = 8):
+def _limit(
+    predicate, start: float = 1e-3, stop: float = 30.0, factor: float = math.sqrt(2.0), halvings: int = 8
+):
     """Largest x (scan from ``start`` by ``factor``, then bisection in log) with
-    ``predicate(x)`` true for every scanned value up to it; ``(limit, first_failure)``."""
+    ``predicate(x)`` true for every scanned value up to it; ``(limit, first_failure)``.
+    """
     x, good, bad = start, None, None
     while x <= stop:
         if predicate(x):
@@ -104,6 +114,7 @@ def _limit(predicate, start: float = 1e-3, stop: float = 30.0, factor: float = m
 
 
 def no_fluid_study(n: int, sigmas, stiffnesses, T) -> list[dict]:
+    """Largest monotone and bounded ``γΔt`` per ``σ`` (multipliers) and per ``M_A`` (penalties)."""
     rows = []
     for sigma in sigmas:
         cache = {}
@@ -116,33 +127,60 @@ def no_fluid_study(n: int, sigmas, stiffnesses, T) -> list[dict]:
         t0 = time.perf_counter()
         mono, mono_fail = _limit(lambda g: run(g, "monotone"))
         stab, stab_fail = _limit(lambda g: run(g, "stable"))
-        rows.append({"mode": "multipliers", "sigma": sigma, "M_A": 0.0, "monotone_gamma_dt": mono,
-                     "first_non_monotone": mono_fail, "stable_gamma_dt": stab, "first_unstable": stab_fail,
-                     "bound_gamma_dt": float("inf"), "wall_s": time.perf_counter() - t0})
+        rows.append(
+            {
+                "mode": "multipliers",
+                "sigma": sigma,
+                "M_A": 0.0,
+                "monotone_gamma_dt": mono,
+                "first_non_monotone": mono_fail,
+                "stable_gamma_dt": stab,
+                "first_unstable": stab_fail,
+                "bound_gamma_dt": float("inf"),
+                "wall_s": time.perf_counter() - t0,
+            }
+        )
     for m in stiffnesses:
         cache = {}
 
-        def run(gdt, key):
+        def run_penalty(gdt, key):
             if gdt not in cache:
                 cache[gdt] = _relaxation(n, 1.0, gdt, "penalty", m, T)
             return cache[gdt][key]
 
         t0 = time.perf_counter()
-        mono, mono_fail = _limit(lambda g: run(g, "monotone"), start=1e-6)
-        stab, stab_fail = _limit(lambda g: run(g, "stable"), start=1e-6)
+        mono, mono_fail = _limit(lambda g: run_penalty(g, "monotone"), start=1e-6)
+        stab, stab_fail = _limit(lambda g: run_penalty(g, "stable"), start=1e-6)
         bound = next(iter(cache.values()))["bound"]
-        rows.append({"mode": "penalty", "sigma": 1.0, "M_A": m, "monotone_gamma_dt": mono,
-                     "first_non_monotone": mono_fail, "stable_gamma_dt": stab, "first_unstable": stab_fail,
-                     "bound_gamma_dt": bound, "wall_s": time.perf_counter() - t0})
+        rows.append(
+            {
+                "mode": "penalty",
+                "sigma": 1.0,
+                "M_A": m,
+                "monotone_gamma_dt": mono,
+                "first_non_monotone": mono_fail,
+                "stable_gamma_dt": stab,
+                "first_unstable": stab_fail,
+                "bound_gamma_dt": bound,
+                "wall_s": time.perf_counter() - t0,
+            }
+        )
     return rows
 
 
 def paper_scene_study(n: int, cfls, t_short: float, t_full: float, eps: float | None) -> list[dict]:
     """Each CFL: one run to ``t_full`` (stability: an explicit step that amplifies the
     grid modes by a few per cent needs many steps to show it) with a step that divides
-    ``t_short`` (accuracy at ``t_short`` against the reference run)."""
-    from phasefield_paper_scene import (DEFAULT_AREA_STIFFNESS, DEFAULT_MOBILITY, DEFAULT_VISCOSITY,
-                                        DEFAULT_VOLUME_STIFFNESS, JET, run_scene)
+    ``t_short`` (accuracy at ``t_short`` against the reference run).
+    """
+    from phasefield_paper_scene import (
+        DEFAULT_AREA_STIFFNESS,
+        DEFAULT_MOBILITY,
+        DEFAULT_VISCOSITY,
+        DEFAULT_VOLUME_STIFFNESS,
+        JET,
+        run_scene,
+    )
 
     h = 2 * math.pi / n
 
@@ -150,19 +188,41 @@ def paper_scene_study(n: int, cfls, t_short: float, t_full: float, eps: float | 
         m = max(1, math.ceil(t_short / (cfl * h / JET["amplitude"]) - 1e-9))
         dt = t_short / m
         with np.errstate(all="ignore"):
-            r = run_scene(n, DEFAULT_MOBILITY, DEFAULT_VISCOSITY, DEFAULT_AREA_STIFFNESS, DEFAULT_VOLUME_STIFFNESS,
-                          cfl, t_end, eps=eps, dt=dt, slices=False, measure=False)
+            r = run_scene(
+                n,
+                DEFAULT_MOBILITY,
+                DEFAULT_VISCOSITY,
+                DEFAULT_AREA_STIFFNESS,
+                DEFAULT_VOLUME_STIFFNESS,
+                cfl,
+                t_end,
+                eps=eps,
+                dt=dt,
+                slices=False,
+                measure=False,
+            )
         s = r["series"]
         at = s[m] if len(s) > m else s[-1]
         assert len(s) <= m or abs(at["t"] - t_short) < 1e-9 * t_short
         g = np.array([q["bending"] for q in s[: m + 1]])
         t = np.array([q["t"] for q in s[: m + 1]])
         finite = [q for q in s if math.isfinite(q["bending"])]
-        return {"cfl": cfl, "dt": dt, "steps": r["steps"], "t_end": t_end, "status": r["status"],
-                "t_reached": finite[-1]["t"] if finite else 0.0, "G": at["bending"], "Ekin": at["kinetic_energy"],
-                "S": at["area"], "G_integral": float(np.trapezoid(g, t)),
-                "G_end": s[-1]["bending"], "wall_s": r["stepping_s"], "backend_bound": r["bounds"]["backend"],
-                "advective_cfl1": r["bounds"]["advective_cfl1"]}
+        return {
+            "cfl": cfl,
+            "dt": dt,
+            "steps": r["steps"],
+            "t_end": t_end,
+            "status": r["status"],
+            "t_reached": finite[-1]["t"] if finite else 0.0,
+            "G": at["bending"],
+            "Ekin": at["kinetic_energy"],
+            "S": at["area"],
+            "G_integral": float(np.trapezoid(g, t)),
+            "G_end": s[-1]["bending"],
+            "wall_s": r["stepping_s"],
+            "backend_bound": r["bounds"]["backend"],
+            "advective_cfl1": r["bounds"]["advective_cfl1"],
+        }
 
     ref = one(min(cfls) / 4, t_short)
     rows = [dict(ref, reference=True)]
@@ -181,6 +241,7 @@ def paper_scene_study(n: int, cfls, t_short: float, t_full: float, eps: float | 
 
 
 def main() -> None:
+    """Run both parts and write the CSVs, the figure and the summary."""
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", default="studies/results/phasefield_stability")
     p.add_argument("--quick", action="store_true", help="tiny sizes, under a minute, same outputs")
@@ -217,48 +278,109 @@ def main() -> None:
     fig, axes = figure(1, 2, size=(5.2, 3.8))
     ax = axes[0][0]
     mult = [r for r in nf if r["mode"] == "multipliers"]
-    ax.plot([r["sigma"] for r in mult], [r["monotone_gamma_dt"] or np.nan for r in mult], "o-", label="G_ε monotone")
-    ax.plot([r["sigma"] for r in mult], [r["stable_gamma_dt"] or np.nan for r in mult], "s--", label="bounded")
-    ax.set_xlabel("stabilization σ"); ax.set_ylabel("largest γΔt"); ax.set_yscale("log"); ax.legend(fontsize=7)
+    ax.plot(
+        [r["sigma"] for r in mult],
+        [r["monotone_gamma_dt"] or np.nan for r in mult],
+        "o-",
+        label="G_ε monotone",
+    )
+    ax.plot(
+        [r["sigma"] for r in mult], [r["stable_gamma_dt"] or np.nan for r in mult], "s--", label="bounded"
+    )
+    ax.set_xlabel("stabilization σ")
+    ax.set_ylabel("largest γΔt")
+    ax.set_yscale("log")
+    ax.legend(fontsize=7)
     ax.set_title(f"no fluid, prolate spheroid, {n_nf}³", fontsize=9)
     ax = axes[0][1]
     if sc:
         rows = [r for r in sc if not r["reference"]]
-        for k, lab in (("err_G", "G_ε"), ("err_Ekin", "Ekin"), ("err_S", "S_ε"), ("err_G_integral", "∫G_ε dt")):
+        for k, lab in (
+            ("err_G", "G_ε"),
+            ("err_Ekin", "Ekin"),
+            ("err_S", "S_ε"),
+            ("err_G_integral", "∫G_ε dt"),
+        ):
             ax.plot([r["cfl"] for r in rows], [r.get(k, np.nan) for r in rows], "o-", label=lab)
         ax.axhline(ACCURATE, color="k", lw=0.6)
         for r in rows:
             if r["status"] != "completed":
                 ax.axvline(r["cfl"], color="r", lw=0.6)
-        ax.set_xscale("log"); ax.set_yscale("log"); ax.set_xlabel("CFL (Δt·50π/h)"); ax.set_ylabel("relative error")
-        ax.legend(fontsize=7); ax.set_title(f"paper's scene, {n_sc}³, errors at t = {t_short:.3g}", fontsize=9)
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("CFL (Δt·50π/h)")
+        ax.set_ylabel("relative error")
+        ax.legend(fontsize=7)
+        ax.set_title(f"paper's scene, {n_sc}³, errors at t = {t_short:.3g}", fontsize=9)
     save_figure(fig, out / "stability.png")
 
-    sections = ["## 1. No fluid: largest γΔt (prolate spheroid, multipliers or penalties)\n\n"
-                f"{n_nf}³, ε = 2.5h, {STEPS} steps from the tanh profile ({nf_s:.0f} s).  'first ...' is the bisection's "
-                "upper end: the smallest step seen to fail.\n\n"
-                + markdown_table(nf, ["mode", "sigma", "M_A", "monotone_gamma_dt", "first_non_monotone",
-                                      "stable_gamma_dt", "first_unstable", "bound_gamma_dt"])]
+    sections = [
+        "## 1. No fluid: largest γΔt (prolate spheroid, multipliers or penalties)\n\n"
+        f"{n_nf}³, ε = 2.5h, {STEPS} steps from the tanh profile ({nf_s:.0f} s).  "
+        "'first ...' is the bisection's "
+        "upper end: the smallest step seen to fail.\n\n"
+        + markdown_table(
+            nf,
+            [
+                "mode",
+                "sigma",
+                "M_A",
+                "monotone_gamma_dt",
+                "first_non_monotone",
+                "stable_gamma_dt",
+                "first_unstable",
+                "bound_gamma_dt",
+            ],
+        )
+    ]
     if sc:
-        from phasefield_paper_scene import (DEFAULT_AREA_STIFFNESS, DEFAULT_MOBILITY, DEFAULT_VISCOSITY,
-                                            DEFAULT_VOLUME_STIFFNESS)
+        from phasefield_paper_scene import (
+            DEFAULT_AREA_STIFFNESS,
+            DEFAULT_MOBILITY,
+            DEFAULT_VISCOSITY,
+            DEFAULT_VOLUME_STIFFNESS,
+        )
 
         good = [r for r in sc if not r["reference"] and r["accurate"]]
         stable = [r for r in sc if not r["reference"] and r["status"] == "completed"]
         sections.append(
             "## 2. The paper's scene: largest stable and accurate Δt\n\n"
-            f"{n_sc}³, γ = {DEFAULT_MOBILITY:g}, ν = {DEFAULT_VISCOSITY:g}, M_A = {DEFAULT_AREA_STIFFNESS:g}, "
+            f"{n_sc}³, γ = {DEFAULT_MOBILITY:g}, ν = {DEFAULT_VISCOSITY:g}, "
+            f"M_A = {DEFAULT_AREA_STIFFNESS:g}, "
             f"M_V = {DEFAULT_VOLUME_STIFFNESS:g}.  Stability: each run to t = {t_full:g}; accuracy at "
             f"t = {t_short:.4g} against the run at CFL {sc[0]['cfl']:g} "
-            f"(Δt = {sc[0]['dt']:.3g}).  Advective step at CFL 1: {sc[0]['advective_cfl1']:.3g}; the backend's own "
+            f"(Δt = {sc[0]['dt']:.3g}).  Advective step at CFL 1: {sc[0]['advective_cfl1']:.3g}; "
+            "the backend's own "
             f"bound at t = 0: {sc[0]['backend_bound']:.3g} ({sc_s:.0f} s).\n\n"
-            + markdown_table(sc, ["cfl", "dt", "steps", "status", "t_reached", "err_G", "err_Ekin", "err_S",
-                                  "err_G_integral", "accurate", "G_end", "wall_s"])
-            + f"\n\nLargest stable: CFL {max(r['cfl'] for r in stable) if stable else float('nan'):g}; largest "
-              f"accurate (all four within {ACCURATE:.0%}): CFL {max(r['cfl'] for r in good) if good else float('nan'):g} "
-              f"(Δt = {max(r['dt'] for r in good) if good else float('nan'):.3g}).")
-    write_summary(out, "Phase-field step limits", "python studies/phasefield_stability.py --out " + str(out)
-                  + (" --quick" if args.quick else ""), sections)
+            + markdown_table(
+                sc,
+                [
+                    "cfl",
+                    "dt",
+                    "steps",
+                    "status",
+                    "t_reached",
+                    "err_G",
+                    "err_Ekin",
+                    "err_S",
+                    "err_G_integral",
+                    "accurate",
+                    "G_end",
+                    "wall_s",
+                ],
+            )
+            + f"\n\nLargest stable: CFL {max(r['cfl'] for r in stable) if stable else float('nan'):g}; "
+            "largest "
+            f"accurate (all four within {ACCURATE:.0%}): "
+            f"CFL {max(r['cfl'] for r in good) if good else float('nan'):g} "
+            f"(Δt = {max(r['dt'] for r in good) if good else float('nan'):.3g})."
+        )
+    write_summary(
+        out,
+        "Phase-field step limits",
+        "python studies/phasefield_stability.py --out " + str(out) + (" --quick" if args.quick else ""),
+        sections,
+    )
     print((out / "summary.md").read_text())
 
 

@@ -14,8 +14,6 @@ Scaled units: with no fluid the dynamics depend on ``γt`` only, so ``γ = 1`` a
 steps are values of ``γΔt``.  Grids 24³–32³, ``ε = 2.5h``.
 """
 
-import math
-
 import numpy as np
 import pytest
 
@@ -51,6 +49,7 @@ def _total_energy(backend, state):
 
 @pytest.fixture(scope="module")
 def grid32():
+    """The 32³ grid on [−π, π)³ (ε = 2.5h = 0.49)."""
     return Grid.cube(32)
 
 
@@ -58,7 +57,8 @@ def grid32():
 def relaxed_prolate(grid32, transform_factory):
     """φ of the prolate spheroid after ``γt = 1`` of relaxation with both multipliers
     (off the fast initial layer of the tanh profile, so that short runs start on the
-    slow dynamics)."""
+    slow dynamics).
+    """
     T = transform_factory(grid32.shape)
     b = PhaseFieldBackend(grid32, T, _physics("multipliers"), mobility=1.0)
     s = b.initialize(_distance(grid32))
@@ -70,11 +70,13 @@ def relaxed_prolate(grid32, transform_factory):
 # --- (a) multipliers ------------------------------------------------------------------
 
 
-def _weak_flow_run(grid, T, phi, mode, fluid, dt, t_end, projection=True, mobility=1e-2, stiffness=100.0,
-                   record=True):
+def _weak_flow_run(
+    grid, T, phi, mode, fluid, dt, t_end, projection=True, mobility=1e-2, stiffness=100.0, record=True
+):
     """A run of ``phi`` in the weak planar strain (rate 1, ν = 0.1) through :class:`Coupling`."""
-    b = PhaseFieldBackend(grid, T, _physics(mode, stiffness, stiffness), mobility=mobility,
-                          constraint_projection=projection)
+    b = PhaseFieldBackend(
+        grid, T, _physics(mode, stiffness, stiffness), mobility=mobility, constraint_projection=projection
+    )
     fl = make_fluid(fluid, grid, T, viscosity=0.1)
     fs = fl.initial_state(velocity_field("extension", {"rate": 1.0}, grid) if fluid != "none" else None)
     s = b.from_phase_field(phi, velocity=fs.u)
@@ -94,7 +96,8 @@ def _weak_flow_run(grid, T, phi, mode, fluid, dt, t_end, projection=True, mobili
 def test_multipliers_hold_area_and_volume(fluid, grid32, transform_factory, relaxed_prolate):
     """With the projection, S_ε and V hold to 1e-6 relative at every step (measured:
     ≤ 2e-15, the Newton tolerance is 1e-13), while the run changes the shape (the
-    bending energy moves by more than 1e-3 relative)."""
+    bending energy moves by more than 1e-3 relative).
+    """
     T = transform_factory(grid32.shape)
     b, state, rows, levels = _weak_flow_run(grid32, T, relaxed_prolate, "multipliers", fluid, 0.004, 0.128)
     a0, v0 = levels[0].terms.area, levels[0].terms.volume
@@ -115,14 +118,17 @@ def test_multiplier_drift_without_projection_is_second_order(grid32, transform_f
     the old level's velocity would make it first order).  V is held to round-off: the
     mean mode of ETD2 is exact when ⟨ξ⟩ = 0 and ⟨u·∇φ⟩ = 0.
 
-    Measured (NS, strain rate 1, γ = 0.01, t = 0.128): drift 4.2e-5, 1.06e-5, 2.6e-6 at
-    Δt = 8e-3, 4e-3, 2e-3 (orders 2.00, 2.00).
+    Measured (NS, strain rate 1, γ = 0.01, t = 0.128): drift 3.82e-5, 9.56e-6, 2.39e-6 at
+    Δt = 8e-3, 4e-3, 2e-3 (orders 2.00, 2.00).  With the one-step-lagged velocity of the
+    previous version of the backend: 1.8e-4, 1.0e-4, 5.3e-5, 2.7e-5 at Δt = 8e-3 … 1e-3
+    (orders 0.85, 0.93, 0.97).
     """
     T = transform_factory(grid32.shape)
     drift = []
     for dt in (0.008, 0.004, 0.002):
-        b, state, rows, levels = _weak_flow_run(grid32, T, relaxed_prolate, "multipliers", "navier-stokes", dt,
-                                                0.128, projection=False)
+        b, state, rows, levels = _weak_flow_run(
+            grid32, T, relaxed_prolate, "multipliers", "navier-stokes", dt, 0.128, projection=False
+        )
         a0, v0 = levels[0].terms.area, levels[0].terms.volume
         drift.append(max(abs(s.terms.area / a0 - 1) for s in levels))
         assert max(abs(s.terms.volume / v0 - 1) for s in levels) < 1e-12
@@ -141,9 +147,9 @@ def test_penalty_error_is_multiplier_over_stiffness(grid32, transform_factory, r
     ``M_A (S_ε − A0) → μ(t)`` and ``M_V (V − V0) → λ(t)`` of a multiplier run from the
     same φ, with an ``O(1/M)`` correction, so the constraint error falls like ``1/M``.
 
-    Measured at γt = 0.02 (no fluid, M_A = M_V = M): the relative errors of
-    ``M (S − A0)/μ − 1`` fall by ≈ 4 per factor 4 in M, and ``|S − A0|`` falls by
-    ≈ 4 per factor 4 (slope −1 in log–log).
+    Measured at γt = 0.02 (no fluid, M_A = M_V = M = 10, 40, 160; μ = −0.0624,
+    λ = 0.0357): ``|S − A0|`` = 6.1e-3, 1.55e-3, 3.9e-4 and ``|V − V0|`` = 3.5e-3, 8.9e-4,
+    2.2e-4 (slope −1 in log–log); ``|M (S − A0)/μ − 1|`` = 2.6e-2, 3.5e-3, 8.7e-4.
     """
     T = transform_factory(grid32.shape)
     dt, n = 1e-4, 200
@@ -168,8 +174,18 @@ def test_penalty_error_is_multiplier_over_stiffness(grid32, transform_factory, r
         slope_err_a.append(abs(m * da / mu - 1))
         slope_err_v.append(abs(m * dv / lam - 1))
     area_err, vol_err = np.array(area_err), np.array(vol_err)
-    print("mu, lambda", mu, lam, "area errors", area_err, "volume errors", vol_err,
-          "slope errors", slope_err_a, slope_err_v)
+    print(
+        "mu, lambda",
+        mu,
+        lam,
+        "area errors",
+        area_err,
+        "volume errors",
+        vol_err,
+        "slope errors",
+        slope_err_a,
+        slope_err_v,
+    )
     for errs in (area_err, vol_err):
         slopes = np.log(errs[:-1] / errs[1:]) / np.log(4.0)
         assert np.all(np.abs(slopes - 1) < 0.1), slopes
@@ -184,11 +200,13 @@ def test_penalty_energy_enters_the_ledger(grid32, transform_factory, relaxed_pro
     energy left out is the penalty's power, orders of magnitude larger (measured:
     max residual 1.9e-4 with, 4.9e-2 without, dissipation 0.44; the residual is
     largest in the first steps, where the stiff modes of the large-step relaxed start
-    adjust to the small step)."""
+    adjust to the small step).
+    """
     T = transform_factory(grid32.shape)
     m, dt = 10.0, 2.5e-5  # the penalty builds up over 1/(γ M ⟨S'²⟩) ≈ 3e-3: resolved
-    b, state, rows, levels = _weak_flow_run(grid32, T, relaxed_prolate, "penalty", "none", dt, 0.005,
-                                            mobility=1.0, stiffness=m)
+    b, state, rows, levels = _weak_flow_run(
+        grid32, T, relaxed_prolate, "penalty", "none", dt, 0.005, mobility=1.0, stiffness=m
+    )
     s = levels[-1]
     e = b.energy(s)
     area = pf.area_functional(grid32, T, s.phi, b.params)
@@ -200,7 +218,14 @@ def test_penalty_energy_enters_the_ledger(grid32, transform_factory, relaxed_pro
     penalty = np.array([sum(v for k, v in b.energy(x).items() if k != "bending") for x in levels])
     res_without = res - np.diff(penalty)[1:] / dt  # the residual if the penalties were left out
     diss = max(r.interface_dissipation for r in rows)
-    print("max |residual| with penalties", np.abs(res).max(), "without", np.abs(res_without).max(), "dissipation", diss)
+    print(
+        "max |residual| with penalties",
+        np.abs(res).max(),
+        "without",
+        np.abs(res_without).max(),
+        "dissipation",
+        diss,
+    )
     assert np.abs(res).max() < 1e-3 * diss
     assert np.abs(res_without).max() > 50 * np.abs(res).max()
 
@@ -216,7 +241,8 @@ LARGEST_MONOTONE_GAMMA_DT = 0.05
 @pytest.mark.parametrize("gamma_dt", [0.001, 0.01, 0.03, LARGEST_MONOTONE_GAMMA_DT])
 def test_bending_energy_decreases_at_every_step_with_multipliers(gamma_dt, grid32, transform_factory):
     """dG_ε/dt = −γ∫ξ² ≤ 0 (2.18 without a fluid): G_ε must not increase at any step, up
-    to the largest step claimed.  80 steps (γt up to 4: past the knee of the relaxation)."""
+    to the largest step claimed.  80 steps (γt up to 4: past the knee of the relaxation).
+    """
     T = transform_factory(grid32.shape)
     b = PhaseFieldBackend(grid32, T, _physics("multipliers"), mobility=1.0)
     s = b.initialize(_distance(grid32))
@@ -234,7 +260,8 @@ def test_bending_energy_decreases_at_every_step_with_multipliers(gamma_dt, grid3
 def test_energy_with_penalties_decreases_at_every_step(fraction, grid32, transform_factory):
     """G_ε + penalties never increases, at steps up to the backend's own bound
     ``½/(γ M_A ⟨S'²⟩)``.  M_V = 1e4 would need ``Δt < 1/(γ M_V |Ω|) = 4e-7`` if the
-    volume penalty were explicit; it is in the implicit symbol, so it sets no bound."""
+    volume penalty were explicit; it is in the implicit symbol, so it sets no bound.
+    """
     T = transform_factory(grid32.shape)
     b = PhaseFieldBackend(grid32, T, _physics("penalty", 10.0, 1e4), mobility=1.0)
     s = b.initialize(_distance(grid32))
@@ -263,7 +290,10 @@ def test_ledger_residual_is_second_order(fluid, mode, grid32, transform_factory,
     Euler, local error O(Δt²), residual O(Δt)) is reported separately.
 
     Scene: the relaxed prolate spheroid in a planar strain of rate 1, ν = 0.1,
-    γ = 0.01, M = 100 (penalty), t = 0.064, Δt = 4e-3, 2e-3, 1e-3.
+    γ = 0.01, M = 100 (penalty), t = 0.064, Δt = 4e-3, 2e-3, 1e-3.  Measured (NS,
+    multipliers): max|residual|/max dissipation = 7.6e-4, 1.9e-4, 4.7e-5 (orders 2.00,
+    2.01); start step 2.0e-3, 9.2e-4, 4.4e-4 (orders 1.14, 1.08).  Penalty: 1.55e-4,
+    3.8e-5, 9.3e-6.  Stokes: the same to three digits (the strain is weak).
     """
     T = transform_factory(grid32.shape)
     rest, start = [], []
@@ -304,8 +334,16 @@ def test_prolate_spheroid_relaxes_to_constant_chemical_potential(grid32, transfo
     for _ in range(300):
         s = b.advance(s, None, 0.05)
     spread, scale = b.chemical_potential_spread(s)
-    print("spread/scale initial", spread0 / scale0, "final", spread / scale, "G", s0.terms.bending_energy,
-          "->", s.terms.bending_energy)
+    print(
+        "spread/scale initial",
+        spread0 / scale0,
+        "final",
+        spread / scale,
+        "G",
+        s0.terms.bending_energy,
+        "->",
+        s.terms.bending_energy,
+    )
     assert spread0 / scale0 > 0.1
     assert spread / scale < 1e-4
     assert s.terms.bending_energy < s0.terms.bending_energy - 0.5
@@ -315,7 +353,8 @@ def test_prolate_spheroid_relaxes_to_constant_chemical_potential(grid32, transfo
 
 def _zero_crossing_radius(grid, phi):
     """Where φ = 0 on the positive x axis through the centre, from the exact Fourier
-    interpolant of the line (band-limited in x)."""
+    interpolant of the line (band-limited in x).
+    """
     n = grid.shape[0]
     line = phi[:, n // 2, n // 2]
     coef = np.fft.rfft(line)
@@ -339,7 +378,8 @@ def _zero_crossing_radius(grid, phi):
 def _relax_sphere(grid, T, fluid, dt, steps):
     """The tanh sphere (R = 1.5) under both multipliers, γ = 1, in a fluid at rest
     (``fluid = 'none'``: no fluid).  Returns the first and last states, max|u| over the
-    run and the per-step changes of φ."""
+    run and the per-step changes of φ.
+    """
     b = PhaseFieldBackend(grid, T, _physics("multipliers"), mobility=1.0)
     fl = make_fluid(fluid, grid, T, viscosity=1.0)
     fs = fl.initial_state(None)
@@ -376,8 +416,20 @@ def test_sphere_relaxes_to_a_fixed_point_of_etd(grid32, transform_factory):
     phi0, phi = s0.phi, state.interface.phi
     r0, r1 = _zero_crossing_radius(grid32, phi0), _zero_crossing_radius(grid32, phi)
     spread, scale = b.chemical_potential_spread(state.interface)
-    print("max|phi - phi0|", np.abs(phi - phi0).max(), "radius", r0, "->", r1, "last change", changes[-1],
-          "fixed point at two steps", np.abs(phi - state_fine.interface.phi).max(), "spread", spread / scale)
+    print(
+        "max|phi - phi0|",
+        np.abs(phi - phi0).max(),
+        "radius",
+        r0,
+        "->",
+        r1,
+        "last change",
+        changes[-1],
+        "fixed point at two steps",
+        np.abs(phi - state_fine.interface.phi).max(),
+        "spread",
+        spread / scale,
+    )
     assert abs(r0 - 1.5) < 1e-3
     assert abs(r1 - r0) < 0.02 * grid32.spacing[0]
     assert np.abs(phi - phi0).max() < 0.05
@@ -410,7 +462,8 @@ def test_sphere_keeps_the_fluid_at_rest(fluid, grid32, transform_factory):
 
 def test_checkpoint_round_trip_continues_identically(grid32, transform_factory, relaxed_prolate):
     """``from_arrays(to_arrays(s))`` mid-run (ETD2 history, multiplier velocity history
-    and all) continues as the uninterrupted run to round-off (φ̂ is recomputed from φ)."""
+    and all) continues as the uninterrupted run to round-off (φ̂ is recomputed from φ).
+    """
     T = transform_factory(grid32.shape)
     b = PhaseFieldBackend(grid32, T, _physics("multipliers"), mobility=1e-2)
     fl = make_fluid("navier-stokes", grid32, T, viscosity=0.1)
@@ -431,7 +484,9 @@ def test_checkpoint_round_trip_continues_identically(grid32, transform_factory, 
     print("phi difference after 4 steps", diff, "u", udiff)
     assert diff < 1e-12 and udiff < 1e-12
     assert rec_a.interface_energy_total == pytest.approx(rec_b.interface_energy_total, rel=1e-12)
-    assert state.interface.area_multiplier == pytest.approx(branch.interface.area_multiplier, rel=1e-9, abs=1e-12)
+    assert state.interface.area_multiplier == pytest.approx(
+        branch.interface.area_multiplier, rel=1e-9, abs=1e-12
+    )
 
 
 # --- FFT counts and the multiplier–flow bound -----------------------------------------
@@ -440,7 +495,11 @@ def test_checkpoint_round_trip_continues_identically(grid32, transform_factory, 
 class _CountingTransform:
     def __init__(self, inner):
         self.inner, self.calls = inner, 0
-        self.real_shape, self.spectral_shape, self.threads = inner.real_shape, inner.spectral_shape, inner.threads
+        self.real_shape, self.spectral_shape, self.threads = (
+            inner.real_shape,
+            inner.spectral_shape,
+            inner.threads,
+        )
 
     def forward(self, a, out=None):
         self.calls += 1 if a.ndim == 3 else a.shape[0]
@@ -457,11 +516,14 @@ class _CountingTransform:
         return self.inner.empty_spectral(batch)
 
 
-@pytest.mark.parametrize("with_flow, mode, expected", [(False, "penalty", 5), (True, "penalty", 8), (True, "multipliers", 10)])
+@pytest.mark.parametrize(
+    "with_flow, mode, expected", [(False, "penalty", 5), (True, "penalty", 8), (True, "multipliers", 10)]
+)
 def test_fft_count_per_step(with_flow, mode, expected, transform_factory):
     """The documented FFT counts: 1 (explicit term) + 1 (new φ) + 3 (functional) + 3 (∇φ,
     with a flow) + 2 (projection: one Newton iteration when the step's constraint error
-    is small, as it is at γ = 0.01; a fresh tanh profile at γ = 1 needs three)."""
+    is small, as it is at γ = 0.01; a fresh tanh profile at γ = 1 needs three).
+    """
     grid = Grid.cube(16)
     T = _CountingTransform(transform_factory(grid.shape))
     b = PhaseFieldBackend(grid, T, _physics(mode, 1.0, 1.0), mobility=1e-2)
@@ -476,7 +538,9 @@ def test_fft_count_per_step(with_flow, mode, expected, transform_factory):
 def test_lagged_multiplier_feedback_bound():
     """The stability limit quoted for the extrapolated multiplier–flow feedback: the
     fluid's ETD3 (AB3 weights) on ``u' = −Λ m`` with ``m^n = 2u^{n−1} − u^{n−2}`` is
-    stable for ``ΛΔt < 0.2755`` (ETD2's AB2 weights: 0.40)."""
+    stable for ``ΛΔt < 0.2755`` (ETD2's AB2 weights: 0.40).
+    """
+
     def max_root(z, weights):
         c = np.zeros(2 + len(weights) + 1)
         c[0], c[1] = 1.0, -1.0
@@ -492,12 +556,14 @@ def test_lagged_multiplier_feedback_bound():
 
 
 @pytest.mark.parametrize("factor, stable", [(0.8, True), (1.3, False)])
-def test_multiplier_feedback_threshold_is_where_the_run_goes_unstable(factor, stable, grid32, transform_factory,
-                                                                      relaxed_prolate):
+def test_multiplier_feedback_threshold_is_where_the_run_goes_unstable(
+    factor, stable, grid32, transform_factory, relaxed_prolate
+):
     """A coupled run (Stokes, ETD3, γ = 1e-4, both multipliers) at ΛΔt = 0.8 and 1.3 times
     the predicted limit, Λ = ‖P(S'∇φ)‖²/(γ(⟨S'²⟩ − ⟨S'⟩²/|Ω|)) measured on the state:
     bounded over 300 steps below it, unbounded within 300 steps above it (measured: at
-    ΛΔt = 0.25 bounded, at 0.30 blown up at step 280, at 0.35 at step 95)."""
+    ΛΔt = 0.25 bounded, at 0.30 blown up at step 280, at 0.35 at step 95).
+    """
     T = transform_factory(grid32.shape)
     gamma = 1e-4
     b = PhaseFieldBackend(grid32, T, _physics("multipliers"), mobility=gamma)
