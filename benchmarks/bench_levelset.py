@@ -5,9 +5,10 @@ enclosed volume 22.92) in the jet, area and volume penalties, ν = 0.1, CFL 0.2.
 Prints, per size: seconds per coupled step (median of ``--repeats`` runs of a few
 steps each, after a warm-up), the FFTs one step does (counted by wrapping the
 transform, fluid and interface), the time of one planned FFT of that size (median of
-forward and backward, scalar), and the ratio step time ÷ (FFT count × FFT time); and
-the same for the interface alone (``force`` is part of its ``advance``: the state is
-complete at its level) and for a reinitialization.
+forward and backward, scalar), and the ratio step time ÷ (FFT count × FFT time); the
+same for the interface alone (``force`` is part of its ``advance``: the state is
+complete at its level); the time of one reinitialization (closest points) and the
+default step with it amortized (every ``DEFAULT_REINITIALIZE_EVERY`` steps).
 
 Each size runs in a fresh subprocess.  Usage::
 
@@ -37,41 +38,54 @@ class CountingTransform:
     def __init__(self, inner):
         self.inner = inner
         self.count = 0
-        self.real_shape, self.spectral_shape, self.threads = inner.real_shape, inner.spectral_shape, inner.threads
+        self.real_shape, self.spectral_shape, self.threads = (
+            inner.real_shape,
+            inner.spectral_shape,
+            inner.threads,
+        )
 
     def _tally(self, a):
         self.count += int(np.prod(a.shape[: a.ndim - 3]))
 
     def forward(self, a, out=None):
+        """Count, then forward-transform."""
         self._tally(a)
         return self.inner.forward(a, out)
 
     def backward(self, a_hat, out=None, overwrite_input=False, normalized=True):
+        """Count, then backward-transform."""
         self._tally(a_hat)
         return self.inner.backward(a_hat, out, overwrite_input, normalized)
 
     def empty_real(self, batch=()):
+        """Delegate (no FFT)."""
         return self.inner.empty_real(batch)
 
     def empty_spectral(self, batch=()):
+        """Delegate (no FFT)."""
         return self.inner.empty_spectral(batch)
 
 
 def measure(n: int, repeats: int, threads: int, effort: str) -> dict:
+    """Time the coupled step, the interface alone and a reinitialization at ``N = n``."""
     from eulerian_vesicle.backend import ConstraintSpec, MembranePhysics
     from eulerian_vesicle.coupling import Coupling
     from eulerian_vesicle.fft import make_transform
     from eulerian_vesicle.fluid import NavierStokes
     from eulerian_vesicle.grid import Grid
     from eulerian_vesicle.initial import initial_distance, velocity_field
-    from levelset.backend import LevelSetBackend
+    from levelset.backend import DEFAULT_REINITIALIZE_EVERY, LevelSetBackend
     from levelset.reinit import reinitialize
 
     grid = Grid.cube(n)
     inner = make_transform(grid.shape, threads=threads, planner_effort=effort)
     T = CountingTransform(inner)
-    physics = MembranePhysics(area=ConstraintSpec("penalty", None, 100.0), volume=ConstraintSpec("penalty", None, 100.0))
-    backend = LevelSetBackend(grid, T, physics)
+    physics = MembranePhysics(
+        area=ConstraintSpec("penalty", None, 100.0), volume=ConstraintSpec("penalty", None, 100.0)
+    )
+    # The step without its periodic reinitialization (timed on its own below, and
+    # amortized over DEFAULT_REINITIALIZE_EVERY steps in ``step_default_s``).
+    backend = LevelSetBackend(grid, T, physics, reinitialize_every=0)
     fluid = NavierStokes(grid, T, viscosity=0.1)
     c = Coupling(fluid, backend)
     d = initial_distance("disc", {"area": 45.99, "volume": 22.92, "center": (0, 0, 0)}, grid)
@@ -96,29 +110,48 @@ def measure(n: int, repeats: int, threads: int, effort: str) -> dict:
         t0 = time.perf_counter()
         backend.advance(state.interface, state.fluid.u, dt)
         iface.append(time.perf_counter() - t0)
-    t0 = time.perf_counter()
-    reinitialize(grid, T, backend.indicator(state.interface), backend.profile_width)
-    reinit_s = time.perf_counter() - t0
+    reinit_times = []
+    for _ in range(3):
+        t0 = time.perf_counter()
+        reinitialize(grid, T, backend.indicator(state.interface), backend.profile_width)
+        reinit_times.append(time.perf_counter() - t0)
+    reinit_s = float(np.median(reinit_times))
+    # A reinitialization step also books the energy before it and carries the history:
+    # 17 FFTs (counted in tests of the backend's docstring numbers).
+    reinit_extra_ffts = 17
 
     a = inner.empty_real()
     a[...] = np.random.default_rng(0).standard_normal(a.shape)
     a_hat = inner.empty_spectral()
     tf, tb = [], []
     for _ in range(max(repeats, 11)):
-        t0 = time.perf_counter(); inner.forward(a, out=a_hat); tf.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        inner.forward(a, out=a_hat)
+        tf.append(time.perf_counter() - t0)
         b = a_hat.copy()
-        t0 = time.perf_counter(); inner.backward(b, out=a, overwrite_input=True); tb.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        inner.backward(b, out=a, overwrite_input=True)
+        tb.append(time.perf_counter() - t0)
     fft_time = 0.5 * (np.median(tf) + np.median(tb))
     step = float(np.median(times))
     interface = float(np.median(iface))
     return {
-        "N": n, "threads": inner.threads, "step_s": step, "fft_count": fft_count, "fft_s": float(fft_time),
-        "ratio": step / (fft_count * fft_time), "interface_s": interface, "interface_fft_count": interface_ffts,
-        "interface_ratio": interface / (interface_ffts * fft_time), "reinitialization_s": reinit_s,
+        "N": n,
+        "threads": inner.threads,
+        "step_s": step,
+        "fft_count": fft_count,
+        "fft_s": float(fft_time),
+        "ratio": step / (fft_count * fft_time),
+        "interface_s": interface,
+        "interface_fft_count": interface_ffts,
+        "interface_ratio": interface / (interface_ffts * fft_time),
+        "reinitialization_s": reinit_s,
+        "step_default_s": step + (reinit_s + reinit_extra_ffts * fft_time) / DEFAULT_REINITIALIZE_EVERY,
     }
 
 
 def main() -> None:
+    """Run each size in a subprocess and print the table."""
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--sizes", type=int, nargs="+", default=[32, 64])
     p.add_argument("--repeats", type=int, default=5)
@@ -129,22 +162,46 @@ def main() -> None:
     from eulerian_vesicle.fft import default_threads
 
     if args.one:
-        print(json.dumps(measure(args.one, args.repeats, args.threads or default_threads(args.one**3), args.effort)))
+        print(
+            json.dumps(
+                measure(args.one, args.repeats, args.threads or default_threads(args.one**3), args.effort)
+            )
+        )
         return
-    print(f"machine: {platform.machine()}, {os.cpu_count()} cores, {platform.system()}, python {platform.python_version()}, "
-          f"numpy {np.__version__}, FFT threads {args.threads or 'default per size'}, planner {args.effort}")
-    print(f"{'N':>5} {'thr':>4} {'s/step':>9} {'FFTs':>5} {'s/FFT':>9} {'ratio':>6} "
-          f"{'iface s':>9} {'iFFTs':>5} {'iratio':>6} {'reinit s':>9}")
+    print(
+        f"machine: {platform.machine()}, {os.cpu_count()} cores, {platform.system()}, "
+        f"python {platform.python_version()}, "
+        f"numpy {np.__version__}, FFT threads {args.threads or 'default per size'}, planner {args.effort}"
+    )
+    print(
+        f"{'N':>5} {'thr':>4} {'s/step':>9} {'FFTs':>5} {'s/FFT':>9} {'ratio':>6} "
+        f"{'iface s':>9} {'iFFTs':>5} {'iratio':>6} {'reinit s':>9} {'s/step dflt':>11}"
+    )
     for n in args.sizes:
         extra = ["--threads", str(args.threads)] if args.threads else []
         out = subprocess.run(
-            [sys.executable, __file__, "--one", str(n), "--repeats", str(args.repeats), *extra, "--effort", args.effort],
-            check=True, capture_output=True, text=True,
+            [
+                sys.executable,
+                __file__,
+                "--one",
+                str(n),
+                "--repeats",
+                str(args.repeats),
+                *extra,
+                "--effort",
+                args.effort,
+            ],
+            check=True,
+            capture_output=True,
+            text=True,
         )
         r = json.loads(out.stdout.strip().splitlines()[-1])
-        print(f"{r['N']:>5} {r['threads']:>4} {r['step_s']:>9.4g} {r['fft_count']:>5} {r['fft_s']:>9.3g} {r['ratio']:>6.2f} "
-              f"{r['interface_s']:>9.4g} {r['interface_fft_count']:>5} {r['interface_ratio']:>6.2f} "
-              f"{r['reinitialization_s']:>9.3g}")
+        print(
+            f"{r['N']:>5} {r['threads']:>4} {r['step_s']:>9.4g} {r['fft_count']:>5} {r['fft_s']:>9.3g} "
+            f"{r['ratio']:>6.2f} "
+            f"{r['interface_s']:>9.4g} {r['interface_fft_count']:>5} {r['interface_ratio']:>6.2f} "
+            f"{r['reinitialization_s']:>9.3g} {r['step_default_s']:>11.4g}"
+        )
 
 
 if __name__ == "__main__":

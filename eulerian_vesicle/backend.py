@@ -108,9 +108,11 @@ class InterfaceBackend(Protocol[S]):
     indicator_profile: ClassVar[str]
     grid: Grid
 
-    def initialize(self, distance: np.ndarray, t0: float = 0.0) -> S:
+    def initialize(self, distance: np.ndarray, t0: float = 0.0, velocity: np.ndarray | None = None) -> S:
         """The state whose membrane is the zero level of ``distance`` (a signed
-        distance, positive inside, physical ``grid.shape``)."""
+        distance, positive inside, physical ``grid.shape``); ``velocity`` is the flow
+        at ``t0`` (``None``: none), for level-0 quantities that depend on it (the phase
+        field's multipliers)."""
         ...
 
     def force(self, state: S) -> np.ndarray:

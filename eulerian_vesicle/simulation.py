@@ -151,7 +151,7 @@ class Run:
         iface = None
         if self.backend is not None:
             d = initial_distance(sc.shape.kind, sc.shape.params, self.grid)
-            iface = self.backend.initialize(d)
+            iface = self.backend.initialize(d, fluid_state.t, velocity=fluid_state.u)
         return self.coupling.initial_state(fluid_state, iface)
 
     def _checkpoint(self, state: SimState, extra: dict[str, Any]) -> None:

@@ -53,9 +53,11 @@ with the zero symbol.  Why spectral and not WENO5/SSP-RK3, the level-set standar
 
 Why ETD3 (AB3) rather than AB2: advection puts the eigenvalues on the imaginary axis,
 ``θ = Δt Σ_a |u_a| k_max,a``, which AB2 amplifies for every ``θ`` and AB3 damps up to
-``θ = 0.72`` (:mod:`eulerian_vesicle.timestepping`).  With ``k_max = π/h`` the bound is
-``Δt Σ_a max|u_a|/h_a ≤ 0.23``; :data:`DEFAULT_CFL` = 0.2 (measured in
-``studies/levelset_stability.py``).
+``θ = 0.7236`` (:mod:`eulerian_vesicle.timestepping`).  With ``k_max = (N/2 − 1)2π/L``
+the bound is ``Δt Σ_a max|u_a|/h_a ≤ 0.7236/(π(1 − 2/N))`` (0.246 at N = 32, 0.23 as
+N → ∞); measured on a uniform flow, 0.266, 0.255, 0.2505 at N = 16, 24, 32 against the
+predicted 0.263, 0.251, 0.246 (``studies/levelset_stability.py``).  :data:`DEFAULT_CFL`
+= 0.2.
 
 Spectral transport has no numerical dissipation: a field that the flow steepens beyond
 the grid (thin sheets, the sharp tip the jet pushes into the paper's disc) develops
@@ -103,6 +105,16 @@ the transport error that the projection removes.  Targets are values of **these*
 functionals (``None``: the initial value); a target outside ``(0, |Ω|)`` (a phase
 field's ``V = ∫φ``, say) is rejected at construction.
 
+Limits
+------
+The localized energy assumes the levels ``|c| < a`` are nested offsets of ``Σ``.  A
+sheet thinner than ``2a`` (the vesicle's interior squeezed by a shear layer) puts the
+ridge of ρ, a critical point, inside the window, and a tip sharper than a few cells
+(what the paper's jet pushes into the disc, curvature ``≈ 1500 t``) is unresolved; the
+force there is then grid-scale and the membrane pinches off droplets rather than
+opening a hole (the paper's scene at 64³: first change of χ at ``t ≈ 0.0175`` with
+``M = 100``, ``t ≈ 0.009`` with ``M = 1000``).
+
 Step bound
 ----------
 :meth:`LevelSetBackend.max_stable_dt` is the smaller of the advective bound above and
@@ -118,11 +130,14 @@ bound ``ω² = |σ| k³/2``.
 
 Notes
 -----
-FFTs per step (from ``ρ̂``): the force 20 (:func:`levelset.energy.bending_force`), the
-transport term 1, the penalties' variations 5 (``μ_A``: 4 forward + 1 backward); a
-filter adds 3 (the unfiltered ``∇ρ``).  With the fluid's 9, a coupled step costs 30
-(35 with penalties).  A projection iteration costs 8, a booked upkeep 10 more (the
-energy before it) and 3 + 2 to carry the history across it.
+FFTs per step (counted, ``benchmarks/bench_levelset.py``): the complete level 28 with
+the default filter (:func:`levelset.energy.bending_force` 24, then ``ρ`` and the
+unfiltered ``∇ρ`` 4, which ``bending_force`` computes but does not return) or 20
+without it; the transport term 1; the penalties' variations 7 (5 unfiltered).  With
+the fluid's 9 a coupled step costs 38 (45 with both penalties; 30 and 35 unfiltered).
+A reinitialization step adds 17 (the energy before it 10, its transform 1, carrying the
+history 3 + 2, plus the closest points, which are not FFTs); a volume correction adds
+29 every step (the energy before it, two Newton iterations of 8, the history).
 """
 
 from __future__ import annotations
@@ -208,7 +223,12 @@ DEFAULT_GRADIENT_REGULARIZATION = {"localized": 1e-2, "all-levels": 0.1}
 #: spectral advection up to ``θ = π·cfl = 0.72`` (cfl 0.23); 0.2 keeps a margin.
 DEFAULT_CFL = 0.2
 
-#: ``C_b`` of the bending bound ``Δt ≤ C_b/ω(k_max)`` (module docstring).
+#: ``C_b`` of the bending bound ``Δt ≤ C_b/ω(k_max)`` (module docstring).  Measured
+#: ``Δt_max ω(k_max)`` on a noisy sphere in a fluid at rest, ν = 0.1
+#: (``studies/levelset_stability.py``): 1.68, 1.30, 1.45, 1.41 at N = 16, 24, 32, 48 with
+#: the default filter (0.92, 0.86 at N = 16, 24 without it); ν = 10 (overdamped): 7.7,
+#: 4.6, 4.5.  0.5 keeps a factor ≥ 2.6 (≥ 1.7 unfiltered).  The measured exponents of
+#: ``Δt_max ∝ h^p``: p = 2.66 at ν = 0.1 (inertial theory 5/2), 3.29 at ν = 10 (3).
 BENDING_STABILITY_CONSTANT = 0.5
 
 #: Newton iterations and relative tolerance of the constraint projection.
@@ -288,6 +308,7 @@ class LevelSetState:
 
     @property
     def upkeep(self) -> float:
+        """Energy changed by all upkeep in the step that produced this level."""
         return self.reinitialization_energy_change + self.projection_energy_change
 
 
@@ -318,7 +339,9 @@ class LevelSetBackend:
     localization_half_width_cells : float
         ``a/h`` of the window ``|ρ| < a`` (``a`` in units of ρ, a length at the
         membrane); default :data:`DEFAULT_LOCALIZATION_HALF_WIDTH_CELLS`.  The window
-        also defines ``A`` and ``V`` for either energy.
+        also defines ``A`` and ``V`` for either energy.  Widths in cells make ``F`` tend to
+        ``2E(Σ)`` as ``N → ∞``; a convergence study of one functional fixes the lengths
+        (``a = cells·h`` held constant) instead.
     localization_power : int
         ``p`` of the ``cos^{2p}`` window (default 3, ``C⁵``).
     gradient_regularization : float, optional
@@ -338,8 +361,8 @@ class LevelSetBackend:
         Reinitialize every this many steps (with a flow); ``0`` never.  Default
         :data:`DEFAULT_REINITIALIZE_EVERY`.
     reinitialization : {'closest-point'}
-        The method (:mod:`levelset.reinit`: high-order closest points; why not fast
-        marching or the PDE is measured there).
+        The method (:mod:`levelset.reinit`: high-order closest points; fast marching is
+        measured against there, the PDE argued against).
     volume_correction : bool
         Project the volume back to its target after every step (booked); implied by
         ``membrane.volume.constraint = "multipliers"``.  Default False.
@@ -381,11 +404,15 @@ class LevelSetBackend:
                 f"∫|∇ρ|H², got spontaneous_curvature = {physics.spontaneous_curvature!r}"
             )
         if not (localization_half_width_cells > 0 and math.isfinite(localization_half_width_cells)):
-            raise ValueError(f"localization_half_width_cells must be > 0, got {localization_half_width_cells!r}")
+            raise ValueError(
+                f"localization_half_width_cells must be > 0, got {localization_half_width_cells!r}"
+            )
         if not (profile_width_cells > 0 and math.isfinite(profile_width_cells)):
             raise ValueError(f"profile_width_cells must be > 0, got {profile_width_cells!r}")
         if int(reinitialize_every) != reinitialize_every or reinitialize_every < 0:
-            raise ValueError(f"reinitialize_every must be an integer >= 0 (0: never), got {reinitialize_every!r}")
+            raise ValueError(
+                f"reinitialize_every must be an integer >= 0 (0: never), got {reinitialize_every!r}"
+            )
         if reinitialization not in REINITIALIZATION_METHODS:
             raise ValueError(
                 f"reinitialization={reinitialization!r} is not one of {', '.join(REINITIALIZATION_METHODS)}"
@@ -401,7 +428,8 @@ class LevelSetBackend:
             upper = math.inf if which == "area" else grid.volume
             if not (0 < t < upper):
                 raise ValueError(
-                    f"membrane.{which}.target = {t!r} is not a level-set {which} (it must lie in (0, {upper:.6g})): "
+                    f"membrane.{which}.target = {t!r} is not a level-set {which} "
+                    f"(it must lie in (0, {upper:.6g})): "
                     "targets are values of the backend's own functionals; the level set measures the area "
                     "and the enclosed volume of its zero level (a phase field's V = ∫φ is not one).  "
                     "Omit the target to hold the initial value."
@@ -412,7 +440,11 @@ class LevelSetBackend:
         self.physics = physics
         self.energy_kind = energy
         self.window = LocalizationWindow(localization_half_width_cells * h, int(localization_power))
-        delta = DEFAULT_GRADIENT_REGULARIZATION[energy] if gradient_regularization is None else gradient_regularization
+        delta = (
+            DEFAULT_GRADIENT_REGULARIZATION[energy]
+            if gradient_regularization is None
+            else gradient_regularization
+        )
         self.params = LevelSetParameters(
             gradient_regularization=float(delta),
             filter=filter,
@@ -440,10 +472,17 @@ class LevelSetBackend:
     def _filtered(self, f_hat: np.ndarray) -> np.ndarray:
         return f_hat if self._sigma is None else self._sigma * f_hat
 
-    def _functionals(self, rho_s: np.ndarray, grad_s: np.ndarray, norm_s: np.ndarray,
-                     variations: tuple[bool, bool] = (False, False)) -> _Functionals:
-        """``A, V`` of the (filtered) field with its gradient and ``|∇ρ|_δ``; the
-        variations ``(μ_A, μ_V)`` where asked (``μ_A``: 4 forward + 1 backward FFT)."""
+    def _functionals(
+        self,
+        rho_s: np.ndarray,
+        grad_s: np.ndarray,
+        norm_s: np.ndarray,
+        variations: tuple[bool, bool] = (False, False),
+    ) -> _Functionals:
+        """Evaluate ``A, V`` of the (filtered) field from it, its gradient and ``|∇ρ|_δ``.
+
+        The variations ``(μ_A, μ_V)`` where asked (``μ_A``: 4 forward + 1 backward FFT).
+        """
         g, T = self.grid, self.transform
         w, dw = self.window.weight_and_derivative(rho_s)
         area = float(spectral.integral(g, w * norm_s))
@@ -467,7 +506,7 @@ class LevelSetBackend:
         return e
 
     def _energy_of(self, rho_hat: np.ndarray, area_target: float, volume_target: float) -> float:
-        """The total interface energy ``E(ρ)`` alone (10 FFTs): for booking upkeep."""
+        """Evaluate the total interface energy ``E(ρ)`` alone (10 FFTs), to book upkeep."""
         geo = level_set_geometry(self.grid, self.transform, rho_hat, self.params)
         dens = geo.gradient_norm * geo.mean_curvature**2
         if self.params.localization is not None:
@@ -476,10 +515,13 @@ class LevelSetBackend:
         fun = self._functionals(geo.rho, geo.gradient, geo.gradient_norm)
         return f + self._penalty_energy(fun.area, fun.volume, area_target, volume_target)
 
-    def _complete(self, t: float, rho_hat: np.ndarray, area_target: float | None, volume_target: float | None,
-                  **extra) -> LevelSetState:
-        """The level of ``ρ̂``: force potential, energies, ``∇ρ``; ``None`` targets take
-        this level's values."""
+    def _complete(
+        self, t: float, rho_hat: np.ndarray, area_target: float | None, volume_target: float | None, **extra
+    ) -> LevelSetState:
+        """Complete the level of ``ρ̂``: force potential, energies, ``∇ρ``.
+
+        ``None`` targets take this level's values.
+        """
         g, T = self.grid, self.transform
         bf = bending_force(g, T, rho_hat, self.params)
         geo = bf.geometry
@@ -498,8 +540,17 @@ class LevelSetBackend:
             rho = T.backward(rho_hat)
             grad = T.backward(spectral.gradient(g, rho_hat))
         return LevelSetState(
-            t=t, rho_hat=rho_hat, rho=rho, grad_rho=grad, potential=mu, bending_energy=bf.energy,
-            area=fun.area, volume=fun.volume, area_target=a0, volume_target=v0, **extra,
+            t=t,
+            rho_hat=rho_hat,
+            rho=rho,
+            grad_rho=grad,
+            potential=mu,
+            bending_energy=bf.energy,
+            area=fun.area,
+            volume=fun.volume,
+            area_target=a0,
+            volume_target=v0,
+            **extra,
         )
 
     # -- upkeep ----------------------------------------------------------------------
@@ -510,11 +561,15 @@ class LevelSetBackend:
         for _ in range(PROJECTION_MAX_ITERATIONS):
             rho_s = T.backward(self._filtered(rho_hat))
             grad_s = T.backward(spectral.gradient(g, self._filtered(rho_hat)))
-            norm_s = np.sqrt(np.einsum("i...,i...->...", grad_s, grad_s) + self.params.gradient_regularization**2)
+            norm_s = np.sqrt(
+                np.einsum("i...,i...->...", grad_s, grad_s) + self.params.gradient_regularization**2
+            )
             fun = self._functionals(rho_s, grad_s, norm_s, variations=(hold_a, hold_v))
             rv = fun.volume - volume_target if hold_v else 0.0
             ra = fun.area - area_target if hold_a else 0.0
-            if abs(rv) <= PROJECTION_TOLERANCE * abs(volume_target) and abs(ra) <= PROJECTION_TOLERANCE * abs(area_target):
+            if abs(rv) <= PROJECTION_TOLERANCE * abs(volume_target) and abs(ra) <= PROJECTION_TOLERANCE * abs(
+                area_target
+            ):
                 break
             directions = []
             if hold_v:
@@ -532,20 +587,25 @@ class LevelSetBackend:
         return rho_hat
 
     # -- InterfaceBackend ----------------------------------------------------------------
-    def initialize(self, distance: np.ndarray, t0: float = 0.0) -> LevelSetState:
-        """``ρ0 = g(d)`` (the erf profile) of the signed distance ``d`` (positive inside)."""
+    def initialize(self, distance: np.ndarray, t0: float = 0.0, velocity: np.ndarray | None = None) -> LevelSetState:
+        """``ρ0 = g(d)`` (the erf profile) of the signed distance ``d`` (positive inside).
+
+        ``velocity`` (the protocol's ``u⁰``) is not needed: the level set's level-0
+        quantities do not depend on the flow.
+        """
         d = np.asarray(distance, dtype=float)
         if d.shape != self.grid.shape:
             raise ValueError(f"distance has shape {d.shape}, expected {self.grid.shape}")
         return self.from_indicator(erf_profile(d, self.profile_width), t0)
 
     def from_indicator(self, rho: np.ndarray, t0: float = 0.0) -> LevelSetState:
-        """A state from a given indicator ``ρ`` (positive inside), taken as it is."""
+        """Make a state from a given indicator ``ρ`` (positive inside), taken as it is."""
         rho = np.array(rho, dtype=float)
         if rho.shape != self.grid.shape:
             raise ValueError(f"indicator has shape {rho.shape}, expected {self.grid.shape}")
-        return self._complete(float(t0), self.transform.forward(rho), self.physics.area.target,
-                              self.physics.volume.target)
+        return self._complete(
+            float(t0), self.transform.forward(rho), self.physics.area.target, self.physics.volume.target
+        )
 
     def force(self, state: LevelSetState) -> np.ndarray:
         """``f = μ∇ρ`` on the nodes (``μ`` bending plus penalties)."""
@@ -585,8 +645,13 @@ class LevelSetBackend:
             if do_reinit:
                 from .reinit import reinitialize  # the meshing stack: imported only when used
 
-                rho = reinitialize(self.grid, self.transform, self.transform.backward(rho_hat), self.profile_width,
-                                   method=self.reinitialization)
+                rho = reinitialize(
+                    self.grid,
+                    self.transform,
+                    self.transform.backward(rho_hat),
+                    self.profile_width,
+                    method=self.reinitialization,
+                )
                 rho_hat = self.transform.forward(rho)
                 if do_project:
                     after = self._energy_of(rho_hat, a0, v0)
@@ -594,16 +659,22 @@ class LevelSetBackend:
             if do_project:
                 rho_hat = self._project(rho_hat, a0, v0)
             history = self._carry_history(history, velocities, rho_hat - rho_hat_transported)
-        new = self._complete(state.t + dt, rho_hat, a0, v0, history=history, velocities=velocities, steps=steps)
+        new = self._complete(
+            state.t + dt, rho_hat, a0, v0, history=history, velocities=velocities, steps=steps
+        )
         if do_reinit and not do_project:
             reinit_change = self.total_energy(new) - before
         elif do_project:
             projection_change = self.total_energy(new) - before
-        return replace(new, reinitialization_energy_change=reinit_change, projection_energy_change=projection_change)
+        return replace(
+            new, reinitialization_energy_change=reinit_change, projection_energy_change=projection_change
+        )
 
     def _carry_history(self, history: tuple, velocities: tuple, delta_hat: np.ndarray) -> tuple:
-        """``N_j − F[u_j·∇δ]``: the history of the trajectory shifted by the upkeep ``δ``
-        (3 backward FFTs for ``∇δ``, 1 forward per stored term)."""
+        """Shift the history by the upkeep ``δ``: ``N_j − F[u_j·∇δ]``.
+
+        3 backward FFTs for ``∇δ``, 1 forward per stored term.
+        """
         if not history:
             return history
         grad_delta = self.transform.backward(spectral.gradient(self.grid, delta_hat))
@@ -617,11 +688,14 @@ class LevelSetBackend:
         return float(sum(self.energy(state).values()))
 
     def energy(self, state: LevelSetState) -> Mapping[str, float]:
+        """Named terms: ``bending`` (``F``, ``2E`` per level) and the penalties."""
         out = {"bending": state.bending_energy}
         if self.physics.area.mode == "penalty":
             out["area_penalty"] = 0.5 * self.physics.area.stiffness * (state.area - state.area_target) ** 2
         if self.physics.volume.mode == "penalty":
-            out["volume_penalty"] = 0.5 * self.physics.volume.stiffness * (state.volume - state.volume_target) ** 2
+            out["volume_penalty"] = (
+                0.5 * self.physics.volume.stiffness * (state.volume - state.volume_target) ** 2
+            )
         return out
 
     def dissipation(self, state: LevelSetState) -> float:
@@ -633,6 +707,7 @@ class LevelSetBackend:
         return state.upkeep
 
     def indicator(self, state: LevelSetState) -> np.ndarray:
+        """``ρ`` on the nodes (positive inside, distance-like at the membrane)."""
         return state.rho
 
     def measures(self, state: LevelSetState) -> InterfaceMeasures:
@@ -641,13 +716,16 @@ class LevelSetBackend:
 
     # -- step bounds ---------------------------------------------------------------------
     def bending_frequency(self) -> float:
-        """``ω(k_max) = √(κ k_max⁵/2)``, ``κ = 1/2``, ``k_max`` the largest dealiased
-        wavenumber (the fluid sees the force through the 2/3 mask)."""
+        """Return ``ω(k_max) = √(κ k_max⁵/2)``, ``κ = 1/2``.
+
+        ``k_max`` is the largest dealiased wavenumber (the fluid sees the force through
+        the 2/3 mask).
+        """
         k = self.grid.max_resolved_wavenumber()
         return math.sqrt(0.25 * k**5)
 
     def max_stable_dt(self, state: LevelSetState, velocity: np.ndarray | None) -> float:
-        """The smaller of the advective, bending and (area penalty) capillary bounds.
+        """Return the smallest of the advective, bending and (area penalty) capillary bounds.
 
         * Advection (explicit, AB3): ``Δt ≤ cfl / Σ_a (max|u_a|/h_a)``.
         * Bending (explicit in the fluid): ``Δt ≤ C_b/ω``,
@@ -670,6 +748,7 @@ class LevelSetBackend:
 
     # -- checkpoints -----------------------------------------------------------------------
     def to_arrays(self, state: LevelSetState) -> dict[str, np.ndarray]:
+        """``ρ̂``, the history with its velocities and steps, targets, counters."""
         out = {
             "t": np.array(state.t),
             "rho_hat": state.rho_hat,
@@ -690,11 +769,19 @@ class LevelSetBackend:
         """Inverse of :meth:`to_arrays` (``ρ̂`` and the history are stored: exact)."""
         steps_after = [float(h) for h in np.atleast_1d(arrays["history_steps"])]
         history = tuple((np.array(arrays[f"history{j}"]), h) for j, h in enumerate(steps_after))
-        velocities = tuple(np.array(arrays[f"history_velocity{j}"]) for j in range(len(history))
-                           if f"history_velocity{j}" in arrays)
+        velocities = tuple(
+            np.array(arrays[f"history_velocity{j}"])
+            for j in range(len(history))
+            if f"history_velocity{j}" in arrays
+        )
         state = self._complete(
-            float(arrays["t"]), np.array(arrays["rho_hat"]), float(arrays["area_target"]),
-            float(arrays["volume_target"]), history=history, velocities=velocities, steps=int(arrays["steps"]),
+            float(arrays["t"]),
+            np.array(arrays["rho_hat"]),
+            float(arrays["area_target"]),
+            float(arrays["volume_target"]),
+            history=history,
+            velocities=velocities,
+            steps=int(arrays["steps"]),
         )
         return replace(
             state,

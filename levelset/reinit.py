@@ -94,9 +94,13 @@ def _wrap(points: np.ndarray, grid: Grid) -> np.ndarray:
     return np.mod(points - np.asarray(grid.origin), lengths)
 
 
-def _newton_foot_points(interp: LocalInterpolator, y: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Foot points of ``y`` on ``{ρ = 0}`` by Newton on the Lagrange system of
-    ``min |x − y|²`` s.t. ``ρ(x) = 0``: ``x − y + ℓ∇ρ(x) = 0``, ``ρ(x) = 0``, from ``x``.
+def _newton_foot_points(
+    interp: LocalInterpolator, y: np.ndarray, x: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Find the foot points of ``y`` on ``{ρ = 0}``, starting from ``x``.
+
+    Newton on the Lagrange system of ``min |x − y|²`` s.t. ``ρ(x) = 0``:
+    ``x − y + ℓ∇ρ(x) = 0``, ``ρ(x) = 0``.
 
     The Jacobian ``[[I + ℓ∇²ρ, ∇ρ], [∇ρᵀ, 0]]`` (Chopp 2001, Saye 2014) converges
     quadratically where the fixed-point projection contracts only by ``κd/(1 + κd)``
@@ -119,7 +123,7 @@ def _newton_foot_points(interp: LocalInterpolator, y: np.ndarray, x: np.ndarray)
 
 
 def signed_distance(grid: Grid, rho: np.ndarray, refine_width: float, cap: float = np.inf) -> np.ndarray:
-    """The signed distance (positive where ``ρ > 0``) to ``{ρ = 0}`` at every node.
+    """Return the signed distance (positive where ``ρ > 0``) to ``{ρ = 0}`` at every node.
 
     Parameters
     ----------
@@ -159,8 +163,9 @@ def signed_distance(grid: Grid, rho: np.ndarray, refine_width: float, cap: float
     return (sign * dist).reshape(grid.shape)
 
 
-def reinitialize(grid: Grid, transform: Transform, rho: np.ndarray, profile_width: float,
-                 method: str = "closest-point") -> np.ndarray:
+def reinitialize(
+    grid: Grid, transform: Transform, rho: np.ndarray, profile_width: float, method: str = "closest-point"
+) -> np.ndarray:
     """``g(d)`` of the signed distance ``d`` to ``{ρ = 0}`` (module docstring).
 
     Parameters

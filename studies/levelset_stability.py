@@ -67,8 +67,11 @@ def _noisy_sphere(backend: LevelSetBackend, grid: Grid, seed: int = 3):
 
 
 def _guarded(stable):
-    """``stable(x)``, with a run that overflows (NaN geometry, non-finite fields) counted
-    as unstable and its floating-point warnings silenced."""
+    """Wrap ``stable(x)``: a run that overflows counts as unstable.
+
+    NaN geometry or non-finite fields raise inside the step; the floating-point
+    warnings of a blow-up are silenced.
+    """
 
     def run(x):
         with np.errstate(all="ignore"):
@@ -81,8 +84,10 @@ def _guarded(stable):
 
 
 def bisect(stable, lo: float, hi: float, rel_tol: float = 0.03) -> tuple[float, float]:
-    """Largest stable value in ``[lo, hi]`` (``stable(lo)`` assumed, ``hi`` expanded until
-    unstable): returns ``(largest stable, smallest unstable)``."""
+    """Return ``(largest stable, smallest unstable)`` in ``[lo, hi]``.
+
+    ``stable(lo)`` is assumed; ``hi`` is doubled until unstable.
+    """
     stable = _guarded(stable)
     while stable(hi):
         lo, hi = hi, 2 * hi
@@ -96,6 +101,7 @@ def bisect(stable, lo: float, hi: float, rel_tol: float = 0.03) -> tuple[float, 
 
 
 def transport_is_stable(n: int, cfl: float, steps: int = TRANSPORT_STEPS) -> bool:
+    """Translate a noisy sphere at ``cfl`` for ``steps`` steps; False if ``max|ρ|`` doubles."""
     grid = Grid.cube(n)
     T = _transform(n)
     backend = LevelSetBackend(grid, T, MembranePhysics(), reinitialize_every=0)
@@ -113,13 +119,21 @@ def transport_is_stable(n: int, cfl: float, steps: int = TRANSPORT_STEPS) -> boo
 
 
 def measure_cfl(n: int, steps: int) -> dict:
+    """Bisect the largest stable transport CFL at ``N = n`` (1 % apart)."""
     t0 = time.perf_counter()
     lo, hi = bisect(lambda c: transport_is_stable(n, c, steps), 0.1, 0.3, rel_tol=0.01)
     predicted = AB3_IMAGINARY_LIMIT / (math.pi * (1 - 2 / n))
-    return {"n": n, "cfl_stable": lo, "cfl_unstable": hi, "cfl_predicted": predicted, "seconds": time.perf_counter() - t0}
+    return {
+        "n": n,
+        "cfl_stable": lo,
+        "cfl_unstable": hi,
+        "cfl_predicted": predicted,
+        "seconds": time.perf_counter() - t0,
+    }
 
 
 def bending_is_stable(n: int, viscosity: float, dt: float, steps: int = BENDING_STEPS) -> bool:
+    """Run a noisy sphere in a fluid at rest; False if ``Ekin`` grows 10x past the transient."""
     grid = Grid.cube(n)
     T = _transform(n)
     backend = LevelSetBackend(grid, T, MembranePhysics(), reinitialize_every=0)
@@ -140,6 +154,7 @@ def bending_is_stable(n: int, viscosity: float, dt: float, steps: int = BENDING_
 
 
 def measure_bending(n: int, viscosity: float, steps: int) -> dict:
+    """Bisect the largest stable ``Δt`` of the coupled bending force at ``N = n`` (3 % apart)."""
     grid = Grid.cube(n)
     backend = LevelSetBackend(grid, _transform(n), MembranePhysics(), reinitialize_every=0)
     omega = backend.bending_frequency()
@@ -148,17 +163,26 @@ def measure_bending(n: int, viscosity: float, steps: int) -> dict:
     lo, hi = bisect(lambda dt: bending_is_stable(n, viscosity, dt, steps), 0.5 * bound, 2 * bound)
     k = grid.max_resolved_wavenumber()
     return {
-        "n": n, "viscosity": viscosity, "h": grid.spacing[0], "k_max": k, "dt_stable": lo, "dt_unstable": hi,
-        "backend_bound": bound, "C_b": lo * omega, "nu_k2_over_omega": viscosity * k * k / omega,
+        "n": n,
+        "viscosity": viscosity,
+        "h": grid.spacing[0],
+        "k_max": k,
+        "dt_stable": lo,
+        "dt_unstable": hi,
+        "backend_bound": bound,
+        "C_b": lo * omega,
+        "nu_k2_over_omega": viscosity * k * k / omega,
         "seconds": time.perf_counter() - t0,
     }
 
 
 def fitted_exponent(h, dt) -> float:
+    """Return the least-squares slope of ``log dt`` against ``log h``."""
     return float(np.polyfit(np.log(h), np.log(dt), 1)[0])
 
 
 def main() -> int:
+    """Measure both limits, write the CSV, the figure and ``summary.md``."""
     args = parse_args(__doc__.splitlines()[0], "studies/results/levelset_stability")
     quick = args.quick
     cfl_ns = (16, 24) if quick else (16, 24, 32)
@@ -177,8 +201,11 @@ def main() -> int:
 
     with open(args.out / "levelset_stability.csv", "w", newline="") as fh:
         cols = sorted({k for r in bend_rows for k in r} | {"kind"})
-        w = csv.DictWriter(fh, fieldnames=["kind", *[c for c in cols if c != "kind"]] + ["cfl_stable", "cfl_unstable",
-                                                                                            "cfl_predicted"])
+        w = csv.DictWriter(
+            fh,
+            fieldnames=["kind", *[c for c in cols if c != "kind"]]
+            + ["cfl_stable", "cfl_unstable", "cfl_predicted"],
+        )
         for r in cfl_rows:
             w.writerow({"kind": "transport", **r})
         for r in bend_rows:
@@ -187,7 +214,12 @@ def main() -> int:
     fig, axes = figure(1, 2)
     ax = axes[0, 0]
     ax.plot([r["n"] for r in cfl_rows], [r["cfl_stable"] for r in cfl_rows], "o-", label="measured (stable)")
-    ax.plot([r["n"] for r in cfl_rows], [r["cfl_predicted"] for r in cfl_rows], "k--", label="AB3: 0.7236/(π(1−2/N))")
+    ax.plot(
+        [r["n"] for r in cfl_rows],
+        [r["cfl_predicted"] for r in cfl_rows],
+        "k--",
+        label="AB3: 0.7236/(π(1−2/N))",
+    )
     ax.set_xlabel("N")
     ax.set_ylabel("largest stable CFL")
     ax.legend()
@@ -209,10 +241,26 @@ def main() -> int:
     command = f"python studies/levelset_stability.py --out {args.out}" + (" --quick" if quick else "")
     sections = [
         __doc__.split("Run:")[0].strip(),
-        "## Transport CFL\n\n" + markdown_table(cfl_rows, ["n", "cfl_stable", "cfl_unstable", "cfl_predicted", "seconds"]),
-        "## Bending\n\n" + markdown_table(bend_rows, ["n", "viscosity", "h", "k_max", "dt_stable", "dt_unstable", "backend_bound",
-                                                       "C_b", "nu_k2_over_omega", "seconds"]),
-        "Fitted exponents p of Δt_max ∝ h^p: " + ", ".join(f"ν = {nu:g}: p = {p:.2f}" for nu, p in exponents.items())
+        "## Transport CFL\n\n"
+        + markdown_table(cfl_rows, ["n", "cfl_stable", "cfl_unstable", "cfl_predicted", "seconds"]),
+        "## Bending\n\n"
+        + markdown_table(
+            bend_rows,
+            [
+                "n",
+                "viscosity",
+                "h",
+                "k_max",
+                "dt_stable",
+                "dt_unstable",
+                "backend_bound",
+                "C_b",
+                "nu_k2_over_omega",
+                "seconds",
+            ],
+        ),
+        "Fitted exponents p of Δt_max ∝ h^p: "
+        + ", ".join(f"ν = {nu:g}: p = {p:.2f}" for nu, p in exponents.items())
         + ".  Against the largest dealiased wavenumber, Δt_max ∝ k_max^−q: "
         + ", ".join(f"ν = {nu:g}: q = {q:.2f}" for nu, q in k_exponents.items())
         + " (k_max = ⌈(2/3)(N/2) − 1⌉ steps unevenly with N; theory q = 5/2 inertial, 3 overdamped).",

@@ -93,7 +93,9 @@ def test_navier_stokes_ledger_residual_shrinks_at_second_order(transform_factory
     runs = _ns_residuals(24, 0.1, 0.08, (4e-3, 2e-3, 1e-3), transform_factory, reinitialize_every=0)
     first = [rows[0].ledger_residual for rows in runs]
     later = [max(abs(r.ledger_residual) for r in rows[2:]) for rows in runs]
-    assert first[0] / first[1] == pytest.approx(2.0, rel=0.05) and first[1] / first[2] == pytest.approx(2.0, rel=0.05)
+    assert first[0] / first[1] == pytest.approx(2.0, rel=0.05) and first[1] / first[2] == pytest.approx(
+        2.0, rel=0.05
+    )
     assert later[0] / later[1] > 3.5 and later[1] / later[2] > 3.5, later
     scale = max(r.viscous_dissipation for r in runs[-1])
     assert later[-1] < 1e-3 * scale, (later, scale)
@@ -128,8 +130,13 @@ def _spurious_velocity(n, transform_factory, t_end=0.2):
     # Fixed lengths (window half-width 0.6, profile width 0.9): one functional, resolved
     # better as N grows (with widths in cells the discretization error stays put).
     h = 2 * math.pi / n
-    grid, T, backend = _setup(n, transform_factory, localization_half_width_cells=0.6 / h,
-                              profile_width_cells=0.9 / h, reinitialize_every=0)
+    grid, T, backend = _setup(
+        n,
+        transform_factory,
+        localization_half_width_cells=0.6 / h,
+        profile_width_cells=0.9 / h,
+        reinitialize_every=0,
+    )
     x, y, z = grid.coords
     fluid = make_fluid("navier-stokes", grid, T, 0.1)
     c = Coupling(fluid, backend)
@@ -154,7 +161,7 @@ def test_sphere_at_rest_spurious_currents_shrink_with_n(transform_factory):
 
 
 def _strained_start(backend, grid):
-    """A spheroid whose indicator is no distance (levels squeezed by up to 1.4x)."""
+    """Return a spheroid whose indicator is no distance (levels squeezed by up to 1.4x)."""
     x, y, z = grid.coords
     s = backend.initialize(shapes.spheroid(x, y, z, 1.3, 1.9))
     return backend.from_indicator(s.rho * (1 + 0.4 * np.sin(x + 0.3) * np.cos(y)))
@@ -191,8 +198,10 @@ def test_reinitialization_books_its_energy_change_exactly(transform_factory):
 
 
 def test_reinitialization_restores_the_distance_profile(transform_factory):
-    """On the strained indicator the reinitialization restores g(d) to ≈ 1e-3 in the
-    band |d| < 2λ at 32³ (the seeds and foot points come from a degree-5 interpolant)."""
+    """Restore g(d) on the strained indicator to ≈ 1e-3 in the band |d| < 2λ at 32³.
+
+    The seeds and foot points come from a degree-5 local interpolant.
+    """
     from levelset.backend import erf_profile
     from levelset.reinit import reinitialize
 
@@ -207,11 +216,14 @@ def test_reinitialization_restores_the_distance_profile(transform_factory):
 
 
 def test_volume_correction_holds_the_volume_and_is_booked(transform_factory):
-    """Planar extension (rate 1) for t = 0.4 at 24³: the spectral transport lets V drift
-    by 2.9e-4 relative (Δt = 0.01); the correction holds it to 1e-12 and its energy
-    (−7.5e-4 in all) goes to the upkeep column.  The residual stays that of the
-    transport up to the trapezoid's ``P^{n+1}``, which belongs to the corrected level:
-    an O(correction) term (measured max|r| 3.42e-4 against 3.03e-4 uncorrected)."""
+    """Hold the volume along a planar extension (rate 1) for t = 0.4 at 24³, booked.
+
+    The spectral transport lets V drift by 2.9e-4 relative (Δt = 0.01); the correction
+    holds it to 1e-12 and its energy (−7.5e-4 in all) goes to the upkeep column.  The
+    residual stays that of the transport up to the trapezoid's ``P^{n+1}``, which
+    belongs to the corrected level: an O(correction) term (measured max|r| 3.42e-4
+    against 3.03e-4 uncorrected).
+    """
     results = {}
     for correct in (False, True):
         grid, T, backend = _setup(24, transform_factory, volume_correction=correct, reinitialize_every=0)
@@ -219,7 +231,9 @@ def test_volume_correction_holds_the_volume_and_is_booked(transform_factory):
         u = velocity_field("extension", {"rate": 1.0}, grid)
         fluid = make_fluid("prescribed", grid, T, velocity_fn=lambda t: u)
         c = Coupling(fluid, backend)
-        s0 = c.initial_state(fluid.initial_state(None), backend.initialize(shapes.spheroid(x, y, z, 1.3, 1.9)))
+        s0 = c.initial_state(
+            fluid.initial_state(None), backend.initialize(shapes.spheroid(x, y, z, 1.3, 1.9))
+        )
         state, rows = _run(c, s0, 0.01, 40, EnergyLedger(False, True))
         results[correct] = (s0.interface.volume, state.interface.volume, rows)
     v0, v1, rows = results[False]
@@ -233,8 +247,10 @@ def test_volume_correction_holds_the_volume_and_is_booked(transform_factory):
 
 
 def test_checkpoint_round_trip_with_history_and_schedule(transform_factory):
-    """A restart mid-run (ETD3 history, reinitialization schedule, volume projection)
-    continues bit-for-bit."""
+    """Continue bit-for-bit after a restart mid-run.
+
+    With the ETD3 history, the reinitialization schedule and the volume projection.
+    """
     grid, T, backend = _setup(24, transform_factory, reinitialize_every=4, volume_correction=True)
     x, y, z = grid.coords
     u = velocity_field("extension", {"rate": 1.0}, grid)
@@ -265,36 +281,71 @@ def test_step_bound_is_the_smaller_of_advection_and_bending(transform_factory):
     assert backend.max_stable_dt(s, None) == math.inf
 
 
+@pytest.mark.slow
+def test_bending_bound_is_safe_and_not_far_below_the_measured_limit():
+    """Check the bending bound against the study's bisection at N = 16, ν = 0.1.
+
+    Measured Δt_max = 0.060 (C_b = 1.68) against the backend's bound 0.0179
+    (C_b = 0.5): safe, and within a factor 5 of the limit.
+    """
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "studies"))
+    import levelset_stability as study
+
+    row = study.measure_bending(16, 0.1, 200)
+    assert row["backend_bound"] < row["dt_stable"] < 5 * row["backend_bound"], row
+
+
 @pytest.mark.parametrize(
     "physics, params, message",
     [
         (MembranePhysics(spontaneous_curvature=0.5), {}, "no spontaneous curvature"),
         (MembranePhysics(volume=ConstraintSpec("penalty", -202.21, 100.0)), {}, "not a level-set volume"),
-        (MembranePhysics(), {"energy": "phase-field"}, "energy='phase-field' is not one of localized, all-levels"),
+        (
+            MembranePhysics(),
+            {"energy": "phase-field"},
+            "energy='phase-field' is not one of localized, all-levels",
+        ),
         (MembranePhysics(), {"reinitialization": "fast-marching"}, "is not one of closest-point"),
         (MembranePhysics(), {"reinitialize_every": -1}, "reinitialize_every must be an integer >= 0"),
     ],
 )
 def test_unsupported_choices_are_refused_at_construction(physics, params, message, transform_factory):
+    """Physics the backend cannot honour and unknown choices raise, naming the problem."""
     grid = Grid.cube(16)
     with pytest.raises(ValueError, match=message):
         LevelSetBackend(grid, transform_factory(grid.shape), physics, **params)
 
 
 def test_paper_scene_runs_with_only_the_backend_switched(tmp_path):
-    """disc_in_jet with backend.name = "levelset" (24³, the first 0.002 of the jet):
-    completes, the disc keeps χ = 2, the ledger closes to a few percent of the power."""
+    """Run disc_in_jet with backend.name = "levelset" (24³, the first 0.002 of the jet).
+
+    It completes, the disc keeps χ = 2, and the ledger residual is a few percent of the
+    power the jet puts into the membrane: measured 742 and 2164 against |P| = 1.08e4 and
+    6.87e4 at t = 0.001, 0.002 (6.9 %, 3.2 %; at 24³ the disc's rim is one cell).
+    """
     import csv
 
     from eulerian_vesicle.scene import load_scene
     from eulerian_vesicle.simulation import Run
 
-    scene = load_scene("disc_in_jet", backend="levelset",
-                       overrides=["grid.n=24", "numerics.planner=FFTW_ESTIMATE", "time.t_end=0.002",
-                                  "time.output_interval=0.001", "output.ply=false"])
+    scene = load_scene(
+        "disc_in_jet",
+        backend="levelset",
+        overrides=[
+            "grid.n=24",
+            "numerics.planner=FFTW_ESTIMATE",
+            "time.t_end=0.002",
+            "time.output_interval=0.001",
+            "output.ply=false",
+        ],
+    )
     result = Run(scene, tmp_path / "run", quiet=True).execute()
     assert result.status == "completed"
     with open(tmp_path / "run" / "diagnostics.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))
     assert [int(r["euler_characteristic"]) for r in rows] == [2, 2, 2]
-    assert float(rows[-1]["upkeep_energy_change"]) == 0.0
+    for r in rows[1:]:
+        assert abs(float(r["ledger_residual"])) < 0.15 * abs(float(r["force_power"]))

@@ -159,3 +159,22 @@ def test_cli_bad_input(tmp_path, capsys):
     assert "disc_in_jet" in capsys.readouterr().out
     assert main(["info"]) == 0
     assert "FFT threads" in capsys.readouterr().out
+
+
+def test_levelset_run_writes_a_well_formed_directory(tmp_path):
+    """The same shipped scene with only the backend switched."""
+    code = main(["run", "sphere_at_rest", "--backend", "levelset", "--out", str(tmp_path / "ls"), "--quiet",
+                 "--set", "grid.n=24", "--set", "numerics.planner=FFTW_ESTIMATE", "--set", "time.t_end=0.1",
+                 "--set", "time.output_interval=0.05"])
+    assert code == 0
+    d = tmp_path / "ls"
+    rows = _rows(d)
+    assert [int(r["step"]) for r in rows] == [0, 5, 10]
+    assert tomllib.loads((d / "scene.toml").read_text())["backend"]["name"] == "levelset"
+    for r in rows:
+        assert int(r["euler_characteristic"]) == 2 and int(r["components"]) == 1
+        assert float(r["mesh_area"]) == pytest.approx(4 * math.pi * 1.5**2, rel=1e-3)
+    # a sphere at rest: the fluid barely moves and the ledger closes against the scale of F
+    assert max(float(r["kinetic_energy"]) for r in rows) < 1e-2
+    assert all(abs(float(r["ledger_residual"])) < 1e-2 * float(rows[0]["interface_energy"]) for r in rows[1:])
+    assert json.loads((d / "summary.json").read_text())["backend"] == "levelset"
