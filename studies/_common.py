@@ -20,8 +20,10 @@ from typing import Iterable, Sequence
 from eulerian_vesicle.outputs import atomic_write_bytes, atomic_write_text
 
 
-def parse_args(description: str, default_out: str) -> argparse.Namespace:
+def parse_args(description: str, default_out: str, extra=()) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=description)
+    for name, kw in extra:
+        p.add_argument(name, **kw)
     p.add_argument("--out", default=default_out, help="output folder (CSV, PNG, summary.md, runs/)")
     p.add_argument("--quick", action="store_true", help="tiny sizes: about a minute, same outputs")
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="parallel runs")

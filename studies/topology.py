@@ -34,9 +34,10 @@ def hole_opening(row) -> tuple[float, float]:
 
 
 def main() -> None:
-    args = parse_args(__doc__.splitlines()[0], "studies/results/topology")
+    args = parse_args(__doc__.splitlines()[0], "studies/results/topology",
+                      extra=[("--sizes", {"type": int, "nargs": "+", "help": "grids (default 64 96 128)"})])
     backends = available_backends()
-    sizes = [24, 32] if args.quick else [64, 96, 128]
+    sizes = [24, 32] if args.quick else (args.sizes or [64, 96, 128])
     fixed = ["output.ply=false"] + (["time.t_end=0.004", "time.output_interval=0.0005"] if args.quick else [])
     study = Study(args.out, workers=args.workers)
     rows = study.run(variant_grid("disc_in_jet", {"backend.name": backends, "grid.n": sizes}, fixed=fixed))
