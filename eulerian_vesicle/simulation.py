@@ -138,6 +138,9 @@ class Run:
         dynamic = sc.fluid.model in (FluidModel.NAVIER_STOKES, FluidModel.STOKES)
         external = sc.fluid.model is FluidModel.PRESCRIBED and self.backend is not None
         self.ledger = EnergyLedger(dynamic, external)
+        self._energy_scale: float | None = None
+        self._last_row = None  # the ledger row of the last step
+        self._last_dt = 0.0
         self.tracker = None
         if self.backend is not None:
             from .geometry import TopologyTracker
@@ -193,7 +196,6 @@ class Run:
     # -- guards ------------------------------------------------------------------
     def _hint(self, state: SimState) -> str:
         parts = []
-        p = self.scene.backend.params
         h = min(self.grid.spacing)
         if self.backend is not None:
             width = getattr(self.backend, "interface_width", None)
@@ -208,7 +210,6 @@ class Run:
                 parts.append(f"the advective CFL number was {umax * self._last_dt / h:.3g} (max|u| = {umax:.3g})")
         if not parts:
             parts.append("Δt too large for the scheme")
-        del p
         return "; ".join(parts)
 
     def _check(self, rec: LevelRecord, state: SimState) -> None:
@@ -277,7 +278,6 @@ class Run:
         blowup: BlowUp | None = None
         bar = self._progress(state.t)
         warned_bound = False
-        last_good = None  # (state, record) of the last output level
 
         def is_output_level(st: SimState) -> bool:
             if st.step == 0:
@@ -336,7 +336,6 @@ class Run:
                         write_output(state, rec)
                         if (n_out - 1) % sc.output.checkpoint_every == 0:
                             checkpoint(state, True)
-                        last_good = state
                 state = new_state
                 if bar is not None:
                     bar.set_postfix_str(f"dt={dt:.3g}", refresh=False)
@@ -349,7 +348,6 @@ class Run:
         finally:
             if bar is not None:
                 bar.close()
-        del last_good
         summary = self._summary(status, state, diag, events, wall_offset + time.perf_counter() - t_start, blowup)
         atomic_write_text(self.run_dir / "summary.json", json.dumps(summary, indent=2, default=float))
         return RunResult(status, self.run_dir, state.step, state.t, summary)
@@ -391,7 +389,7 @@ class Run:
         if self.backend is not None:
             row.update(interface_energy=rec.interface_energy_total, interface_dissipation=rec.interface_dissipation,
                        upkeep_energy_change=rec.upkeep_energy_change)
-        if state.step > 0 and getattr(self, "_last_row", None) is not None:
+        if state.step > 0 and self._last_row is not None:
             row["ledger_residual"] = self._last_row.ledger_residual
             row["dt"] = self._last_row.dt
         if self.backend is not None and self.scene.output.mesh_every and n_out % self.scene.output.mesh_every == 0:
