@@ -25,7 +25,8 @@ from eulerian_vesicle.harness import Study, variant_grid  # noqa: E402
 
 
 def main() -> None:
-    args = parse_args(__doc__.splitlines()[0], "studies/results/energy_law")
+    args = parse_args(__doc__.splitlines()[0], "studies/results/energy_law",
+                      extra=[("--paper-t-end", {"type": float, "help": "end time of the paper's scene (default 0.0257)"})])
     backends = available_backends()
     study = Study(args.out, workers=args.workers)
     if args.quick:
@@ -33,7 +34,7 @@ def main() -> None:
         relax_fixed = ["grid.n=16", "time.t_end=0.08", "time.output_interval=0.02"]
         dts = [0.004, 0.002, 0.001]
     else:
-        paper_fixed = ["output.ply=false"]
+        paper_fixed = ["output.ply=false"] + ([f"time.t_end={args.paper_t_end}"] if args.paper_t_end else [])
         relax_fixed = ["grid.n=32", "time.t_end=0.4", "time.output_interval=0.05"]
         dts = [0.01, 0.005, 0.0025]
     relax_fixed += ['fluid.model="navier-stokes"', "fluid.viscosity=1.0", "numerics.planner=\"FFTW_ESTIMATE\""]

@@ -35,10 +35,13 @@ def hole_opening(row) -> tuple[float, float]:
 
 def main() -> None:
     args = parse_args(__doc__.splitlines()[0], "studies/results/topology",
-                      extra=[("--sizes", {"type": int, "nargs": "+", "help": "grids (default 64 96 128)"})])
+                      extra=[("--sizes", {"type": int, "nargs": "+", "help": "grids (default 64 96 128)"}),
+                             ("--t-end", {"type": float, "help": "end time (default the scene's 0.0257)"})])
     backends = available_backends()
     sizes = [24, 32] if args.quick else (args.sizes or [64, 96, 128])
     fixed = ["output.ply=false"] + (["time.t_end=0.004", "time.output_interval=0.0005"] if args.quick else [])
+    if args.t_end and not args.quick:
+        fixed.append(f"time.t_end={args.t_end}")
     study = Study(args.out, workers=args.workers)
     rows = study.run(variant_grid("disc_in_jet", {"backend.name": backends, "grid.n": sizes}, fixed=fixed))
     fig, axes = figure(2, 1, size=(7.0, 3.0))
