@@ -15,13 +15,15 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
+import os
 import resource
-import subprocess
 import sys
 import time
 
 import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from _driver import machine_line, measure_in_subprocess  # noqa: E402
 
 
 def _rss_bytes() -> int:
@@ -106,18 +108,10 @@ def main() -> None:
     if args.one:
         print(json.dumps(measure(args.one, args.repeats, threads or default_threads(args.one**3), args.effort)))
         return
-    import os
-
-    print(f"machine: {platform.machine()}, {os.cpu_count()} cores, {platform.system()}, python {platform.python_version()}, "
-          f"numpy {np.__version__}, FFT threads {threads or 'default per size'}, planner {args.effort}")
+    print(machine_line(threads, args.effort))
     print(f"{'N':>5} {'thr':>4} {'s/step':>10} {'FFTs':>5} {'s/FFT':>10} {'ratio':>6} {'peak mem [N³ fields]':>21}")
     for n in args.sizes:
-        extra = ["--threads", str(threads)] if threads else []
-        out = subprocess.run(
-            [sys.executable, __file__, "--one", str(n), "--repeats", str(args.repeats), *extra, "--effort", args.effort],
-            check=True, capture_output=True, text=True,
-        )
-        r = json.loads(out.stdout.strip().splitlines()[-1])
+        r = measure_in_subprocess(__file__, n, args.repeats, threads, args.effort)
         print(f"{r['N']:>5} {r['threads']:>4} {r['step_s']:>10.4g} {r['fft_count']:>5} {r['fft_s']:>10.4g} {r['ratio']:>6.2f} {r['peak_fields']:>21.1f}")
 
 

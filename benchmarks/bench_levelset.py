@@ -21,13 +21,14 @@ import argparse
 import json
 import math
 import os
-import platform
-import subprocess
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from _driver import machine_line, measure_in_subprocess  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
@@ -168,34 +169,13 @@ def main() -> None:
             )
         )
         return
-    print(
-        f"machine: {platform.machine()}, {os.cpu_count()} cores, {platform.system()}, "
-        f"python {platform.python_version()}, "
-        f"numpy {np.__version__}, FFT threads {args.threads or 'default per size'}, planner {args.effort}"
-    )
+    print(machine_line(args.threads, args.effort))
     print(
         f"{'N':>5} {'thr':>4} {'s/step':>9} {'FFTs':>5} {'s/FFT':>9} {'ratio':>6} "
         f"{'iface s':>9} {'iFFTs':>5} {'iratio':>6} {'reinit s':>9} {'s/step dflt':>11}"
     )
     for n in args.sizes:
-        extra = ["--threads", str(args.threads)] if args.threads else []
-        out = subprocess.run(
-            [
-                sys.executable,
-                __file__,
-                "--one",
-                str(n),
-                "--repeats",
-                str(args.repeats),
-                *extra,
-                "--effort",
-                args.effort,
-            ],
-            check=True,
-            capture_output=True,
-            text=True,
-        )
-        r = json.loads(out.stdout.strip().splitlines()[-1])
+        r = measure_in_subprocess(__file__, n, args.repeats, args.threads, args.effort)
         print(
             f"{r['N']:>5} {r['threads']:>4} {r['step_s']:>9.4g} {r['fft_count']:>5} {r['fft_s']:>9.3g} "
             f"{r['ratio']:>6.2f} "

@@ -20,12 +20,13 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
-import subprocess
 import sys
 import time
 
 import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from _driver import machine_line, measure_in_subprocess  # noqa: E402
 
 
 class _Counting:
@@ -149,34 +150,13 @@ def main() -> None:
     if args.one:
         print(json.dumps(measure(args.one, args.repeats, args.threads, args.effort)))
         return
-    print(
-        f"machine: {platform.machine()}, {os.cpu_count()} cores, {platform.system()}, "
-        f"python {platform.python_version()}, "
-        f"numpy {np.__version__}, FFT threads {args.threads or 'default per size'}, planner {args.effort}"
-    )
+    print(machine_line(args.threads, args.effort))
     print(
         f"{'N':>5} {'thr':>4} {'mode':>12} {'s/step':>10} {'fluid':>10} {'interface':>10} {'FFTs':>5} "
         f"{'s/FFT':>10} {'ratio':>6}"
     )
     for n in args.sizes:
-        extra = ["--threads", str(args.threads)] if args.threads else []
-        proc = subprocess.run(
-            [
-                sys.executable,
-                __file__,
-                "--one",
-                str(n),
-                "--repeats",
-                str(args.repeats),
-                *extra,
-                "--effort",
-                args.effort,
-            ],
-            check=True,
-            capture_output=True,
-            text=True,
-        )
-        r = json.loads(proc.stdout.strip().splitlines()[-1])
+        r = measure_in_subprocess(__file__, n, args.repeats, args.threads, args.effort)
         for mode in ("multipliers", "penalty"):
             m = r[mode]
             print(

@@ -1,0 +1,28 @@
+"""What every benchmark script shares: one subprocess per grid size (so that peak memory
+belongs to that size alone) and the machine line printed above each table."""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import subprocess
+import sys
+
+import numpy as np
+
+
+def machine_line(threads: int | None, effort: str) -> str:
+    return (f"machine: {platform.machine()}, {os.cpu_count()} cores, {platform.system()}, "
+            f"python {platform.python_version()}, numpy {np.__version__}, "
+            f"FFT threads {threads or 'default per size'}, planner {effort}")
+
+
+def measure_in_subprocess(script: str, n: int, repeats: int, threads: int | None, effort: str) -> dict:
+    """Run ``script --one n`` in a fresh interpreter and return the JSON it prints last."""
+    extra = ["--threads", str(threads)] if threads else []
+    proc = subprocess.run(
+        [sys.executable, script, "--one", str(n), "--repeats", str(repeats), *extra, "--effort", effort],
+        check=True, capture_output=True, text=True,
+    )
+    return json.loads(proc.stdout.strip().splitlines()[-1])
