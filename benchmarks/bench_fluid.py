@@ -23,7 +23,7 @@ import time
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from _driver import machine_line, measure_in_subprocess  # noqa: E402
+from _driver import machine_line, measure_in_subprocess, planned_fft_times  # noqa: E402
 
 
 def _rss_bytes() -> int:
@@ -70,15 +70,8 @@ def measure(n: int, repeats: int, threads: int, effort: str) -> dict:
     field = 8 * n**3
 
     # One planned FFT: scalar forward and backward, aligned arrays, medians.
-    a = T.empty_real()
-    a[...] = np.random.default_rng(0).standard_normal(a.shape)
-    a_hat = T.empty_spectral()
-    tf, tb = [], []
-    for _ in range(max(repeats, 11)):
-        t0 = time.perf_counter(); T.forward(a, out=a_hat); tf.append(time.perf_counter() - t0)
-        b = a_hat.copy()
-        t0 = time.perf_counter(); T.backward(b, out=a, overwrite_input=True); tb.append(time.perf_counter() - t0)
-    fft_time = 0.5 * (np.median(tf) + np.median(tb))
+    t_fwd, t_bwd = planned_fft_times(T, repeats)
+    fft_time = 0.5 * (t_fwd + t_bwd)
     fft_count = 9  # see eulerian_vesicle.fluid: 3 (ω) + 3 (u×ω+f) + 3 (new u)
     step = float(np.median(times))
     return {
@@ -87,8 +80,8 @@ def measure(n: int, repeats: int, threads: int, effort: str) -> dict:
         "step_s": step,
         "fft_count": fft_count,
         "fft_s": float(fft_time),
-        "fft_forward_s": float(np.median(tf)),
-        "fft_backward_s": float(np.median(tb)),
+        "fft_forward_s": t_fwd,
+        "fft_backward_s": t_bwd,
         "ratio": step / (fft_count * fft_time),
         "peak_fields": (peak - baseline) / field,
     }

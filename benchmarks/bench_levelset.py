@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from _driver import machine_line, measure_in_subprocess  # noqa: E402
+from _driver import machine_line, measure_in_subprocess, planned_fft_times  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
@@ -121,19 +121,7 @@ def measure(n: int, repeats: int, threads: int, effort: str) -> dict:
     # 17 FFTs (counted in tests of the backend's docstring numbers).
     reinit_extra_ffts = 17
 
-    a = inner.empty_real()
-    a[...] = np.random.default_rng(0).standard_normal(a.shape)
-    a_hat = inner.empty_spectral()
-    tf, tb = [], []
-    for _ in range(max(repeats, 11)):
-        t0 = time.perf_counter()
-        inner.forward(a, out=a_hat)
-        tf.append(time.perf_counter() - t0)
-        b = a_hat.copy()
-        t0 = time.perf_counter()
-        inner.backward(b, out=a, overwrite_input=True)
-        tb.append(time.perf_counter() - t0)
-    fft_time = 0.5 * (np.median(tf) + np.median(tb))
+    fft_time = 0.5 * sum(planned_fft_times(inner, repeats))
     step = float(np.median(times))
     interface = float(np.median(iface))
     return {

@@ -26,7 +26,7 @@ import time
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from _driver import machine_line, measure_in_subprocess  # noqa: E402
+from _driver import machine_line, measure_in_subprocess, planned_fft_times  # noqa: E402
 
 
 class _Counting:
@@ -120,19 +120,7 @@ def measure(n: int, repeats: int, threads: int | None, effort: str) -> dict:
             "interface_s": float(np.median(iface_t)),
             "fft_count": counting.calls,
         }
-    a = T.empty_real()
-    a[...] = np.random.default_rng(0).standard_normal(a.shape)
-    a_hat = T.empty_spectral()
-    tf, tb = [], []
-    for _ in range(max(repeats, 11)):
-        t0 = time.perf_counter()
-        T.forward(a, out=a_hat)
-        tf.append(time.perf_counter() - t0)
-        b = a_hat.copy()
-        t0 = time.perf_counter()
-        T.backward(b, out=a, overwrite_input=True)
-        tb.append(time.perf_counter() - t0)
-    out["fft_s"] = float(0.5 * (np.median(tf) + np.median(tb)))
+    out["fft_s"] = 0.5 * sum(planned_fft_times(T, repeats))
     for mode in ("multipliers", "penalty"):
         out[mode]["ratio"] = out[mode]["step_s"] / (out[mode]["fft_count"] * out["fft_s"])
     return out
