@@ -30,19 +30,20 @@ def measure_in_subprocess(script: str, n: int, repeats: int, threads: int | None
 
 def planned_fft_times(transform, repeats: int) -> tuple[float, float]:
     """Median seconds of one planned scalar forward and one backward FFT (aligned
-    arrays, the backward allowed to destroy its input, as a step uses it)."""
+    arrays, the backward allowed to destroy its input and unnormalized, as a step uses
+    it: the step folds ``1/N`` into its own passes)."""
     import time
 
     a = transform.empty_real()
     a[...] = np.random.default_rng(0).standard_normal(a.shape)
     a_hat = transform.empty_spectral()
     tf, tb = [], []
-    for _ in range(max(repeats, 11)):
+    for _ in range(max(repeats, 21)):
         t0 = time.perf_counter()
         transform.forward(a, out=a_hat)
         tf.append(time.perf_counter() - t0)
         b = a_hat.copy()
         t0 = time.perf_counter()
-        transform.backward(b, out=a, overwrite_input=True)
+        transform.backward(b, out=a, overwrite_input=True, normalized=False)
         tb.append(time.perf_counter() - t0)
     return float(np.median(tf)), float(np.median(tb))

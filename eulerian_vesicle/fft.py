@@ -163,6 +163,12 @@ class FFTWTransform:
     preserves the input of an out-of-place r2c transform), else through the buffers.
     A multi-dimensional c2r transform destroys its input, so ``backward`` copies the
     input into the plan's buffer unless ``overwrite_input=True``.
+
+    Batches (vector fields) use one batched plan on one thread; on several threads each
+    component goes through the scalar plan instead (``loop_batches``), which threads
+    better: measured on the 2-core machine at 128³, three scalar transforms take 20.5 ms
+    forward and 24.8 ms backward against 22.4 and 30.6 for the batched plan (at 64³
+    2.0/2.7 against 2.4/2.5; equal on one thread).
     """
 
     def __init__(
@@ -170,6 +176,7 @@ class FFTWTransform:
         real_shape: tuple[int, ...],
         threads: int | None = None,
         planner_effort: str = "FFTW_MEASURE",
+        loop_batches: bool | None = None,
     ) -> None:
         try:
             import pyfftw
@@ -192,6 +199,7 @@ class FFTWTransform:
         if self.threads < 1:
             raise ValueError(f"threads must be >= 1, got {threads!r}")
         self.planner_effort = planner_effort
+        self.loop_batches = self.threads > 1 if loop_batches is None else bool(loop_batches)
         self._plans: dict[tuple[str, tuple[int, ...]], object] = {}
         self._buffers: dict[tuple[str, tuple[int, ...]], tuple[np.ndarray, np.ndarray]] = {}
         self._axes = tuple(range(-len(self.real_shape), 0))
@@ -237,9 +245,13 @@ class FFTWTransform:
     # -- transforms ------------------------------------------------------------
     def forward(self, a: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         batch = self._batch(a.shape, self.real_shape, "forward input")
-        plan = self._plan("forward", batch)
         if out is None:
             out = self.empty_spectral(batch)
+        if batch and self.loop_batches:
+            for idx in np.ndindex(*batch):
+                self.forward(a[idx], out=out[idx])
+            return out
+        plan = self._plan("forward", batch)
         if a.dtype == np.float64 and self._aligned(a) and self._aligned(out) and out.dtype == np.complex128:
             plan.update_arrays(a, out)
             plan.execute()
@@ -259,9 +271,13 @@ class FFTWTransform:
         normalized: bool = True,
     ) -> np.ndarray:
         batch = self._batch(a_hat.shape, self.spectral_shape, "backward input")
-        plan = self._plan("backward", batch)
         if out is None:
             out = self.empty_real(batch)
+        if batch and self.loop_batches:
+            for idx in np.ndindex(*batch):
+                self.backward(a_hat[idx], out=out[idx], overwrite_input=overwrite_input, normalized=normalized)
+            return out
+        plan = self._plan("backward", batch)
         n = float(np.prod(self.real_shape))
         if (
             overwrite_input

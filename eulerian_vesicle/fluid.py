@@ -33,11 +33,12 @@ import enum
 from dataclasses import dataclass, replace
 from typing import Callable, Protocol
 
-import numexpr as ne
 import numpy as np
 
+from . import fluid_kernels as kernels
 from . import spectral
 from .fft import Transform
+from .buffers import RecyclingPool
 from .grid import Grid
 from .timestepping import ExponentialIntegrator
 
@@ -51,6 +52,13 @@ __all__ = [
     "NoFlow",
     "make_fluid",
 ]
+
+
+#: Most state arrays of each kind (spectral ``û``/``N̂``, physical ``u``) the solver
+#: keeps for reuse: a step holds at most 6 spectral (``û``, three ``N̂`` of ETD3, the new
+#: ``û`` and ``N̂``) and 2 physical ones alive, so 8 covers a driver that keeps the
+#: previous level too.
+STATE_POOL_LIMIT = 8
 
 
 class FluidModel(str, enum.Enum):
@@ -133,9 +141,10 @@ class NavierStokes:
     The step is ``û⁺ = E û + P(Σ_j C_j N̂⁻ʲ)`` with ``N̂ = F[u×ω + f]`` (ETD3 by
     default, :mod:`.timestepping`; the 2/3 mask folded into the ``C_j``).  The Leray
     projector ``P`` commutes with the scalar multipliers ``E, C_j``, so it is applied
-    once, to the combination, and the history is stored unprojected.  The elementwise
-    work is done by fused, threaded numexpr kernels (no temporaries): a step is
-    memory-bound outside its 9 FFTs, and fusing cuts that traffic about threefold.
+    once, to the combination, and the history is stored unprojected.  Outside its 9
+    FFTs a step is memory-bound, so its elementwise work is three compiled, threaded
+    passes (:mod:`.fluid_kernels`): ``ik×û``; ``u×ω + f`` with the report's three sums;
+    the ETD update with the projection and the next FFT's ``1/N``.
     """
 
     def __init__(
@@ -160,12 +169,16 @@ class NavierStokes:
         )
         k2 = grid.k2_odd
         self._inv_k2 = np.where(k2 > 0, 1.0 / np.where(k2 > 0, k2, 1.0), 0.0)
-        self._kx, self._ky, self._kz = grid.k
+        self._k1d = kernels.axis_wavenumbers(grid.k)
         # Work buffers reused by every step (never part of a returned state).
         self._w_hat = transform.empty_spectral((3,))
         self._omega = transform.empty_real((3,))
         self._rhs = transform.empty_real((3,))
-        self._s_hat = transform.empty_spectral()
+        # The arrays of returned states (û, u, N̂) come from pools that reuse an array
+        # once no state or view refers to it any more (:mod:`.buffers`): fresh pages
+        # cost the kernel's zeroing, ~15 % of a step at 128³.
+        self._spectral_pool = RecyclingPool(lambda: transform.empty_spectral((3,)), limit=STATE_POOL_LIMIT)
+        self._real_pool = RecyclingPool(lambda: transform.empty_real((3,)), limit=STATE_POOL_LIMIT)
 
     # -- state ---------------------------------------------------------------
     def initial_state(self, u0: np.ndarray | None, t0: float = 0.0) -> FluidState:
@@ -192,95 +205,70 @@ class NavierStokes:
     # -- stages of a step ------------------------------------------------------
     def _vorticity(self, u_hat: np.ndarray) -> np.ndarray:
         """ω = ∇×u in physical space, in the solver's work buffer (3 backward FFTs)."""
-        kx, ky, kz = self._kx, self._ky, self._kz
-        u0, u1, u2 = u_hat
-        w = self._w_hat
-        c = 1j / self.grid.size  # the inverse FFT's 1/N folded into the kernel
-        ne.evaluate("c * (ky * u2 - kz * u1)", out=w[0])
-        ne.evaluate("c * (kz * u0 - kx * u2)", out=w[1])
-        ne.evaluate("c * (kx * u1 - ky * u0)", out=w[2])
-        return self.transform.backward(w, out=self._omega, overwrite_input=True, normalized=False)
+        # the inverse FFT's 1/N is folded into the kernel's pass
+        kernels.vorticity_hat(kernels.as_floats(u_hat), *self._k1d, 1.0 / self.grid.size, kernels.as_floats(self._w_hat))
+        return self.transform.backward(self._w_hat, out=self._omega, overwrite_input=True, normalized=False)
 
-    def _energetics(self, u: np.ndarray, omega: np.ndarray | None, force: np.ndarray | None) -> FluidReport:
-        """``½∫|u|²``, ``ν∫|ω|² (= ν∫|∇u|²)`` and ``∫f·u`` as dot products."""
+    def _level_terms(self, state: FluidState, force: np.ndarray | None) -> FluidReport:
+        """Fill the work buffer with ``u×ω + f`` (``f`` alone for Stokes) and report the
+        level: ``½∫|u|²``, ``ν∫|ω|² (= ν∫|∇u|²)`` and ``∫f·u``, summed in the same pass."""
+        u = state.u
+        omega = self._vorticity(state.u_hat)
+        has_force = force is not None
+        f = np.asarray(force, dtype=float) if has_force else u
+        if has_force and f.shape != u.shape:
+            raise ValueError(f"body force has shape {f.shape}, expected {u.shape}")
+        uu, ww, fu = kernels.rotational_rhs(u, omega, f, has_force, self.advection, self._rhs)
         dv = self.grid.cell_volume
-        ekin = 0.5 * spectral.dot(u, u) * dv
-        diss = 0.0
-        if omega is not None and self.viscosity > 0:
-            diss = self.viscosity * spectral.dot(omega, omega) * dv
-        power = 0.0 if force is None else spectral.dot(force, u) * dv
-        return FluidReport(ekin, diss, power)
+        return FluidReport(0.5 * uu * dv, self.viscosity * ww * dv, fu * dv)
 
     def _explicit(self, state: FluidState, force: np.ndarray | None) -> tuple[np.ndarray | None, FluidReport]:
         """The unprojected explicit term ``N̂ = F[u×ω + f]`` (3 forward FFTs) and the
         report of the time level it is evaluated at."""
-        u = state.u
-        need_omega = self.advection or self.viscosity > 0
-        omega = self._vorticity(state.u_hat) if need_omega else None
-        report = self._energetics(u, omega, force)
-        if not self.advection:
-            return (None if force is None else self.transform.forward(force)), report
-        u0, u1, u2 = u
-        w0, w1, w2 = omega
-        rhs = self._rhs
-        if force is None:
-            ne.evaluate("u1 * w2 - u2 * w1", out=rhs[0])
-            ne.evaluate("u2 * w0 - u0 * w2", out=rhs[1])
-            ne.evaluate("u0 * w1 - u1 * w0", out=rhs[2])
-        else:
-            f0, f1, f2 = force
-            ne.evaluate("u1 * w2 - u2 * w1 + f0", out=rhs[0])
-            ne.evaluate("u2 * w0 - u0 * w2 + f1", out=rhs[1])
-            ne.evaluate("u0 * w1 - u1 * w0 + f2", out=rhs[2])
-        return self.transform.forward(rhs), report
+        report = self._level_terms(state, force)
+        if not self.advection and force is None:
+            return None, report
+        return self.transform.forward(self._rhs, out=self._spectral_pool.take()), report
 
-    def _update(self, u_hat: np.ndarray, n_hat: np.ndarray | None, history: tuple, dt: float) -> np.ndarray:
-        """``û⁺ = E û + P(Σ_j C_j N̂⁻ʲ)`` in fused passes: the divergence of the
-        combination, then the update with its gradient removed."""
-        out = self.transform.empty_spectral((3,))
+    def _update(self, u_hat: np.ndarray, n_hat: np.ndarray | None, history: tuple, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """``û⁺ = E û + P(Σ_j C_j N̂⁻ʲ)`` in one fused pass; returns ``û⁺`` and ``û⁺/N``
+        (the latter in the work buffer, for the backward FFT to destroy)."""
+        out = self._spectral_pool.take()
         if n_hat is None:
-            E = self.integrator.coefficients(dt).E
-            for a in range(3):
-                ua = u_hat[a]
-                ne.evaluate("E * ua", out=out[a])
-            return out
-        history = history[: self.integrator.history_length]
-        c = self.integrator.coefficients(dt, *(h for _, h in history))
-        terms = [n_hat, *(n for n, _ in history)]
-        env = {"E": c.E, "kx": self._kx, "ky": self._ky, "kz": self._kz, "inv_k2": self._inv_k2}
-        for j, (cj, nj) in enumerate(zip(c.C, terms)):
-            env[f"C{j}"] = cj
-            for a in range(3):
-                env[f"n{j}_{a}"] = nj[a]
-        combo = [" + ".join(f"C{j} * n{j}_{a}" for j in range(len(terms))) for a in range(3)]
-        s = self._s_hat
-        ne.evaluate(f"(kx * ({combo[0]}) + ky * ({combo[1]}) + kz * ({combo[2]})) * inv_k2", local_dict=env, out=s)
-        env["s"] = s
-        for a, k in enumerate(("kx", "ky", "kz")):
-            env["ua"] = u_hat[a]
-            ne.evaluate(f"E * ua + {combo[a]} - {k} * s", local_dict=env, out=out[a])
-        return out
+            c = self.integrator.coefficients(dt)
+            coef, n = (), ()
+        else:
+            history = history[: self.integrator.history_length]
+            c = self.integrator.coefficients(dt, *(h for _, h in history))
+            n = (n_hat, *(nj for nj, _ in history))
+            coef = c.C
+        # unused slots get any array of the right shape (the kernel reads only len(n))
+        n_terms = n
+        coef = tuple(coef) + (c.E,) * (3 - len(coef))
+        n = tuple(n) + (u_hat,) * (3 - len(n))
+        kernels.etd_update(u_hat, c.E, *coef, *n, len(n_terms), *self._k1d, self._inv_k2, 1.0 / self.grid.size,
+                           out, self._w_hat)
+        return out, self._w_hat
 
     def step(self, state: FluidState, force: np.ndarray | None, dt: float) -> tuple[FluidState, FluidReport]:
         """Advance ``dt``: returns the new state and the report at the old time level.
 
         ``force`` is ``f`` at the old time level, physical ``(3, *shape)`` or ``None``.
         """
+        kernels.use_threads(self.transform.threads)
         n_hat, report = self._explicit(state, force)
-        u_hat = self._update(state.u_hat, n_hat, state.history, dt)
-        # The new velocity: û/N written once into the work buffer, which the c2r
-        # transform may then destroy (no copy, no separate normalization pass).
-        scaled, inv_n = self._w_hat, 1.0 / self.grid.size
-        ne.evaluate("u_hat * inv_n", out=scaled)
-        u = self.transform.backward(scaled, overwrite_input=True, normalized=False)
+        u_hat, scaled = self._update(state.u_hat, n_hat, state.history, dt)
+        # the c2r transform may destroy `scaled` (a work buffer): no copy, and the
+        # 1/N was applied in the update's pass
+        u = self.transform.backward(scaled, out=self._real_pool.take(), overwrite_input=True, normalized=False)
         history = () if n_hat is None else self.integrator.push(state.history, n_hat, dt, self.integrator.history_length)
         new = FluidState(t=state.t + dt, u_hat=u_hat, u=u, history=history, dt_prev=dt)
         return new, report
 
     def report(self, state: FluidState, force: np.ndarray | None) -> FluidReport:
         """The report at ``state``'s time level (costs the vorticity's 3 FFTs)."""
-        need_omega = self.advection or self.viscosity > 0
-        return self._energetics(state.u, self._vorticity(state.u_hat) if need_omega else None, force)
+        kernels.use_threads(self.transform.threads)
+        return self._level_terms(state, force)
 
     def max_stable_dt(self, state: FluidState, cfl: float) -> float:
         """Advective bound ``cfl · h / max|u_a|`` (``inf`` at rest or for Stokes).

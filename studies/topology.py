@@ -36,8 +36,9 @@ def hole_opening(row) -> tuple[float, float]:
 def main() -> None:
     args = parse_args(__doc__.splitlines()[0], "studies/results/topology",
                       extra=[("--sizes", {"type": int, "nargs": "+", "help": "grids (default 64 96 128)"}),
-                             ("--t-end", {"type": float, "help": "end time (default the scene's 0.0257)"})])
-    backends = available_backends()
+                             ("--t-end", {"type": float, "help": "end time (default the scene's 0.0257)"}),
+                             ("--backends", {"nargs": "+", "help": "default: every available backend"})])
+    backends = args.backends or available_backends()
     sizes = [24, 32] if args.quick else (args.sizes or [64, 96, 128])
     fixed = ["output.ply=false"] + (["time.t_end=0.004", "time.output_interval=0.0005"] if args.quick else [])
     if args.t_end and not args.quick:

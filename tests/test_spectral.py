@@ -120,6 +120,26 @@ def test_transforms_match_numpy(backend, shape, rng):
         assert np.abs(out_r - a).max() < 1e-13 * np.abs(a).max()
 
 
+@pytest.mark.parametrize("batch", [(3,), (2, 3)])
+def test_looped_and_batched_plans_agree(batch, rng):
+    """Vector fields go through one batched plan or component by component (the
+    multithreaded default): both are the same transform."""
+    shape = (12, 10, 8)
+    a = rng.standard_normal(batch + shape)
+    ref = np.fft.rfftn(a, axes=(-3, -2, -1))
+    results = []
+    for loop in (False, True):
+        T = FFTWTransform(shape, threads=2, planner_effort="FFTW_ESTIMATE", loop_batches=loop)
+        assert T.loop_batches is loop
+        a_hat = T.forward(a)
+        assert np.abs(a_hat - ref).max() < 1e-12 * np.abs(ref).max()
+        back = T.backward(a_hat.copy(), overwrite_input=True)
+        assert np.abs(back - a).max() < 1e-13 * np.abs(a).max()
+        results.append((a_hat, back))
+    assert np.abs(results[0][0] - results[1][0]).max() < 1e-12 * np.abs(ref).max()
+    assert FFTWTransform(shape, threads=1, planner_effort="FFTW_ESTIMATE").loop_batches is False
+
+
 def test_plans_are_built_once(rng):
     T = FFTWTransform((16, 16, 16), threads=1, planner_effort="FFTW_ESTIMATE")
     a = rng.standard_normal((16, 16, 16))

@@ -1,0 +1,77 @@
+"""The recycling pool never hands out an array that anything still refers to."""
+
+import numpy as np
+import pytest
+
+from eulerian_vesicle.buffers import RecyclingPool
+from eulerian_vesicle.fft import make_transform
+from eulerian_vesicle.fluid import NavierStokes
+from eulerian_vesicle.grid import Grid
+
+
+def _allocators():
+    T = make_transform((8, 8, 8), threads=1, planner_effort="FFTW_ESTIMATE")
+    return {
+        "numpy": lambda: np.empty((3, 8, 8, 8)),
+        "aligned": lambda: T.empty_spectral((3,)),  # a view of an over-allocated buffer
+    }
+
+
+@pytest.mark.parametrize("kind", ["numpy", "aligned"])
+def test_pool_reuses_only_unreferenced_arrays(kind):
+    pool = RecyclingPool(_allocators()[kind])
+    a = pool.take()
+    b = pool.take()
+    assert b is not a  # a is held
+    ida = id(a)
+    del b
+    assert pool.take() is not None and pool.reused == 1  # b came back
+    holders = {
+        "view": lambda x: x[1],
+        "view of a view": lambda x: x.reshape(-1)[::2],
+        "memoryview": lambda x: memoryview(x),
+        "asarray": lambda x: np.asarray(x),
+        "in a tuple": lambda x: (x,),
+    }
+    for name, hold in holders.items():
+        a = next(x for x in pool._arrays if id(x) == ida)
+        held = hold(a)
+        del a
+        got = [pool.take() for _ in range(3)]
+        assert all(id(g) != ida for g in got), f"reused an array still referenced through a {name}"
+        del got, held
+    # once nothing holds it, it is reused
+    got = [pool.take() for _ in range(len(pool))]
+    assert any(id(g) == ida for g in got)
+
+
+def test_pool_limit_bounds_what_it_keeps():
+    pool = RecyclingPool(lambda: np.empty(4), limit=2)
+    held = [pool.take() for _ in range(5)]
+    assert len(pool) == 2 and pool.allocated == 5
+    with pytest.raises(ValueError, match="limit"):
+        RecyclingPool(lambda: np.empty(1), limit=-1)
+    del held
+
+
+def test_fluid_never_overwrites_a_state_someone_keeps():
+    grid = Grid.cube(16)
+    T = make_transform(grid.shape, threads=1, planner_effort="FFTW_ESTIMATE")
+    x, y, z = grid.coords
+    u0 = np.stack(np.broadcast_arrays(np.sin(x) * np.cos(y), -np.cos(x) * np.sin(y), np.sin(z) * 0 + np.cos(x)))
+    fluid = NavierStokes(grid, T, viscosity=0.1)
+    state = fluid.initial_state(u0)
+    kept = []
+    for _ in range(12):
+        state, _ = fluid.step(state, None, 1e-2)
+        kept.append((state, state.u_hat.copy(), state.u.copy(), state.u[0, 0].copy()))
+        velocity_view = state.u[0, 0]  # a view outlives its state below
+    for s, uh, u, _ in kept:
+        assert np.array_equal(s.u_hat, uh) and np.array_equal(s.u, u)
+    # drop the states but keep one view: its memory must not be recycled
+    last = kept[-1][3]
+    del kept, s
+    for _ in range(12):
+        state, _ = fluid.step(state, None, 1e-2)
+    assert np.array_equal(velocity_view, last)
+    assert fluid._spectral_pool.reused > 0  # dropped levels were recycled
