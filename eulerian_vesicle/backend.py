@@ -124,6 +124,13 @@ class InterfaceBackend(Protocol[S]):
         no flow), using only time-level-``n`` data of the fluid."""
         ...
 
+    def absorb(self, state: S, retain: np.ndarray) -> S:
+        """The state with its indicator relaxed towards the exterior value where
+        ``retain < 1``: ``ind ← ind_ext + (ind − ind_ext)·retain`` (an outflow zone,
+        :mod:`eulerian_vesicle.outflow`), everything derived from it rebuilt and the
+        step history kept.  ``retain`` is physical, broadcastable to ``grid.shape``."""
+        ...
+
     def energy(self, state: S) -> Mapping[str, float]:
         """Named energy terms whose sum is the energy of the backend's energy law."""
         ...

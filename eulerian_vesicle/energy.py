@@ -14,7 +14,9 @@ Discretely, over the step ``n → n+1`` of length ``Δt``,
 ``r_n = (E^{n+1} − E^n − U_n)/Δt + ½(D^n + D^{n+1}) [+ ½(P^n + P^{n+1})]``
 
 with ``U_n`` the energy that upkeep changed in that step (its own column) and ``P`` the
-power of a prescribed flow.  The trapezoidal average makes ``r_n = O(Δt²)`` for a
+power of a prescribed flow.  An outflow zone (:mod:`.outflow`) adds its power ``P_z``
+(``− ½(P_z^n + P_z^{n+1})``) and the energy ``Z_n`` its absorption changed (subtracted
+with ``U_n``), each in a column of its own.  The trapezoidal average makes ``r_n = O(Δt²)`` for a
 second-order scheme; the ETD2 start (one exponential-Euler step) has ``r_0 = O(Δt)``.
 """
 
@@ -42,6 +44,8 @@ class LedgerRow:
     force_power: float
     upkeep_energy_change: float
     ledger_residual: float
+    zone_power: float = 0.0
+    zone_energy_change: float = 0.0
 
 
 class EnergyLedger:
@@ -72,7 +76,7 @@ class EnergyLedger:
             d += rec.viscous_dissipation
         if self.flow_is_external:
             d += rec.force_power
-        return d
+        return d - rec.zone_power
 
     def add(self, rec: LevelRecord) -> LedgerRow | None:
         """Add the next level; returns the row of the step that reached it (``None``
@@ -82,7 +86,7 @@ class EnergyLedger:
             return None
         dt = rec.t - prev.t
         e0, e1 = self.total_energy(prev), self.total_energy(rec)
-        residual = (e1 - e0 - rec.upkeep_energy_change) / dt + 0.5 * (self.dissipation(prev) + self.dissipation(rec))
+        residual = (e1 - e0 - rec.upkeep_energy_change - rec.zone_energy_change) / dt + 0.5 * (self.dissipation(prev) + self.dissipation(rec))
         self.max_abs_residual = max(self.max_abs_residual, abs(residual))
         self.steps += 1
         return LedgerRow(
@@ -97,4 +101,6 @@ class EnergyLedger:
             force_power=rec.force_power,
             upkeep_energy_change=rec.upkeep_energy_change,
             ledger_residual=residual,
+            zone_power=rec.zone_power,
+            zone_energy_change=rec.zone_energy_change,
         )

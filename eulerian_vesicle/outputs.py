@@ -32,10 +32,12 @@ __all__ = [
 #: Columns of ``diagnostics.csv`` (issue 6): one row per output step.  Energies in
 #: energy units; ``viscous_dissipation``, ``interface_dissipation``, ``force_power``
 #: and ``ledger_residual`` are rates (energy per unit time); ``ledger_residual`` is
-#: the residual of the step that reached the row's level (``eulerian_vesicle.energy``).
+#: the residual of the step that reached the row's level (``eulerian_vesicle.energy``);
+#: ``zone_power`` (a rate) and ``zone_energy_change`` are the outflow zone's columns
+#: (empty without one).
 DIAGNOSTIC_COLUMNS = (
     "step", "t", "dt", "kinetic_energy", "interface_energy", "viscous_dissipation", "interface_dissipation",
-    "force_power", "upkeep_energy_change", "ledger_residual", "area", "volume", "mesh_area", "mesh_volume",
+    "force_power", "upkeep_energy_change", "zone_power", "zone_energy_change", "ledger_residual", "area", "volume", "mesh_area", "mesh_volume",
     "mesh_bending_energy", "mesh_gauss_integral", "euler_characteristic", "genus", "components", "wall_time",
 )
 EVENT_COLUMNS = ("t", "step", "previous_t", "chi_before", "genus_before", "components_before",

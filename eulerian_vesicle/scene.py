@@ -24,6 +24,9 @@ Schema (defaults in brackets)::
     [shape]     kind = sphere | spheroid | torus | disc | two-spheres | file (+ parameters)
     [backend]   name = phasefield | levelset | none
     [phasefield], [levelset]   the backend's own parameters (its constructor's keywords)
+    [outflow]   axis = x | y | z   width [0.6]   velocity_rate [5000]   interface_rate [2e4]
+                (optional: an outflow zone at the periodic seam, the paper's Dirichlet
+                boundary; see eulerian_vesicle.outflow)
     [output]    mesh_every [1]  checkpoint_every [10]  ply [true]
     [numerics]  fft = pyfftw | scipy [pyfftw]   threads [auto]   planner [FFTW_MEASURE]
                 runaway_factor [1e3]
@@ -217,6 +220,20 @@ class OutputConfig:
 
 
 @dataclass(frozen=True)
+class OutflowConfig:
+    axis: str
+    width: float
+    velocity_rate: float
+    interface_rate: float
+
+
+#: Defaults of ``[outflow]`` (eulerian_vesicle.outflow; measured on the paper's scene at
+#: 48³–64³: the zone removes the membrane that the jet pushes into it within the zone's
+#: width, and holds the flow there to the jet within a few per cent).
+OUTFLOW_DEFAULTS = {"width": 0.6, "velocity_rate": 5000.0, "interface_rate": 2.0e4}
+
+
+@dataclass(frozen=True)
 class NumericsConfig:
     fft: str
     threads: int | None
@@ -240,6 +257,7 @@ class Scene:
     output: OutputConfig
     numerics: NumericsConfig
     raw: Mapping[str, Any] = field(repr=False, compare=False)
+    outflow: OutflowConfig | None = None
     warnings: tuple[str, ...] = ()
 
 
@@ -464,6 +482,23 @@ def parse_scene(doc: Mapping[str, Any], origin: str = "<scene>") -> Scene:
             raise SceneError("scene table '[membrane]' holds constraints but backend.name = \"none\" has no membrane")
     else:
         shape = _parse_shape(top.sub("shape", required=True), grid)
+    outflow = None
+    if top.has("outflow"):
+        zt = top.sub("outflow")
+        axis = zt.get("axis", str, choices=("x", "y", "z"))
+        a = "xyz".index(axis)
+        half = 0.25 * grid.lengths[a]
+        outflow = OutflowConfig(
+            axis=axis,
+            width=zt.get("width", float, OUTFLOW_DEFAULTS["width"],
+                         check=lambda v: (0 < v <= half, f"in (0, L/4 = {half:g}]")),
+            velocity_rate=zt.get("velocity_rate", float, OUTFLOW_DEFAULTS["velocity_rate"], check=_nonnegative),
+            interface_rate=zt.get("interface_rate", float, OUTFLOW_DEFAULTS["interface_rate"], check=_nonnegative),
+        )
+        zt.finish()
+        if fluid.model not in (FluidModel.NAVIER_STOKES, FluidModel.STOKES) and outflow.velocity_rate > 0:
+            warn.append(f"outflow.velocity_rate = {outflow.velocity_rate!r} with fluid.model = \"{fluid.model.value}\": "
+                        "only a dynamic fluid is forced; the zone only absorbs the interface")
     ot = top.sub("output")
     output = OutputConfig(
         mesh_every=ot.get("mesh_every", int, 1, check=lambda v: (v >= 0, ">= 0 (0: never)")),
@@ -483,7 +518,7 @@ def parse_scene(doc: Mapping[str, Any], origin: str = "<scene>") -> Scene:
     scene = Scene(
         name=name, description=description, grid=grid, time=time, fluid=fluid, flow=flow, membrane=membrane,
         shape=shape, backend=BackendConfig(backend_name, backend_params), output=output, numerics=numerics,
-        raw=doc, warnings=tuple(warn),
+        raw=doc, warnings=tuple(warn), outflow=outflow,
     )
     for w in warn:
         warnings.warn(w, SceneWarning, stacklevel=2)

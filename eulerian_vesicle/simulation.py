@@ -134,7 +134,13 @@ class Run:
         self.backend = None
         if sc.backend.name != "none":
             self.backend = make_backend(sc.backend.name, self.grid, self.transform, sc.membrane, sc.backend.params)
-        self.coupling = Coupling(self.fluid, self.backend)
+        self.zone = None
+        if sc.outflow is not None:
+            from .outflow import OutflowZone
+
+            z = sc.outflow
+            self.zone = OutflowZone.build(self.grid, z.axis, z.width, z.velocity_rate, z.interface_rate, flow_u)
+        self.coupling = Coupling(self.fluid, self.backend, self.zone)
         dynamic = sc.fluid.model in (FluidModel.NAVIER_STOKES, FluidModel.STOKES)
         external = sc.fluid.model is FluidModel.PRESCRIBED and self.backend is not None
         self.ledger = EnergyLedger(dynamic, external)
@@ -173,6 +179,7 @@ class Run:
             "fluid_t": fs.t,
             "fluid_dt_prev": fs.dt_prev,
             "fluid_history_steps": [h for _, h in fs.history],
+            "zone_energy_change": state.zone_energy_change,
             **extra,
         }
         save_checkpoint(self.run_dir / "checkpoint.npz", header, arrays)
@@ -191,7 +198,8 @@ class Run:
         iface = None
         if self.backend is not None:
             iface = self.backend.from_arrays({k[10:]: v for k, v in arrays.items() if k.startswith("interface/")})
-        return SimState(step=header["step"], t=header["t"], fluid=fs, interface=iface), header
+        return SimState(step=header["step"], t=header["t"], fluid=fs, interface=iface,
+                        zone_energy_change=float(header.get("zone_energy_change", 0.0))), header
 
     # -- guards ------------------------------------------------------------------
     def _hint(self, state: SimState) -> str:
@@ -389,6 +397,8 @@ class Run:
         if self.backend is not None:
             row.update(interface_energy=rec.interface_energy_total, interface_dissipation=rec.interface_dissipation,
                        upkeep_energy_change=rec.upkeep_energy_change)
+        if self.zone is not None:
+            row.update(zone_power=rec.zone_power, zone_energy_change=rec.zone_energy_change)
         if state.step > 0 and self._last_row is not None:
             row["ledger_residual"] = self._last_row.ledger_residual
             row["dt"] = self._last_row.dt

@@ -683,6 +683,28 @@ class LevelSetBackend:
             out.append((n_hat - self.transform.forward(np.einsum("i...,i...->...", u, grad_delta)), h))
         return tuple(out)
 
+    def absorb(self, state: LevelSetState, retain: np.ndarray) -> LevelSetState:
+        """``ρ ← ρ_ext + (ρ − ρ_ext)·retain`` with ``ρ_ext = −g(∞) = −λ√π/2`` (the erf
+        profile's exterior value), the level rebuilt (an outflow zone,
+        :mod:`eulerian_vesicle.outflow`).
+
+        Like upkeep, the change ``δ`` shifts the history (``N_j − F[u_j·∇δ]``) so that
+        the multistep transport continues from the absorbed level; counters, targets
+        and the upkeep of the step are kept.
+        """
+        ext = -self.profile_width * math.sqrt(math.pi) / 2.0
+        rho = ext + (self.transform.backward(state.rho_hat) - ext) * retain
+        rho_hat = self.transform.forward(rho)
+        history = self._carry_history(state.history, state.velocities, rho_hat - state.rho_hat)
+        new = self._complete(
+            state.t, rho_hat, state.area_target, state.volume_target, history=history,
+            velocities=state.velocities, steps=state.steps,
+        )
+        return replace(
+            new, reinitialization_energy_change=state.reinitialization_energy_change,
+            projection_energy_change=state.projection_energy_change,
+        )
+
     def total_energy(self, state: LevelSetState) -> float:
         """``E = F + penalties`` (the sum of :meth:`energy`)."""
         return float(sum(self.energy(state).values()))

@@ -541,6 +541,24 @@ class PhaseFieldBackend:
             explicit_prev_hat=n_hat, dt_prev=dt, upkeep=upkeep,
         )
 
+    def absorb(self, state: PhaseFieldState, retain: np.ndarray) -> PhaseFieldState:
+        """``φ ← −1 + (φ + 1)·retain`` (the exterior is ``φ = −1``), the level rebuilt.
+
+        Operator-split after the ETD step (an outflow zone, :mod:`eulerian_vesicle.outflow`):
+        the ETD history is kept; with multipliers they are recomputed for the absorbed
+        level from ``u^n`` alone (first order in the zone only; the next projection
+        restores the held functionals and books it as upkeep).
+        """
+        phi = ne.evaluate("(phi + 1.0) * r - 1.0", local_dict={"phi": state.phi, "r": retain})
+        phi_hat = self.transform.forward(phi)
+        terms = functional_terms(self.grid, self.transform, phi, self.params, phi_hat)
+        new = self._complete(
+            state.t, phi, phi_hat, terms, state.area_target, state.volume_target,
+            velocity=state.velocity_prev, explicit_prev_hat=state.explicit_prev_hat, dt_prev=state.dt_prev,
+            upkeep=state.upkeep,
+        )
+        return new
+
     def energy(self, state: PhaseFieldState) -> Mapping[str, float]:
         """``bending`` (``G_ε``) and, per penalized constraint, ``(M/2)(X − X0)²``."""
         terms, area, volume = state.terms, self.physics.area, self.physics.volume
