@@ -47,6 +47,7 @@ from eulerian_vesicle.fft import make_transform  # noqa: E402
 from eulerian_vesicle.fluid import make_fluid  # noqa: E402
 from eulerian_vesicle.grid import Grid  # noqa: E402
 from eulerian_vesicle.initial import initial_distance, velocity_field  # noqa: E402
+from eulerian_vesicle.outflow import OutflowZone  # noqa: E402
 from eulerian_vesicle.shapes import tanh_profile  # noqa: E402
 from phasefield import functional as pf  # noqa: E402
 from phasefield.backend import PhaseFieldBackend  # noqa: E402
@@ -126,6 +127,7 @@ def run_scene(
     slices: bool = True,
     measure: bool = True,
     stop_on_blowup: bool = True,
+    outflow: dict | None = None,
 ) -> dict:
     """One run of the scene at fixed ``Δt = cfl·h/(50π)`` (or ``dt``), adjusted to end at
     ``t_end`` exactly.  Returns the time series, the snapshots and the timings.
@@ -143,12 +145,18 @@ def run_scene(
     fluid = make_fluid("navier-stokes", grid, T, viscosity=nu)
     fs = fluid.initial_state(velocity_field("jet", JET, grid))
     state0 = backend.initialize(d, velocity=fs.u)
-    coupling = Coupling(fluid, backend)
+    zone = None
+    if outflow is not None:  # the paper's Dirichlet boundary in z (eulerian_vesicle.outflow)
+        zone = OutflowZone.build(grid, "z", outflow["width"], outflow["velocity_rate"], outflow["interface_rate"],
+                                 velocity_field("jet", JET, grid))
+    coupling = Coupling(fluid, backend, zone)
     state = coupling.initial_state(fs, state0)
     setup_s = time.perf_counter() - t0
     h = min(grid.spacing)
     if dt is None:
         dt = cfl * h / JET["amplitude"]
+        if zone is not None:
+            dt = min(dt, zone.max_stable_dt())
     steps = max(1, int(math.ceil(t_end / dt - 1e-9)))
     dt = t_end / steps
     bounds = {"advective_cfl1": h / float(np.abs(fs.u).max()), "backend": backend.max_stable_dt(state0, fs.u)}
@@ -188,6 +196,8 @@ def run_scene(
             "volume_penalty": e.get("volume_penalty", 0.0),
             "viscous_dissipation": rec.viscous_dissipation,
             "interface_dissipation": rec.interface_dissipation,
+            "zone_power": rec.zone_power,
+            "zone_energy_change": rec.zone_energy_change,
             "area": rec.area,
             "enclosed_volume": rec.volume,
             "ledger_residual": float("nan") if row is None else row.ledger_residual,
@@ -269,6 +279,11 @@ def main() -> None:
     p.add_argument("--cfl", type=float, default=0.1)
     p.add_argument("--t-end", type=float, default=SNAPSHOTS[-1])
     p.add_argument("--measure-every", type=float, default=0.001)
+    p.add_argument("--outflow", action="store_true",
+                   help="the paper's Dirichlet boundary in z as an outflow zone (scene disc_in_jet_outflow)")
+    p.add_argument("--outflow-width", type=float, default=0.6)
+    p.add_argument("--outflow-velocity-rate", type=float, default=5000.0)
+    p.add_argument("--outflow-interface-rate", type=float, default=3000.0)
     args = p.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -285,6 +300,8 @@ def main() -> None:
         args.t_end,
         measure_every=args.measure_every,
         eps=eps,
+        outflow={"width": args.outflow_width, "velocity_rate": args.outflow_velocity_rate,
+                 "interface_rate": args.outflow_interface_rate} if args.outflow else None,
     )
     series, topo = r["series"], r["topology"]
 
@@ -314,6 +331,8 @@ def main() -> None:
                 "volume penalty": s["volume_penalty"],
                 "S_eps": s["area"],
                 "enclosed volume": s["enclosed_volume"],
+                "mesh area": tp["mesh_area"],
+                "mesh volume": tp["mesh_volume"],
                 "chi": tp["chi"],
                 "components": tp["components"],
                 "genus": tp["genus"],
@@ -369,7 +388,11 @@ def main() -> None:
         f"{args.gamma / r['eps'] ** 3:.3g}), ν = {args.nu:g}, M_A = {args.area_stiffness:g}, M_V = "
         f"{args.volume_stiffness:g}, Δt = {r['dt']:.4g} ({r['steps']} steps; "
         f"CFL {args.cfl:g} of the jet's 50π), "
-        f"t_end = {args.t_end:g}; fully periodic.  Step bounds at t = 0: advective (CFL 1) "
+        f"t_end = {args.t_end:g}; "
+        + (f"outflow zone at the z seam (width {args.outflow_width:g}, λ_u = {args.outflow_velocity_rate:g}, "
+           f"λ_i = {args.outflow_interface_rate:g}; the paper's Dirichlet boundary in z)" if args.outflow
+           else "fully periodic")
+        + ".  Step bounds at t = 0: advective (CFL 1) "
         f"{r['bounds']['advective_cfl1']:.3g}, backend {r['bounds']['backend']:.3g}.",
         "## Initial disc matched to the functionals\n\n"
         "The sharp targets (area 45.99, volume 22.92) give "
@@ -393,6 +416,8 @@ def main() -> None:
                 "volume penalty",
                 "S_eps",
                 "enclosed volume",
+                "mesh area",
+                "mesh volume",
                 "chi",
                 "components",
                 "genus",
@@ -416,7 +441,9 @@ def main() -> None:
         + str(out)
         + (" --quick" if args.quick else "")
         + f" --gamma {args.gamma:g} --nu {args.nu:g} --area-stiffness {args.area_stiffness:g} "
-        f"--volume-stiffness {args.volume_stiffness:g} --cfl {args.cfl:g} --t-end {args.t_end:g}",
+        f"--volume-stiffness {args.volume_stiffness:g} --cfl {args.cfl:g} --t-end {args.t_end:g}"
+        + (f" --outflow --outflow-width {args.outflow_width:g} --outflow-velocity-rate {args.outflow_velocity_rate:g}"
+           f" --outflow-interface-rate {args.outflow_interface_rate:g}" if args.outflow else ""),
         sections,
     )
     print((out / "summary.md").read_text())

@@ -53,8 +53,11 @@ def pareto(points):
 
 
 def main() -> None:
-    args = parse_args(__doc__.splitlines()[0], "studies/results/speed_accuracy")
-    backends = available_backends()
+    args = parse_args(__doc__.splitlines()[0], "studies/results/speed_accuracy",
+                      extra=[("--backends", {"nargs": "+", "help": "default: every available backend"}),
+                             ("--scene", {"default": "disc_in_jet_outflow",
+                                          "help": "the scene (default: the paper's, with its z boundary)"})])
+    backends = args.backends or available_backends()
     if args.quick:
         sizes, finest, widths, cfls = [24, 32], 40, [2.5, 3.0], [0.2]
         fixed = ["time.t_end=0.003", "time.output_interval=0.0005", "output.ply=false"]
@@ -67,8 +70,8 @@ def main() -> None:
         axes = {"backend.name": [b], "grid.n": sizes, "time.cfl": cfls}
         if b == "phasefield":
             axes["phasefield.interface_width_cells"] = widths
-        variants += variant_grid("disc_in_jet", axes, fixed=fixed)
-    refs = {b: Variant("disc_in_jet", tuple(fixed) + (f'backend.name="{b}"', f"grid.n={finest}", "time.cfl=0.1"),
+        variants += variant_grid(args.scene, axes, fixed=fixed)
+    refs = {b: Variant(args.scene, tuple(fixed) + (f'backend.name="{b}"', f"grid.n={finest}", "time.cfl=0.1"),
                        {"backend.name": b, "grid.n": finest, "time.cfl": 0.1}) for b in backends}
     rows = study.run(variants + list(refs.values()))
     ref_rows = {b: rows[len(variants) + k] for k, b in enumerate(backends)}
@@ -121,7 +124,7 @@ def main() -> None:
                                             "hole t error": ".2e", "wall_s": ".1f", "peak MiB": ".0f"}),
         "Figure: `pareto.png`; data: `speed_accuracy.csv`.",
     ]
-    write_summary(args.out, "Speed against accuracy", f"python studies/speed_accuracy.py --out {args.out}" + (" --quick" if args.quick else ""), sections)
+    write_summary(args.out, "Speed against accuracy", "python studies/speed_accuracy.py " + " ".join(sys.argv[1:]), sections)
 
 
 if __name__ == "__main__":

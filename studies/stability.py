@@ -52,8 +52,9 @@ def draw(ax, grid, xs, ys, xlabel, ylabel, title):
 
 
 def main() -> None:
-    args = parse_args(__doc__.splitlines()[0], "studies/results/stability")
-    backends = available_backends()
+    args = parse_args(__doc__.splitlines()[0], "studies/results/stability",
+                      extra=[("--backends", {"nargs": "+", "help": "default: every available backend"})])
+    backends = args.backends or available_backends()
     study = Study(args.out, workers=args.workers)
     if args.quick:
         n, dts, widths = 16, [0.002, 0.008, 0.032, 0.128], [1.5, 2.5]
@@ -108,7 +109,7 @@ def main() -> None:
     sections.append("## ν × jet speed\n\n" + markdown_table([t for t in table if t["map"] == "nu x jet"],
                                                              ["backend", "nu", "jet / 50π", "class", "reported", "at step"]))
     sections.append("Figure: `stability_maps.png`; data: `stability.csv`.")
-    write_summary(args.out, "Stability maps", f"python studies/stability.py --out {args.out}" + (" --quick" if args.quick else ""), sections)
+    write_summary(args.out, "Stability maps", "python studies/stability.py " + " ".join(sys.argv[1:]), sections)
 
 
 if __name__ == "__main__":

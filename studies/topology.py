@@ -6,7 +6,12 @@ the bracket's midpoint and half-width, and the differences between successive gr
 to say whether the opening time converges.  (At fixed ε/h the phase field's interface
 narrows with h, so its sequence tests the joint limit h, ε → 0.)
 
-Run: ``python studies/topology.py --out studies/results/topology [--quick]``
+The default scene is ``disc_in_jet_outflow`` (the paper's Dirichlet boundary in z as an
+outflow zone): fully periodic (``--scene disc_in_jet``) the hole does not open by
+t = 0.0257.
+
+Run: ``python studies/topology.py --out studies/results/topology [--quick] [--sizes …]
+[--backends …] [--scene …]``
 """
 
 from __future__ import annotations
@@ -37,14 +42,24 @@ def main() -> None:
     args = parse_args(__doc__.splitlines()[0], "studies/results/topology",
                       extra=[("--sizes", {"type": int, "nargs": "+", "help": "grids (default 64 96 128)"}),
                              ("--t-end", {"type": float, "help": "end time (default the scene's 0.0257)"}),
-                             ("--backends", {"nargs": "+", "help": "default: every available backend"})])
+                             ("--backends", {"nargs": "+", "help": "default: every available backend"}),
+                             ("--levelset-sizes", {"type": int, "nargs": "+",
+                                                   "help": "grids for the level set (default: --sizes); its "
+                                                           "fragmenting runs slow to Δt ~ 1e-5"}),
+                             ("--scene", {"default": "disc_in_jet_outflow",
+                                          "help": "disc_in_jet_outflow (default: the paper's z boundary, the hole "
+                                                  "opens) or disc_in_jet (fully periodic)"})])
     backends = args.backends or available_backends()
     sizes = [24, 32] if args.quick else (args.sizes or [64, 96, 128])
     fixed = ["output.ply=false"] + (["time.t_end=0.004", "time.output_interval=0.0005"] if args.quick else [])
     if args.t_end and not args.quick:
         fixed.append(f"time.t_end={args.t_end}")
     study = Study(args.out, workers=args.workers)
-    rows = study.run(variant_grid("disc_in_jet", {"backend.name": backends, "grid.n": sizes}, fixed=fixed))
+    variants = []
+    for b in backends:
+        ns = args.levelset_sizes if (b == "levelset" and args.levelset_sizes and not args.quick) else sizes
+        variants += variant_grid(args.scene, {"backend.name": [b], "grid.n": ns}, fixed=fixed)
+    rows = study.run(variants)
     fig, axes = figure(2, 1, size=(7.0, 3.0))
     table = []
     for r in rows:
@@ -53,8 +68,13 @@ def main() -> None:
         axes[0][0].step(floats(d, "t"), floats(d, "euler_characteristic"), where="post", label=lab)
         axes[1][0].step(floats(d, "t"), floats(d, "genus"), where="post", label=lab)
         mid, half = hole_opening(r)
+        area = [v for v in floats(d, "mesh_area") if math.isfinite(v)]
+        vol = [v for v in floats(d, "mesh_volume") if math.isfinite(v)]
         table.append({"backend": r["backend.name"], "N": r["grid.n"], "status": r["status"], "steps": r["steps"],
-                      "hole opens at t": mid, "± (output spacing)": half, "wall_s": r["wall_time_s"]})
+                      "hole opens at t": mid, "± (output spacing)": half,
+                      "mesh area drift": (area[-1] - area[0]) / area[0] if area else math.nan,
+                      "mesh volume drift": (vol[-1] - vol[0]) / vol[0] if vol else math.nan,
+                      "wall_s": r["wall_time_s"]})
     for b in backends:
         sub = [x for x in table if x["backend"] == b]
         for prev, cur in zip(sub, sub[1:]):
@@ -70,13 +90,16 @@ def main() -> None:
     Study.write_table(rows, args.out / "topology_runs.csv")
     Study.write_table(table, args.out / "hole_opening.csv")
     sections = [
-        "Grey lines: the paper's snapshot times (Fig. 3.1).",
+        f"Scene `{args.scene}`.  Grey lines: the paper's snapshot times (Fig. 3.1).  Drifts: relative "
+        "change of the mesh-measured area and enclosed volume from t = 0 to the end of the run.",
         "## Hole opening (first χ 2 → 0)\n\n" + markdown_table(
-            table, ["backend", "N", "status", "steps", "hole opens at t", "± (output spacing)", "change from previous N", "wall_s"],
-            {"hole opens at t": ".5f", "± (output spacing)": ".1e", "change from previous N": "+.2e", "wall_s": ".0f"}),
+            table, ["backend", "N", "status", "steps", "hole opens at t", "± (output spacing)", "change from previous N",
+                    "mesh area drift", "mesh volume drift", "wall_s"],
+            {"hole opens at t": ".5f", "± (output spacing)": ".1e", "change from previous N": "+.2e",
+             "mesh area drift": "+.3f", "mesh volume drift": "+.2e", "wall_s": ".0f"}),
         "Figure: `topology.png`; data: `hole_opening.csv`, `topology_runs.csv`.",
     ]
-    write_summary(args.out, "Topology of the disc in a jet", f"python studies/topology.py --out {args.out}" + (" --quick" if args.quick else ""), sections)
+    write_summary(args.out, "Topology of the disc in a jet", "python studies/topology.py " + " ".join(sys.argv[1:]), sections)
 
 
 if __name__ == "__main__":
