@@ -5,9 +5,9 @@ Two interchangeable interface models — the phase field of Du, Liu, Ryham & Wan
 force (§5 of the same paper) — share one pseudo-spectral Navier–Stokes solver.
 """
 
-from .grid import Grid
 from .fft import Transform, make_transform
 from .fluid import FluidModel, FluidReport, FluidState, make_fluid
+from .grid import Grid
 
 __all__ = [
     "Grid",

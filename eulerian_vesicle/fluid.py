@@ -37,8 +37,8 @@ import numpy as np
 
 from . import fluid_kernels as kernels
 from . import spectral
-from .fft import Transform
 from .buffers import RecyclingPool
+from .fft import Transform
 from .grid import Grid
 from .timestepping import ExponentialIntegrator
 

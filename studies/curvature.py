@@ -25,7 +25,6 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-import numpy as np  # noqa: E402
 from _common import available_backends, figure, markdown_table, parse_args, save_figure, write_summary  # noqa: E402
 
 from eulerian_vesicle import shapes  # noqa: E402

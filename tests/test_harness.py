@@ -2,8 +2,6 @@
 
 import time
 
-import pytest
-
 from eulerian_vesicle.harness import Study, scene_hash, variant_grid
 
 FIXED = ["grid.n=16", "time.t_end=0.04", "time.output_interval=0.02", "numerics.planner=FFTW_ESTIMATE",

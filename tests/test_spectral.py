@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from eulerian_vesicle import spectral as sp
-from eulerian_vesicle.fft import FFTWTransform, ScipyTransform, Transform, make_transform
+from eulerian_vesicle.fft import FFTWTransform, Transform, make_transform
 from eulerian_vesicle.grid import Grid
 
 from .conftest import random_smooth
