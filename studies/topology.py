@@ -46,6 +46,9 @@ def main() -> None:
                              ("--levelset-sizes", {"type": int, "nargs": "+",
                                                    "help": "grids for the level set (default: --sizes); its "
                                                            "fragmenting runs slow to Δt ~ 1e-5"}),
+                             ("--fixed-eps", {"action": "store_true",
+                                              "help": "keep the phase field's ε = 0.2454 (ε/h = 2.5 N/64) instead of "
+                                                      "ε/h = 2.5: the same diffuse model on every grid"}),
                              ("--scene", {"default": "disc_in_jet_outflow",
                                           "help": "disc_in_jet_outflow (default: the paper's z boundary, the hole "
                                                   "opens) or disc_in_jet (fully periodic)"})])
@@ -58,7 +61,12 @@ def main() -> None:
     variants = []
     for b in backends:
         ns = args.levelset_sizes if (b == "levelset" and args.levelset_sizes and not args.quick) else sizes
-        variants += variant_grid(args.scene, {"backend.name": [b], "grid.n": ns}, fixed=fixed)
+        if b == "phasefield" and args.fixed_eps:
+            for n in ns:  # ε = 2.5 h(64) = 0.2454, the paper's
+                variants += variant_grid(args.scene, {"backend.name": [b], "grid.n": [n]},
+                                         fixed=fixed + [f"phasefield.interface_width_cells={2.5 * n / 64}"])
+        else:
+            variants += variant_grid(args.scene, {"backend.name": [b], "grid.n": ns}, fixed=fixed)
     rows = study.run(variants)
     fig, axes = figure(2, 1, size=(7.0, 3.0))
     table = []
@@ -90,7 +98,9 @@ def main() -> None:
     Study.write_table(rows, args.out / "topology_runs.csv")
     Study.write_table(table, args.out / "hole_opening.csv")
     sections = [
-        f"Scene `{args.scene}`.  Grey lines: the paper's snapshot times (Fig. 3.1).  Drifts: relative "
+        f"Scene `{args.scene}`; phase field at "
+        + ("fixed ε = 0.2454 (ε/h = 2.5 N/64)" if args.fixed_eps else "fixed ε/h = 2.5 (ε shrinks with h)")
+        + ".  Grey lines: the paper's snapshot times (Fig. 3.1).  Drifts: relative "
         "change of the mesh-measured area and enclosed volume from t = 0 to the end of the run.",
         "## Hole opening (first χ 2 → 0)\n\n" + markdown_table(
             table, ["backend", "N", "status", "steps", "hole opens at t", "± (output spacing)", "change from previous N",
