@@ -1,11 +1,15 @@
 """Speed against accuracy: what each backend's error costs, on the paper's scene.
 
-For each backend, over N, ε/h (phase field) and the CFL number, the errors at the end
-of the run against the finest run of the same backend:
+For each backend, over N, ε/h (phase field) and the CFL number, the errors against the
+finest run of the same backend:
 
-* bending energy of the zero level (the common ruler, ``mesh_bending_energy``);
-* drift of the membrane area and enclosed volume over the run (mesh, relative);
-* the time at which the hole opens (χ 2 → 0), when it does;
+* bending energy of the zero level (the common ruler, ``mesh_bending_energy``) at the
+  comparison time ``--t-compare`` (default 0.0183, the paper's last snapshot before the
+  hole: after it the energy jumps with the topology, and a small shift of the opening
+  time would read as a large energy error; the opening time has its own error below);
+* drift of the membrane area and enclosed volume from t = 0 to the comparison time
+  (mesh, relative);
+* the time at which the hole opens (χ 2 → 0), when both runs open it;
 
 against wall time and peak memory.  Outputs the Pareto front of each backend (error
 vs wall time) in one figure and the cheapest setting that reaches 1 %, 5 % and 10 %.
@@ -19,6 +23,8 @@ import math
 import sys
 from pathlib import Path
 
+import numpy as np
+
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _common import available_backends, figure, floats, markdown_table, parse_args, save_figure, write_summary  # noqa: E402
@@ -29,17 +35,36 @@ from eulerian_vesicle.harness import Study, Variant, variant_grid  # noqa: E402
 LEVELS = (0.01, 0.05, 0.10)
 
 
-def end_metrics(row) -> dict:
+def at_time(t, values, t_compare: float) -> float:
+    """``values`` interpolated linearly to ``t_compare`` over its finite samples (NaN when
+    the run did not reach it)."""
+    pts = [(a, b) for a, b in zip(t, values) if math.isfinite(a) and math.isfinite(b)]
+    if not pts or pts[-1][0] < t_compare - 1e-12 or pts[0][0] > t_compare:
+        return math.nan
+    ts, vs = zip(*pts)
+    return float(np.interp(t_compare, ts, vs))
+
+
+def end_metrics(row, t_compare: float) -> dict:
     d = Study.diagnostics(row)
-    eb = [v for v in floats(d, "mesh_bending_energy") if math.isfinite(v)]
-    area = [v for v in floats(d, "mesh_area") if math.isfinite(v)]
-    vol = [v for v in floats(d, "mesh_volume") if math.isfinite(v)]
+    t = floats(d, "t")
+    eb = at_time(t, floats(d, "mesh_bending_energy"), t_compare)
+    area = [at_time(t, floats(d, "mesh_area"), tc) for tc in (0.0, t_compare)]
+    vol = [at_time(t, floats(d, "mesh_volume"), tc) for tc in (0.0, t_compare)]
     return {
-        "bending_end": eb[-1] if eb else math.nan,
-        "area_drift": (area[-1] - area[0]) / area[0] if area else math.nan,
-        "volume_drift": (vol[-1] - vol[0]) / vol[0] if vol else math.nan,
+        "bending_end": eb,
+        "area_drift": (area[1] - area[0]) / area[0],
+        "volume_drift": (vol[1] - vol[0]) / vol[0],
         "hole_t": hole_opening(row)[0],
     }
+
+
+def hole_time_error(t_run: float, t_ref: float) -> float:
+    """Relative error of the opening time; ∞ when only one of the two runs opens the hole
+    (the run got the topology wrong), NaN when neither does (nothing to compare)."""
+    if math.isfinite(t_run) and math.isfinite(t_ref):
+        return abs(t_run - t_ref) / t_ref
+    return math.inf if math.isfinite(t_run) or math.isfinite(t_ref) else math.nan
 
 
 def pareto(points):
@@ -55,37 +80,50 @@ def pareto(points):
 def main() -> None:
     args = parse_args(__doc__.splitlines()[0], "studies/results/speed_accuracy",
                       extra=[("--backends", {"nargs": "+", "help": "default: every available backend"}),
+                             ("--t-compare", {"type": float, "default": 0.0183,
+                                              "help": "time of the energy and drift comparison (default 0.0183)"}),
+                             ("--t-end", {"type": float, "help": "end time (default the scene's 0.0257)"}),
+                             ("--sizes", {"type": int, "nargs": "+", "help": "grids (default 32 48 64)"}),
+                             ("--levelset-sizes", {"type": int, "nargs": "+", "help": "the level set's grids (default --sizes)"}),
+                             ("--finest", {"type": int, "help": "the reference grid (default 96)"}),
+                             ("--levelset-finest", {"type": int, "help": "the level set's reference grid (default --finest)"}),
                              ("--scene", {"default": "disc_in_jet_outflow",
                                           "help": "the scene (default: the paper's, with its z boundary)"})])
     backends = args.backends or available_backends()
     if args.quick:
         sizes, finest, widths, cfls = [24, 32], 40, [2.5, 3.0], [0.2]
         fixed = ["time.t_end=0.003", "time.output_interval=0.0005", "output.ply=false"]
+        t_cmp = 0.0025
     else:
-        sizes, finest, widths, cfls = [32, 48, 64], 96, [2.0, 2.5, 3.0], [0.1, 0.2]
-        fixed = ["output.ply=false"]
+        sizes, finest, widths, cfls = args.sizes or [32, 48, 64], args.finest or 96, [2.0, 2.5, 3.0], [0.1, 0.2]
+        fixed = ["output.ply=false"] + ([f"time.t_end={args.t_end}"] if args.t_end else [])
+        t_cmp = args.t_compare
     study = Study(args.out, workers=args.workers)
     variants: list[Variant] = []
     for b in backends:
-        axes = {"backend.name": [b], "grid.n": sizes, "time.cfl": cfls}
+        ns = args.levelset_sizes if (b == "levelset" and args.levelset_sizes and not args.quick) else sizes
+        axes = {"backend.name": [b], "grid.n": ns, "time.cfl": cfls}
         if b == "phasefield":
             axes["phasefield.interface_width_cells"] = widths
         variants += variant_grid(args.scene, axes, fixed=fixed)
-    refs = {b: Variant(args.scene, tuple(fixed) + (f'backend.name="{b}"', f"grid.n={finest}", "time.cfl=0.1"),
-                       {"backend.name": b, "grid.n": finest, "time.cfl": 0.1}) for b in backends}
+    finest_of = {b: (args.levelset_finest if b == "levelset" and args.levelset_finest and not args.quick else finest)
+                 for b in backends}
+    refs = {b: Variant(args.scene, tuple(fixed) + (f'backend.name="{b}"', f"grid.n={finest_of[b]}", "time.cfl=0.1"),
+                       {"backend.name": b, "grid.n": finest_of[b], "time.cfl": 0.1}) for b in backends}
     rows = study.run(variants + list(refs.values()))
     ref_rows = {b: rows[len(variants) + k] for k, b in enumerate(backends)}
     table = []
     for r in rows[: len(variants)]:
         b = r["backend.name"]
-        m, ref = end_metrics(r), end_metrics(ref_rows[b])
+        m, ref = end_metrics(r, t_cmp), end_metrics(ref_rows[b], t_cmp)
         err_e = abs(m["bending_end"] - ref["bending_end"]) / abs(ref["bending_end"]) if r["status"] == "completed" else math.inf
-        err_t = abs(m["hole_t"] - ref["hole_t"]) / ref["hole_t"] if math.isfinite(m["hole_t"] + ref["hole_t"]) else math.nan
+        err_t = hole_time_error(m["hole_t"], ref["hole_t"])
         err = max(err_e, abs(m["area_drift"] - ref["area_drift"]), abs(m["volume_drift"] - ref["volume_drift"]),
                   0.0 if math.isnan(err_t) else err_t)
         table.append({"backend": b, "N": r["grid.n"], "eps/h": r.get("phasefield.interface_width_cells", ""),
                       "cfl": r["time.cfl"], "status": r["status"], "bending error": err_e,
-                      "area drift": m["area_drift"], "volume drift": m["volume_drift"], "hole t error": err_t,
+                      "area drift": m["area_drift"], "volume drift": m["volume_drift"], "hole t": m["hole_t"],
+                      "hole t error": err_t,
                       "error": err if r["status"] == "completed" else math.inf, "wall_s": r["wall_time_s"],
                       "peak MiB": r["peak_memory_bytes"] / 2**20})
     Study.write_table(table, args.out / "speed_accuracy.csv")
@@ -114,13 +152,14 @@ def main() -> None:
         ax.legend(fontsize=7)
     save_figure(fig, args.out / "pareto.png")
     sections = [
-        f"Reference: the finest run of each backend (N = {finest}, CFL 0.1).  Error = the largest of the "
-        "bending-energy error, the area and volume drift differences and the hole-time error.",
+        "Reference: the finest run of each backend (" + ", ".join(f"{b} N = {n}" for b, n in finest_of.items())
+        + f", CFL 0.1).  Error = the largest of the bending-energy error and the area and volume drift differences "
+        f"at t = {t_cmp:g}, and the hole-time error.",
         "## Cheapest setting per error level\n\n" + markdown_table(cheapest, ["backend", "error ≤", "N", "eps/h", "cfl", "wall_s", "error"],
                                                                    {"wall_s": ".1f", "error": ".2e"}),
         "## All runs\n\n" + markdown_table(table, ["backend", "N", "eps/h", "cfl", "status", "bending error", "area drift",
-                                                    "volume drift", "hole t error", "wall_s", "peak MiB"],
-                                           {"bending error": ".2e", "area drift": "+.2e", "volume drift": "+.2e",
+                                                    "volume drift", "hole t", "hole t error", "wall_s", "peak MiB"],
+                                           {"bending error": ".2e", "area drift": "+.2e", "volume drift": "+.2e", "hole t": ".5f",
                                             "hole t error": ".2e", "wall_s": ".1f", "peak MiB": ".0f"}),
         "Figure: `pareto.png`; data: `speed_accuracy.csv`.",
     ]
