@@ -38,6 +38,15 @@ def hole_opening(row) -> tuple[float, float]:
     return math.nan, math.nan
 
 
+def chi_changes(row) -> list[tuple[float, int, int]]:
+    """Every change of χ between successive outputs: (t, χ before, χ after)."""
+    d = Study.diagnostics(row)
+    chi = floats(d, "euler_characteristic")
+    t = floats(d, "t")
+    return [(t[k], int(chi[k - 1]), int(chi[k])) for k in range(1, len(chi))
+            if math.isfinite(chi[k - 1] + chi[k]) and chi[k] != chi[k - 1]]
+
+
 def main() -> None:
     args = parse_args(__doc__.splitlines()[0], "studies/results/topology",
                       extra=[("--sizes", {"type": int, "nargs": "+", "help": "grids (default 64 96 128)"}),
@@ -78,7 +87,12 @@ def main() -> None:
         mid, half = hole_opening(r)
         area = [v for v in floats(d, "mesh_area") if math.isfinite(v)]
         vol = [v for v in floats(d, "mesh_volume") if math.isfinite(v)]
-        table.append({"backend": r["backend.name"], "N": r["grid.n"], "status": r["status"], "steps": r["steps"],
+        eps_h = (2.5 * r["grid.n"] / 64 if args.fixed_eps else 2.5) if r["backend.name"] == "phasefield" else ""
+        changes = chi_changes(r)
+        table.append({"backend": r["backend.name"], "N": r["grid.n"], "eps/h": eps_h, "status": r["status"], "steps": r["steps"],
+                      "χ changes (t: before→after)": ("; ".join(f"{t:.4f}: {a}→{b}" for t, a, b in changes[:4])
+                                                      + (f"; … ({len(changes)} in all)" if len(changes) > 4 else ""))
+                      or "none",
                       "hole opens at t": mid, "± (output spacing)": half,
                       "mesh area drift": (area[-1] - area[0]) / area[0] if area else math.nan,
                       "mesh volume drift": (vol[-1] - vol[0]) / vol[0] if vol else math.nan,
@@ -103,10 +117,11 @@ def main() -> None:
         + ".  Grey lines: the paper's snapshot times (Fig. 3.1).  Drifts: relative "
         "change of the mesh-measured area and enclosed volume from t = 0 to the end of the run.",
         "## Hole opening (first χ 2 → 0)\n\n" + markdown_table(
-            table, ["backend", "N", "status", "steps", "hole opens at t", "± (output spacing)", "change from previous N",
-                    "mesh area drift", "mesh volume drift", "wall_s"],
+            table, ["backend", "N", "eps/h", "status", "steps", "hole opens at t", "± (output spacing)",
+                    "change from previous N", "mesh area drift", "mesh volume drift", "wall_s"],
             {"hole opens at t": ".5f", "± (output spacing)": ".1e", "change from previous N": "+.2e",
              "mesh area drift": "+.3f", "mesh volume drift": "+.2e", "wall_s": ".0f"}),
+        "## Every change of χ\n\n" + markdown_table(table, ["backend", "N", "eps/h", "χ changes (t: before→after)"]),
         "Figure: `topology.png`; data: `hole_opening.csv`, `topology_runs.csv`.",
     ]
     write_summary(args.out, "Topology of the disc in a jet", "python studies/topology.py " + " ".join(sys.argv[1:]), sections)
