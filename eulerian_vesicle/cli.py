@@ -10,7 +10,8 @@
 
 ``SCENE`` is a path to a TOML file or the name of a shipped scene.  Exit status: 0
 done, 1 bad input, 2 blow-up (the run directory keeps everything up to the last good
-output), 130 interrupted (a checkpoint was written; ``--resume`` continues).
+output) or step collapse (the adaptive step fell below ``time.dt_min``; the state it
+stopped at is checkpointed), 130 interrupted (a checkpoint was written; ``--resume`` continues).
 """
 
 from __future__ import annotations
@@ -96,9 +97,11 @@ def _run(args: argparse.Namespace) -> int:
         return EXIT_INPUT
     result = run.execute()
     s = result.summary
-    if result.status == "blew-up":
+    if result.status in ("blew-up", "step-collapsed"):
         print(f"error: {s['blow_up']['message']}", file=sys.stderr)
-        print(f"the run directory {result.run_dir} keeps everything up to the last good output", file=sys.stderr)
+        kept = "its checkpoint is the state it stopped at" if result.status == "step-collapsed" else \
+            "everything up to the last good output"
+        print(f"the run directory {result.run_dir} keeps {kept}", file=sys.stderr)
         return EXIT_BLOWUP
     if result.status == "interrupted":
         print(f"interrupted at step {result.steps} (t = {result.t:.6g}); checkpoint written. "

@@ -167,11 +167,16 @@ class Coupling:
         report = self.fluid.report(state.fluid, self._applied_force(state, membrane))
         return self._record(state, report, self._zone_power(state, membrane, report))
 
-    def max_stable_dt(self, state: SimState, cfl: float) -> float:
-        """The smaller of the fluid's advective bound and the backend's own bound."""
-        bound = self.fluid.max_stable_dt(state.fluid, cfl)
+    def step_bounds(self, state: SimState, cfl: float) -> dict[str, float]:
+        """Each step bound by name: ``advection`` (the fluid's, at CFL number ``cfl``),
+        ``outflow zone`` (λ_u Δt ≤ 0.5) and ``backend`` (the interface's own limit)."""
+        bounds = {"advection": self.fluid.max_stable_dt(state.fluid, cfl)}
         if self.zone is not None and self._fluid_is_dynamic:
-            bound = min(bound, self.zone.max_stable_dt())
+            bounds["outflow zone"] = self.zone.max_stable_dt()
         if self.backend is not None:
-            bound = min(bound, self.backend.max_stable_dt(state.interface, getattr(state.fluid, "u", None)))
-        return bound
+            bounds["backend"] = self.backend.max_stable_dt(state.interface, getattr(state.fluid, "u", None))
+        return bounds
+
+    def max_stable_dt(self, state: SimState, cfl: float) -> float:
+        """The smallest of :meth:`step_bounds`."""
+        return min(self.step_bounds(state, cfl).values())

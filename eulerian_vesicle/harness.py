@@ -118,7 +118,7 @@ class Study:
         path = run_dir / "summary.json"
         if path.exists():
             summary = json.loads(path.read_text())
-            if summary.get("status") in ("completed", "blew-up"):
+            if summary.get("status") in ("completed", "blew-up", "step-collapsed"):
                 return summary
         return None
 

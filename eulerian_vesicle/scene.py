@@ -13,7 +13,7 @@ Schema (defaults in brackets)::
     name = "…"                       description = "…"
     [grid]      n = 64 | [nx, ny, nz]          length [2π] = L | [Lx, Ly, Lz]
     [time]      t_end                          dt (fixed step) and/or cfl (adaptive)
-                output_interval                dt_max [∞]
+                output_interval                dt_max [∞]   dt_min [0: off]
     [fluid]     model = navier-stokes | stokes | prescribed | none
                 viscosity [0]
     [flow]      kind = zero | jet | shear | extension | taylor-green   (+ its parameters)
@@ -183,6 +183,10 @@ class TimeConfig:
     dt: float | None
     cfl: float | None
     dt_max: float
+    #: Adaptive step only: a run whose step bound falls below it stops ("step-collapsed",
+    #: checkpoint kept) instead of crawling (e.g. a surface fragmenting below the grid
+    #: drives the level set's bending bound down).  0: never.
+    dt_min: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -302,12 +306,16 @@ def _parse_time(t: _Table, grid: GridConfig) -> TimeConfig:
         raise SceneError(f"scene table '[{t.path}]' needs 'dt' (a fixed step) or 'cfl' (an adaptive one)")
     out = t.get("output_interval", float, t_end / 10, check=_positive)
     dt_max = t.get("dt_max", float, math.inf, check=_positive)
+    dt_min = t.get("dt_min", float, 0.0, check=lambda v: (0 <= v < dt_max, f"in [0, time.dt_max = {dt_max:g})"))
+    if dt_min > 0 and cfl is None:
+        raise SceneError(f"scene key '{t.key('dt_min')}' = {dt_min!r}: applies to the adaptive step only; "
+                         "give time.cfl, or drop dt_min")
     if dt is not None and dt > t_end:
         raise SceneError(f"scene key '{t.key('dt')}' = {dt!r}: must be <= time.t_end = {t_end!r}")
     if out > t_end:
         raise SceneError(f"scene key '{t.key('output_interval')}' = {out!r}: must be <= time.t_end = {t_end!r}")
     t.finish()
-    return TimeConfig(t_end, out, dt, cfl, dt_max)
+    return TimeConfig(t_end, out, dt, cfl, dt_max, dt_min)
 
 
 def _parse_constraint(t: _Table) -> ConstraintSpec:

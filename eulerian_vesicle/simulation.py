@@ -45,7 +45,7 @@ from .outputs import (
 )
 from .scene import Scene, SceneWarning, parse_scene
 
-__all__ = ["Run", "RunResult", "BlowUp", "RunInterrupted"]
+__all__ = ["Run", "RunResult", "BlowUp", "StepCollapse", "RunInterrupted"]
 
 #: Relative tolerance with which a time counts as having reached an output time.
 TIME_TOLERANCE = 1e-9
@@ -59,13 +59,27 @@ class BlowUp(RuntimeError):
         super().__init__(f"blow-up at step {step} (t = {t:.6g}): {quantity} = {value!r}. Likely cause: {hint}")
 
 
+class StepCollapse(BlowUp):
+    """The adaptive step fell below ``time.dt_min``: the run stops (its state is still
+    good and is checkpointed) and names the bound that set the step."""
+
+    def __init__(self, step: int, t: float, dt: float, dt_min: float, bounds: dict[str, float]):
+        limiting = min(bounds, key=bounds.get) if bounds else "time.dt_max"
+        listed = ", ".join(f"{k} {v:.3g}" for k, v in bounds.items())
+        super().__init__(step, t, "time_step", dt,
+                         f"the {limiting} bound set Δt = {dt:.3g} < time.dt_min = {dt_min:.3g} (bounds: {listed})")
+        self.limiting, self.bounds = limiting, dict(bounds)
+        self.args = (f"step collapse at step {step} (t = {t:.6g}): {self.hint}. The state is checkpointed; "
+                     "resume with a smaller time.dt_min to go on",)
+
+
 class RunInterrupted(RuntimeError):
     """Ctrl-C: a checkpoint was written and the run can be resumed."""
 
 
 @dataclass(frozen=True)
 class RunResult:
-    status: str  # "completed", "interrupted", "blew-up"
+    status: str  # "completed", "interrupted", "blew-up", "step-collapsed"
     run_dir: Path
     steps: int
     t: float
@@ -348,6 +362,9 @@ class Run:
                 if bar is not None:
                     bar.set_postfix_str(f"dt={dt:.3g}", refresh=False)
                     bar.update(dt)
+        except StepCollapse as exc:
+            status, blowup = "step-collapsed", exc
+            checkpoint(state, False)  # the state is good: a run can resume from it with a smaller dt_min
         except BlowUp as exc:
             status, blowup = "blew-up", exc
         except KeyboardInterrupt:
@@ -374,7 +391,10 @@ class Run:
             n = state.step
             t_new = min((n + 1) * sc.time.dt, t_end)
             return t_new - n * sc.time.dt if n + 1 >= n_total else sc.time.dt, t_new
-        dt = min(self.coupling.max_stable_dt(state, sc.time.cfl), sc.time.dt_max)
+        bounds = self.coupling.step_bounds(state, sc.time.cfl)
+        dt = min(min(bounds.values()), sc.time.dt_max)
+        if dt < sc.time.dt_min:
+            raise StepCollapse(state.step, state.t, dt, sc.time.dt_min, bounds)
         if state.step == 0 and sc.time.dt is not None:
             dt = min(dt, sc.time.dt)
         if not math.isfinite(dt):

@@ -178,3 +178,40 @@ def test_levelset_run_writes_a_well_formed_directory(tmp_path):
     assert max(float(r["kinetic_energy"]) for r in rows) < 1e-2
     assert all(abs(float(r["ledger_residual"])) < 1e-2 * float(rows[0]["interface_energy"]) for r in rows[1:])
     assert json.loads((d / "summary.json").read_text())["backend"] == "levelset"
+
+
+def test_step_collapse_stops_names_the_bound_and_checkpoints(tmp_path, capsys):
+    """An adaptive run whose step bound is below ``time.dt_min`` stops at once with
+    status "step-collapsed", exit 2, names the limiting bound, and checkpoints the (good)
+    state it stopped at; a dt_min below the bound changes nothing."""
+    common = [*SMALL, 'backend.name="levelset"', 'fluid.model="navier-stokes"', "fluid.viscosity=1.0", "time.cfl=0.2", "time.t_end=0.02", "time.output_interval=0.01"]
+    scene = load_scene("ellipsoid_relaxation", overrides=common)
+    run = Run(scene, tmp_path / "probe", quiet=True)
+    bounds = run.coupling.step_bounds(run._initial_state(), 0.2)
+    assert set(bounds) == {"advection", "backend"} and math.isfinite(bounds["backend"])
+    assert min(bounds.values()) == bounds["backend"]  # a fluid at rest: the explicit bending force's limit
+    out = tmp_path / "collapse"
+    args = ["run", "ellipsoid_relaxation", "--out", str(out), "--quiet", *sum((["--set", s] for s in common), []),
+            "--set", f"time.dt_min={2 * bounds['backend']}"]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert "step collapse at step 0" in err and "the backend bound set" in err and "time.dt_min" in err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "step-collapsed" and summary["blow_up"]["quantity"] == "time_step"
+    assert float(summary["blow_up"]["value"]) == pytest.approx(bounds["backend"], rel=1e-12)
+    header, arrays = load_checkpoint(out / "checkpoint.npz")
+    assert header["step"] == 0 and all(np.all(np.isfinite(a)) for a in arrays.values())
+    ok = main([*args[:-1], f"time.dt_min={0.5 * bounds['backend']}", "--out", str(tmp_path / "fine")])
+    assert ok == 0 and json.loads((tmp_path / "fine" / "summary.json").read_text())["status"] == "completed"
+
+
+@pytest.mark.parametrize("overrides, message", [
+    (["time.dt_min=1e-4"], "applies to the adaptive step only"),
+    (["time.cfl=0.2", "time.dt_max=1e-3", "time.dt_min=1e-3"], "'time.dt_min' = 0.001: must be in [0, time.dt_max = 0.001)"),
+    (["time.cfl=0.2", "time.dt_min=-1.0"], "'time.dt_min' = -1.0"),
+])
+def test_dt_min_is_validated(overrides, message):
+    from eulerian_vesicle.scene import SceneError
+
+    with pytest.raises(SceneError, match=message.replace("[", r"\[").replace("(", r"\(").replace(")", r"\)")):
+        load_scene("ellipsoid_relaxation", overrides=[*SMALL, *overrides])
