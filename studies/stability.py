@@ -27,10 +27,20 @@ from eulerian_vesicle.harness import Study, variant_grid  # noqa: E402
 #: Relative departure of the final interface energy from the finest-Δt run above which a
 #: completed run counts as inaccurate.
 INACCURATE = 0.05
-CODES = {"stable": 0, "inaccurate": 1, "unstable": 2}
+#: Map 2: a run stops as "collapsed" when its adaptive step falls below this fraction of
+#: the jet's initial advective step (``time.dt_min``): it would need that many times the
+#: planned steps (a level set fragmenting below the grid drives its bending bound down).
+COLLAPSE_FRACTION = 0.05
+#: Map 2: a completed run is inaccurate when its energy ledger could be off by more than
+#: this fraction of the energy: max|residual| × t_end / (Ekin + interface energy).  (The
+#: residual is a power; against the dissipation it would flag every nearly inviscid run.)
+LEDGER_TOLERANCE = 0.01
+CODES = {"stable": 0, "inaccurate": 1, "unstable": 2, "collapsed": 2}
 
 
 def classify(row, ref_energy: float | None) -> str:
+    if row["status"] == "step-collapsed":
+        return "collapsed"
     if row["status"] != "completed":
         return "unstable"
     e = float(row.get("final_interface_energy", "nan"))
@@ -51,9 +61,25 @@ def draw(ax, grid, xs, ys, xlabel, ylabel, title):
     ax.set_title(title + "  (green stable, amber inaccurate, red unstable)", fontsize=8)
 
 
+def jet_variants(backend: str, nus, speeds, fixed):
+    """Map 2's variants: ν × jet speed on the paper's scene, each with its ``time.dt_min``."""
+    from eulerian_vesicle.scene import load_scene
+
+    base = load_scene("disc_in_jet", overrides=fixed)
+    h = min(base.grid.lengths[a] / base.grid.shape[a] for a in range(3))
+    out = []
+    for s in speeds:
+        amp = s * 50 * math.pi
+        dt_min = COLLAPSE_FRACTION * base.time.cfl * h / amp
+        out += variant_grid("disc_in_jet", {"backend.name": [backend], "fluid.viscosity": nus, "flow.amplitude": [amp]},
+                            fixed=[*fixed, f"time.dt_min={dt_min!r}"])
+    return out
+
+
 def main() -> None:
     args = parse_args(__doc__.splitlines()[0], "studies/results/stability",
-                      extra=[("--backends", {"nargs": "+", "help": "default: every available backend"})])
+                      extra=[("--backends", {"nargs": "+", "help": "default: every available backend"}),
+                             ("--paper-n", {"type": int, "help": "grid of map 2 (default: the scene's 64)"})])
     backends = args.backends or available_backends()
     study = Study(args.out, workers=args.workers)
     if args.quick:
@@ -66,6 +92,8 @@ def main() -> None:
         relax_fixed = ["grid.n=32", "time.t_end=0.64", "time.output_interval=0.16", "output.ply=false"]
         nus, speeds = [1.0, 0.1, 0.01, 1e-3, 1e-5], [0.25, 0.5, 1.0, 2.0, 4.0]
         paper_fixed = ["time.t_end=0.01", "time.output_interval=0.001", "output.ply=false", "output.mesh_every=0"]
+        if args.paper_n:
+            paper_fixed.append(f"grid.n={args.paper_n}")
     relax_fixed += ['fluid.model="navier-stokes"', "fluid.viscosity=1.0"]
     sections, table = [], []
     fig, axes = figure(2, len(backends), size=(5.0, 3.8))
@@ -85,29 +113,32 @@ def main() -> None:
                 table.append({"map": "dt x eps/h", "backend": b, "dt": r["time.dt"], "eps/h": w, "class": c,
                               "reported": r.get("blow_up_quantity", ""), "at step": r.get("blow_up_step", "")})
         draw(axes[0][j], grid, dts, ys, "Δt", "ε/h" if b == "phasefield" else "", f"{b}: relaxation, fixed Δt")
-        prow = study.run(variant_grid("disc_in_jet", {"backend.name": [b], "fluid.viscosity": nus,
-                                                      "flow.amplitude": [s * 50 * math.pi for s in speeds]}, fixed=paper_fixed))
+        prow = study.run(jet_variants(b, nus, speeds, paper_fixed))
         grid2 = [[0] * len(speeds) for _ in nus]
         for r in prow:
             c = classify(r, None)
-            if c == "stable" and r["max_abs_ledger_residual"] > 0:
-                diss = float(r.get("final_viscous_dissipation", "nan")) + float(r.get("final_interface_dissipation", 0) or 0)
-                if math.isfinite(diss) and r["max_abs_ledger_residual"] > 0.1 * abs(diss):
-                    c = "inaccurate"
+            energy = float(r.get("final_kinetic_energy", "nan")) + float(r.get("final_interface_energy", 0) or 0)
+            ledger = r["max_abs_ledger_residual"] * r["t"] / abs(energy) if energy else math.nan
+            if c == "stable" and not ledger <= LEDGER_TOLERANCE:
+                c = "inaccurate"
             ix, iy = nus.index(r["fluid.viscosity"]), [round(s * 50 * math.pi, 9) for s in speeds].index(round(r["flow.amplitude"], 9))
             grid2[ix][iy] = CODES[c]
             table.append({"map": "nu x jet", "backend": b, "nu": r["fluid.viscosity"], "jet / 50π": r["flow.amplitude"] / (50 * math.pi),
-                          "class": c, "reported": r.get("blow_up_quantity", ""), "at step": r.get("blow_up_step", "")})
+                          "class": c, "ledger / E": ledger, "reported": r.get("blow_up_quantity", ""),
+                          "at step": r.get("blow_up_step", "")})
         draw(axes[1][j], grid2, nus, speeds, "ν", "jet speed / 50π", f"{b}: disc in a jet, CFL step")
     save_figure(fig, args.out / "stability_maps.png")
     Study.write_table(table, args.out / "stability.csv")
     sections.append(f"Inaccurate: final interface energy more than {INACCURATE:.0%} off the smallest-Δt run (map 1); "
-                    "ledger residual above 10 % of the dissipation (map 2).  'reported' is what the run's blow-up guard "
+                    f"max|ledger residual| × t_end above {LEDGER_TOLERANCE:.0%} of the energy (map 2).  Collapsed (red, map 2): the adaptive step "
+                    f"fell below {COLLAPSE_FRACTION:g} of the jet's initial advective step and the run stopped "
+                    "(`time.dt_min`).  'reported' is what the run's blow-up guard "
                     "named when it stopped the run (see `eulerian_vesicle.simulation.BlowUp`).")
     sections.append("## Δt × ε/h\n\n" + markdown_table([t for t in table if t["map"] == "dt x eps/h"],
                                                         ["backend", "dt", "eps/h", "class", "reported", "at step"]))
     sections.append("## ν × jet speed\n\n" + markdown_table([t for t in table if t["map"] == "nu x jet"],
-                                                             ["backend", "nu", "jet / 50π", "class", "reported", "at step"]))
+                                                             ["backend", "nu", "jet / 50π", "class", "ledger / E", "reported",
+                                                              "at step"], {"ledger / E": ".2e"}))
     sections.append("Figure: `stability_maps.png`; data: `stability.csv`.")
     write_summary(args.out, "Stability maps", "python studies/stability.py " + " ".join(sys.argv[1:]), sections)
 
