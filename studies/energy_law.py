@@ -1,7 +1,7 @@
 """Energy-law study: both backends, the paper's scene and a relaxation scene.
 
 * Energy components and the ledger residual over time on the paper's disc in a jet
-  (``disc_in_jet``) for each backend — the residual is ``ΔE/Δt`` plus the dissipation
+  (``disc_in_jet_outflow`` by default, or ``--scene disc_in_jet``) for each backend — the residual is ``ΔE/Δt`` plus the dissipation
   over the step (``eulerian_vesicle.energy``): the discrete energy law (2.18) / (5.4).
 * The residual's order in Δt on a relaxation in a viscous fluid (``ellipsoid_relaxation``
   with Navier–Stokes, ν = 1, fixed Δt halved twice): the largest |residual| after the
@@ -26,7 +26,10 @@ from eulerian_vesicle.harness import Study, variant_grid  # noqa: E402
 
 def main() -> None:
     args = parse_args(__doc__.splitlines()[0], "studies/results/energy_law",
-                      extra=[("--paper-t-end", {"type": float, "help": "end time of the paper's scene (default 0.0257)"})])
+                      extra=[("--paper-t-end", {"type": float, "help": "end time of the paper's scene (default 0.0257)"}),
+                             ("--scene", {"default": "disc_in_jet_outflow",
+                                          "help": "the paper's scene: disc_in_jet_outflow (default, its z boundary as "
+                                                  "an outflow zone, booked in the ledger) or disc_in_jet (periodic)"})])
     backends = available_backends()
     study = Study(args.out, workers=args.workers)
     if args.quick:
@@ -38,8 +41,16 @@ def main() -> None:
         relax_fixed = ["grid.n=32", "time.t_end=0.4", "time.output_interval=0.05"]
         dts = [0.01, 0.005, 0.0025]
     relax_fixed += ['fluid.model="navier-stokes"', "fluid.viscosity=1.0", "numerics.planner=\"FFTW_ESTIMATE\""]
-    paper = study.run(variant_grid("disc_in_jet", {"backend.name": backends}, fixed=paper_fixed))
+    paper = study.run(variant_grid(args.scene, {"backend.name": backends}, fixed=paper_fixed))
     relax = study.run(variant_grid("ellipsoid_relaxation", {"backend.name": backends, "time.dt": dts}, fixed=relax_fixed))
+    if "levelset" in backends:
+        # The level set's upkeep (reinitialization, and the projection that holds its
+        # "multipliers" constraints) moves ρ without flow; booked exactly, but at the
+        # corrected level.  Off, the ledger shows the order of the step alone.
+        off = study.run(variant_grid("ellipsoid_relaxation", {"backend.name": ["levelset"], "time.dt": dts},
+                                     fixed=[*relax_fixed, "levelset.reinitialize_every=0",
+                                            'membrane.area.constraint="off"', 'membrane.volume.constraint="off"']))
+        relax += [{**r, "backend.name": "levelset, upkeep off"} for r in off]
 
     # 1. time series on the paper's scene
     fig, axes = figure(2, len(backends), size=(5.2, 3.4))
@@ -52,7 +63,7 @@ def main() -> None:
         ax.plot(t, ek, label="E_kin")
         ax.plot(t, ei, label="E_interface")
         ax.plot(t, np.add(ek, ei), "k--", label="total")
-        ax.set_title(f"{b}: disc in a jet ({row['status']})")
+        ax.set_title(f"{b}: {args.scene} ({row['status']})")
         ax.set_xlabel("t")
         ax.legend(fontsize=7)
         ax = axes[1][j]
@@ -66,13 +77,15 @@ def main() -> None:
         series_rows.append({"backend": b, "status": row["status"], "steps": row["steps"],
                             "max abs residual": float(finite.max()) if finite.size else math.nan,
                             "max dissipation": float(np.nanmax(diss)),
-                            "E0": (ek[0] + ei[0]), "E_end": (ek[-1] + ei[-1]), "wall_s": row["wall_time_s"]})
+                            "E0": (ek[0] + ei[0]), "E_end": (ek[-1] + ei[-1]),
+                            "max zone power": float(np.nanmax(np.abs(floats(d, "zone_power") + [0.0]))),
+                            "wall_s": row["wall_time_s"]})
     save_figure(fig, args.out / "energy_paper_scene.png")
 
     # 2. residual order in Δt
     order_rows = []
     fig2, axes2 = figure(1, 1)
-    for b in backends:
+    for b in dict.fromkeys(r["backend.name"] for r in relax):
         sub = [r for r in relax if r["backend.name"] == b]
         worst = []
         for r in sub:
@@ -96,14 +109,18 @@ def main() -> None:
     Study.write_table(paper + relax, args.out / "energy_law.csv")
     Study.write_table(order_rows, args.out / "residual_order.csv")
     sections = [
-        "## The paper's scene\n\n" + markdown_table(series_rows, list(series_rows[0]), {"max abs residual": ".3e", "max dissipation": ".3e"}),
+        "## The paper's scene\n\n" + markdown_table(series_rows, list(series_rows[0]), {"max abs residual": ".3e", "max dissipation": ".3e",
+                                                                                        "max zone power": ".3e"}),
         "## Ledger residual against Δt (relaxation in a viscous fluid)\n\n" + markdown_table(
             order_rows, ["backend", "dt", "max abs residual", "rate", "status"], {"max abs residual": ".3e", "rate": ".2f"}),
         "The residual of each step is O(Δt²) for the coupled ETD step with the trapezoidal ledger; "
-        "the start-up steps (exponential Euler, then ETD2) are excluded from the order.",
+        "the start-up steps (exponential Euler, then ETD2) are excluded from the order.  The level set's "
+        "upkeep — reinitialization every 5 steps and the projection that holds its 'multipliers' constraints — "
+        "is booked exactly but at the corrected level; 'levelset, upkeep off' is the same relaxation with no "
+        "reinitialization and no constraints: the order of the coupled step alone.",
         "Figures: `energy_paper_scene.png`, `residual_order.png`; data: `energy_law.csv`, `residual_order.csv`.",
     ]
-    write_summary(args.out, "Energy laws of both backends", f"python studies/energy_law.py --out {args.out}" + (" --quick" if args.quick else ""), sections)
+    write_summary(args.out, "Energy laws of both backends", "python studies/energy_law.py " + " ".join(sys.argv[1:]), sections)
 
 
 if __name__ == "__main__":
