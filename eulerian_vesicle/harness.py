@@ -24,6 +24,7 @@ import hashlib
 import io
 import itertools
 import json
+import math
 import os
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
@@ -162,6 +163,8 @@ class Study:
         row.update(
             run_dir=str(run_dir), status=summary["status"], steps=summary["steps"], t=summary["t"],
             wall_time_s=summary["wall_time_s"], seconds_per_step=summary["seconds_per_step"],
+            stepping_time_s=summary.get("stepping_time_s", math.nan),
+            measurement_time_s=summary.get("measurement_time_s", math.nan),
             peak_memory_bytes=summary["peak_memory_bytes"], max_abs_ledger_residual=summary["max_abs_ledger_residual"],
             reused=summary.get("reused", False), events=len(summary.get("events", [])),
         )

@@ -131,6 +131,9 @@ class Run:
             raise ValueError("a scene is needed unless resume=True")
         self.scene = scene
         self.quiet = quiet
+        #: Wall time spent measuring surfaces (marching cubes, curvature, topology, PLY):
+        #: the common ruler's cost, reported apart from the time stepping's.
+        self._measure_time = 0.0
         sc = scene
         self.grid = Grid(sc.grid.shape, sc.grid.lengths)
         kw = {"planner_effort": sc.numerics.planner} if sc.numerics.fft == "pyfftw" else {}
@@ -269,6 +272,7 @@ class Run:
             n_out = header["outputs_written"]
             wall_offset = header["wall_time"]
             self._energy_scale = header["energy_scale"]
+            self._measure_time = float(header.get("measurement_time", 0.0))
             if header.get("ledger_last") is not None:
                 self.ledger._last = LevelRecord(**header["ledger_last"])
                 self.ledger.max_abs_residual = header["max_abs_residual"]
@@ -323,6 +327,7 @@ class Run:
                 "outputs_written": n_out,
                 "wall_time": wall_offset + time.perf_counter() - t_start,
                 "energy_scale": self._energy_scale,
+                "measurement_time": self._measure_time,
                 "ledger_last": None if last is None else {**asdict(last), "interface_energy": dict(last.interface_energy)},
                 "max_abs_residual": self.ledger.max_abs_residual,
                 "ledger_steps": self.ledger.steps,
@@ -425,6 +430,7 @@ class Run:
         if self.backend is not None and self.scene.output.mesh_every and n_out % self.scene.output.mesh_every == 0:
             from .geometry import export_ply, measure_surface
 
+            t_measure = time.perf_counter()
             m = measure_surface(self.backend.indicator(state.interface), self.grid.spacing, self.grid.origin,
                                 profile=self.backend.indicator_profile)
             row.update(mesh_area=m.area, mesh_volume=m.volume, mesh_bending_energy=m.bending_energy,
@@ -438,6 +444,7 @@ class Run:
             if self.scene.output.ply and not m.empty:
                 (self.run_dir / "meshes").mkdir(exist_ok=True)
                 export_ply(m, self.run_dir / "meshes" / f"mesh_{state.step:07d}.ply")
+            self._measure_time += time.perf_counter() - t_measure
         return row
 
     def _progress(self, t0: float):
@@ -461,6 +468,8 @@ class Run:
             "steps": state.step,
             "t": state.t,
             "wall_time_s": wall,
+            "measurement_time_s": self._measure_time,
+            "stepping_time_s": wall - self._measure_time,
             "seconds_per_step": wall / max(state.step, 1),
             "peak_memory_bytes": _peak_memory_bytes(),
             "fft": {"backend": sc.numerics.fft, "threads": self.transform.threads},

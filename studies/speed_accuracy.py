@@ -125,12 +125,13 @@ def main() -> None:
                       "area drift": m["area_drift"], "volume drift": m["volume_drift"], "hole t": m["hole_t"],
                       "hole t error": err_t,
                       "error": err if r["status"] == "completed" else math.inf, "wall_s": r["wall_time_s"],
+                      "stepping_s": r["stepping_time_s"],
                       "peak MiB": r["peak_memory_bytes"] / 2**20})
     Study.write_table(table, args.out / "speed_accuracy.csv")
     fig, axes = figure(1, 2, size=(5.2, 4.0))
     cheapest = []
     for b in backends:
-        pts = [(t["wall_s"], t["error"], t) for t in table if t["backend"] == b and math.isfinite(t["error"])]
+        pts = [(t["stepping_s"], t["error"], t) for t in table if t["backend"] == b and math.isfinite(t["error"])]
         if not pts:
             continue
         axes[0][0].loglog([p[0] for p in pts], [max(p[1], 1e-12) for p in pts], "o", alpha=0.4)
@@ -142,10 +143,10 @@ def main() -> None:
             if ok:
                 c = min(ok, key=lambda p: p[0])[2]
                 cheapest.append({"backend": b, "error ≤": f"{level:.0%}", "N": c["N"], "eps/h": c["eps/h"], "cfl": c["cfl"],
-                                 "wall_s": c["wall_s"], "error": c["error"]})
+                                 "stepping_s": c["stepping_s"], "wall_s": c["wall_s"], "error": c["error"]})
             else:
                 cheapest.append({"backend": b, "error ≤": f"{level:.0%}", "N": "not reached"})
-    for ax, xl in ((axes[0][0], "wall time [s]"), (axes[0][1], "peak memory [MiB]")):
+    for ax, xl in ((axes[0][0], "time stepping [s]"), (axes[0][1], "peak memory [MiB]")):
         ax.set_xlabel(xl)
         ax.set_ylabel("error against the finest run")
         ax.grid(True, which="both", alpha=0.3)
@@ -154,13 +155,18 @@ def main() -> None:
     sections = [
         "Reference: the finest run of each backend (" + ", ".join(f"{b} N = {n}" for b, n in finest_of.items())
         + f", CFL 0.1).  Error = the largest of the bending-energy error and the area and volume drift differences "
-        f"at t = {t_cmp:g}, and the hole-time error.",
-        "## Cheapest setting per error level\n\n" + markdown_table(cheapest, ["backend", "error ≤", "N", "eps/h", "cfl", "wall_s", "error"],
-                                                                   {"wall_s": ".1f", "error": ".2e"}),
+        f"at t = {t_cmp:g}, and the hole-time error.  Cost: the wall time of the time stepping "
+        "(`stepping_s`; the surface measurements, the same ruler for both backends, are in `wall_s` only), "
+        + (f"{args.workers} runs side by side, one FFT thread each." if args.workers > 1 else "one run at a time."),
+        "## Cheapest setting per error level\n\n" + markdown_table(cheapest, ["backend", "error ≤", "N", "eps/h", "cfl", "stepping_s", "wall_s",
+                                                                              "error"],
+                                                                   {"stepping_s": ".1f", "wall_s": ".1f", "error": ".2e"}),
         "## All runs\n\n" + markdown_table(table, ["backend", "N", "eps/h", "cfl", "status", "bending error", "area drift",
-                                                    "volume drift", "hole t", "hole t error", "wall_s", "peak MiB"],
+                                                    "volume drift", "hole t", "hole t error", "stepping_s", "wall_s",
+                                                    "peak MiB"],
                                            {"bending error": ".2e", "area drift": "+.2e", "volume drift": "+.2e", "hole t": ".5f",
-                                            "hole t error": ".2e", "wall_s": ".1f", "peak MiB": ".0f"}),
+                                            "hole t error": ".2e", "stepping_s": ".1f", "wall_s": ".1f",
+                                            "peak MiB": ".0f"}),
         "Figure: `pareto.png`; data: `speed_accuracy.csv`.",
     ]
     write_summary(args.out, "Speed against accuracy", "python studies/speed_accuracy.py " + " ".join(sys.argv[1:]), sections)

@@ -52,6 +52,9 @@ def test_phasefield_run_writes_a_well_formed_directory(tmp_path):
     assert summary["status"] == "completed" and summary["steps"] == 20
     assert summary["versions"]["numpy"] == np.__version__
     assert summary["peak_memory_bytes"] > 0 and summary["wall_time_s"] > 0
+    # the surface measurements' cost is reported apart from the stepping's, and they add up
+    assert summary["measurement_time_s"] > 0 and summary["stepping_time_s"] > 0
+    assert summary["measurement_time_s"] + summary["stepping_time_s"] == pytest.approx(summary["wall_time_s"], rel=1e-12)
     resolved = tomllib.loads((d / "scene.toml").read_text())
     assert resolved["grid"]["n"] == 16 and resolved["backend"]["name"] == "phasefield"
     header, arrays = load_checkpoint(d / "checkpoint.npz")
