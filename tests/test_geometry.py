@@ -535,3 +535,22 @@ def test_public_names_have_docstrings():
             obj = getattr(module, name)
             if callable(obj) or isinstance(obj, type):
                 assert obj.__doc__ and obj.__doc__.strip(), f"{module.__name__}.{name} lacks a docstring"
+
+
+@pytest.mark.parametrize("n", [64, 128])
+def test_node_just_off_the_level_does_not_collapse_a_triangle(n):
+    """A node 6.7e-8 above the level (outside the old relative shift 1e-7 × 0.26) next to
+    two nodes at −0.1: its crossing vertices sit 6.7e-7 of an edge from it, below the
+    float32 spacing at index 20 (1.9e-6), so scikit-image's float32 vertices used to round
+    onto the node and weld into a degenerate face (met in a level-set run at 64³).  The
+    cube must mesh closed, one component, χ = 2, with every face of nonzero area."""
+    f = np.full((n, n, n), -0.1)
+    f[20:30, 20:30, 20:30] = 0.26
+    f[20, 20, 25] = 6.7e-8
+    m = extract_periodic_mesh(f, 2 * np.pi / n, (-np.pi,) * 3)
+    assert m.is_closed_oriented()
+    assert m.component_labels()[0] == 1
+    edges, _ = m.edges()
+    assert m.n_vertices - len(edges) + m.n_faces == 2
+    c = m.face_coordinates()
+    assert np.min(np.linalg.norm(np.cross(c[:, 1] - c[:, 0], c[:, 2] - c[:, 0]), axis=1)) > 0

@@ -3,12 +3,17 @@
 Pipeline (:func:`extract_periodic_mesh`):
 
 1. **Exact and near-exact level values.** A node whose value is within
-   ``ZERO_NODE_SHIFT · max|f − level|`` of the level is moved to
-   ``level ± ZERO_NODE_SHIFT · max|f − level|`` (``+`` if ``f ≥ level``: a node on the
-   surface counts as inside).  Marching cubes then never puts a vertex on a node,
-   where several edges would produce coincident vertices and zero-area triangles;
-   every vertex lies strictly inside its edge, at least ``ZERO_NODE_SHIFT / 2`` of the
-   edge length from either end.  The shifted copy is used for the connectivity only;
+   ``s · max|f − level|`` of the level is moved to ``level ± s · max|f − level|``
+   (``+`` if ``f ≥ level``: a node on the surface counts as inside; the sign pattern,
+   hence the topology, is unchanged).  Marching cubes then never puts a vertex on a
+   node, where several edges would produce coincident vertices and zero-area
+   triangles: every vertex lies strictly inside its edge, at least ``s / 2`` of the
+   edge length from either end.  scikit-image returns the vertices in float32, whose
+   spacing near index coordinate ``N`` is ``N · 2^-23``; so
+   ``s = max(ZERO_NODE_SHIFT, FLOAT32_MARGIN · N · 2^-23)`` (:func:`node_shift`),
+   which keeps each vertex at least two float32 spacings off its nodes (at 64³ a
+   node 9e-7 of an edge from the level once rounded onto the node, and two vertices
+   of one triangle became one).  The shifted copy is used for the connectivity only;
    the geometry is measured on the original field (the vertices are projected onto its
    exact level afterwards, see :mod:`.curvature`).
 2. **Periodic padding.** The field is extended by one wrapped layer per axis, so that
@@ -40,7 +45,7 @@ import numpy as np
 from scipy import sparse
 from scipy.sparse import csgraph
 
-__all__ = ["PeriodicMesh", "extract_periodic_mesh", "ZERO_NODE_SHIFT"]
+__all__ = ["PeriodicMesh", "extract_periodic_mesh", "ZERO_NODE_SHIFT", "FLOAT32_MARGIN", "node_shift"]
 
 #: Relative shift of node values that (nearly) equal the level, in units of
 #: ``max|f − level|`` (see the module docstring).  ``1e-7`` keeps every vertex at least
@@ -48,6 +53,18 @@ __all__ = ["PeriodicMesh", "extract_periodic_mesh", "ZERO_NODE_SHIFT"]
 #: ``N ≈ 10^6`` — while moving the surface by at most ``~1e-7`` of the field's range,
 #: before the vertices are projected back onto the unshifted level anyway.
 ZERO_NODE_SHIFT = 1e-7
+
+#: Float32 spacings (at index coordinate ``N``) that a vertex keeps from its nodes; the
+#: relative shift is then at least ``2 · FLOAT32_MARGIN · N · 2^-24`` (:func:`node_shift`).
+FLOAT32_MARGIN = 4.0
+
+
+def node_shift(shape) -> float:
+    """Relative shift of near-level node values for a grid of ``shape`` (module docstring, step 1).
+
+    ``max(ZERO_NODE_SHIFT, FLOAT32_MARGIN · max(N) · 2^-23)``: 3.1e-5 at N = 64, 6.1e-5 at 128.
+    """
+    return max(ZERO_NODE_SHIFT, FLOAT32_MARGIN * max(shape) * float(np.finfo(np.float32).eps))
 
 
 @dataclass(frozen=True)
@@ -201,7 +218,7 @@ def _protect_level(field: np.ndarray, level: float) -> np.ndarray:
     """Copy of ``field`` with values within the shift of ``level`` moved off it."""
     dev = field - level
     scale = float(np.max(np.abs(dev)))
-    shift = ZERO_NODE_SHIFT * scale
+    shift = node_shift(field.shape) * scale
     near = np.abs(dev) < shift
     if not near.any():
         return field
@@ -251,7 +268,7 @@ def extract_periodic_mesh(field, spacing, origin, level: float = 0.0) -> Periodi
     for a in range(3):
         verts[verts[:, a] == shape[a], a] = 0.0
     # Seam copies are bit-for-bit equal (same node values, same arithmetic), and no
-    # other two vertices coincide (see ZERO_NODE_SHIFT): exact matching suffices.
+    # other two vertices coincide (see node_shift): exact matching suffices.
     uniq, inverse = np.unique(verts, axis=0, return_inverse=True)
     faces = inverse.reshape(-1)[faces]
     if np.any((faces[:, 0] == faces[:, 1]) | (faces[:, 1] == faces[:, 2]) | (faces[:, 0] == faces[:, 2])):
