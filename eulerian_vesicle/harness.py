@@ -80,11 +80,27 @@ def _resolve(variant: Variant, extra: Sequence[str]):
 
 
 def _run_one(variant: Variant, run_dir: str, extra: Sequence[str]) -> dict[str, Any]:
-    """Worker: run one variant (in its own process) and return its summary."""
+    """Worker: run one variant (in its own process) and return its summary.
+
+    An exception inside the run (a bug, not a blow-up: those the run reports itself)
+    does not take the study down: the variant's summary says ``"failed"`` with the
+    error and its traceback (also in its ``summary.json``), the diagnostics written so
+    far stay, the other variants go on, and the next :meth:`Study.run` tries it again.
+    """
+    import traceback
+
     from .simulation import Run
 
     scene = _resolve(variant, extra)
-    result = Run(scene, run_dir, quiet=True).execute()
+    try:
+        result = Run(scene, run_dir, quiet=True).execute()
+    except Exception as exc:  # noqa: BLE001 — recorded, shown in the table, retried next time
+        summary = {"status": "failed", "error": f"{type(exc).__name__}: {exc}", "traceback": traceback.format_exc(),
+                   "steps": 0, "t": math.nan, "wall_time_s": math.nan, "seconds_per_step": math.nan,
+                   "peak_memory_bytes": math.nan, "max_abs_ledger_residual": math.nan, "final": {}, "events": []}
+        Path(run_dir).mkdir(parents=True, exist_ok=True)
+        atomic_write_text(Path(run_dir) / "summary.json", json.dumps(summary, indent=2, default=float))
+        return summary
     return result.summary
 
 
@@ -174,6 +190,8 @@ class Study:
             first = summary["events"][0]
             row["first_event_t"] = float(first["t"])
             row["first_event_previous_t"] = float(first["previous_t"])
+        if "error" in summary:
+            row["error"] = summary["error"]
         if "blow_up" in summary:
             row["blow_up_step"] = summary["blow_up"]["step"]
             row["blow_up_quantity"] = summary["blow_up"]["quantity"]
