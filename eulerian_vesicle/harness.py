@@ -162,6 +162,8 @@ class Study:
                     if bar is not None:
                         bar.update()
             else:
+                # Largest grids first: the pool's tail is then made of the short runs.
+                todo.sort(key=lambda i: -math.prod(_resolve(variants[i], self.extra_overrides).grid.shape))
                 with ProcessPoolExecutor(max_workers=min(self.workers, len(todo))) as pool:
                     futures = {pool.submit(_run_one, variants[i], str(dirs[i]), self.extra_overrides): i for i in todo}
                     for fut in as_completed(futures):
