@@ -98,7 +98,28 @@ def _versions() -> dict[str, str]:
     return out
 
 
+def _reset_peak_memory() -> bool:
+    """Reset this process's peak resident set (Linux ≥ 4.0: ``5 > /proc/self/clear_refs``),
+    so that a run's ``peak_memory_bytes`` is its own and not that of an earlier, larger
+    run in the same (worker) process.  False where the system does not allow it."""
+    try:
+        with open("/proc/self/clear_refs", "w") as fh:
+            fh.write("5")
+        return True
+    except OSError:
+        return False
+
+
 def _peak_memory_bytes() -> int:
+    """Peak resident set of this process since the last :func:`_reset_peak_memory`
+    (``VmHWM``), or since it started (``ru_maxrss``) where ``/proc`` has no such line."""
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
 
 
@@ -131,6 +152,7 @@ class Run:
             raise ValueError("a scene is needed unless resume=True")
         self.scene = scene
         self.quiet = quiet
+        self._peak_memory_is_own = _reset_peak_memory()
         #: Wall time spent measuring surfaces (marching cubes, curvature, topology, PLY):
         #: the common ruler's cost, reported apart from the time stepping's.
         self._measure_time = 0.0
@@ -472,6 +494,8 @@ class Run:
             "stepping_time_s": wall - self._measure_time,
             "seconds_per_step": wall / max(state.step, 1),
             "peak_memory_bytes": _peak_memory_bytes(),
+            # "run": the peak since this run started; "process": since the process did
+            "peak_memory_scope": "run" if self._peak_memory_is_own else "process",
             "fft": {"backend": sc.numerics.fft, "threads": self.transform.threads},
             "max_abs_ledger_residual": self.ledger.max_abs_residual,
             "final": {k: v for k, v in final.items() if v != ""},

@@ -4,7 +4,7 @@
   (``disc_in_jet_outflow`` by default, or ``--scene disc_in_jet``) for each backend — the residual is ``ΔE/Δt`` plus the dissipation
   over the step (``eulerian_vesicle.energy``): the discrete energy law (2.18) / (5.4).
 * The residual's order in Δt on a relaxation in a viscous fluid (``ellipsoid_relaxation``
-  with Navier–Stokes, ν = 1, fixed Δt halved twice): the largest |residual| after the
+  with Navier–Stokes, ν = 1, fixed Δt halved three times): the largest |residual| after the
   start-up steps, against Δt.
 
 Run: ``python studies/energy_law.py --out studies/results/energy_law [--quick]``
@@ -39,7 +39,7 @@ def main() -> None:
     else:
         paper_fixed = ["output.ply=false"] + ([f"time.t_end={args.paper_t_end}"] if args.paper_t_end else [])
         relax_fixed = ["grid.n=32", "time.t_end=0.4", "time.output_interval=0.05"]
-        dts = [0.01, 0.005, 0.0025]
+        dts = [0.01, 0.005, 0.0025, 0.00125]
     relax_fixed += ['fluid.model="navier-stokes"', "fluid.viscosity=1.0", "numerics.planner=\"FFTW_ESTIMATE\""]
     paper = study.run(variant_grid(args.scene, {"backend.name": backends}, fixed=paper_fixed))
     relax = study.run(variant_grid("ellipsoid_relaxation", {"backend.name": backends, "time.dt": dts}, fixed=relax_fixed))

@@ -4,9 +4,11 @@ For each backend, over N, ε/h (phase field) and the CFL number, the errors agai
 finest run of the same backend:
 
 * bending energy of the zero level (the common ruler, ``mesh_bending_energy``) at the
-  comparison time ``--t-compare`` (default 0.0183, the paper's last snapshot before the
-  hole: after it the energy jumps with the topology, and a small shift of the opening
-  time would read as a large energy error; the opening time has its own error below);
+  comparison time ``--t-compare`` (default 0.0139, a snapshot of the paper's: from
+  t ≈ 0.017 on, the finger's tip is sharper than the grids can measure — the 96³
+  reference's mesh energy jumps 25 → 143 → 101 between outputs, a 64³ run's goes
+  negative — and after the hole it jumps with the topology; the opening time has its
+  own error below);
 * drift of the membrane area and enclosed volume from t = 0 to the comparison time
   (mesh, relative);
 * the time at which the hole opens (χ 2 → 0), when both runs open it;
@@ -80,8 +82,8 @@ def pareto(points):
 def main() -> None:
     args = parse_args(__doc__.splitlines()[0], "studies/results/speed_accuracy",
                       extra=[("--backends", {"nargs": "+", "help": "default: every available backend"}),
-                             ("--t-compare", {"type": float, "default": 0.0183,
-                                              "help": "time of the energy and drift comparison (default 0.0183)"}),
+                             ("--t-compare", {"type": float, "default": 0.0139,
+                                              "help": "time of the energy and drift comparison (default 0.0139)"}),
                              ("--t-end", {"type": float, "help": "end time (default the scene's 0.0257)"}),
                              ("--sizes", {"type": int, "nargs": "+", "help": "grids (default 32 48 64)"}),
                              ("--levelset-sizes", {"type": int, "nargs": "+", "help": "the level set's grids (default --sizes)"}),
@@ -118,19 +120,26 @@ def main() -> None:
         m, ref = end_metrics(r, t_cmp), end_metrics(ref_rows[b], t_cmp)
         err_e = abs(m["bending_end"] - ref["bending_end"]) / abs(ref["bending_end"]) if r["status"] == "completed" else math.inf
         err_t = hole_time_error(m["hole_t"], ref["hole_t"])
-        err = max(err_e, abs(m["area_drift"] - ref["area_drift"]), abs(m["volume_drift"] - ref["volume_drift"]),
-                  0.0 if math.isnan(err_t) else err_t)
+        err_shape = max(err_e, abs(m["area_drift"] - ref["area_drift"]), abs(m["volume_drift"] - ref["volume_drift"]))
+        err = max(err_shape, 0.0 if math.isnan(err_t) else err_t)
         table.append({"backend": b, "N": r["grid.n"], "eps/h": r.get("phasefield.interface_width_cells", ""),
                       "cfl": r["time.cfl"], "status": r["status"], "bending error": err_e,
                       "area drift": m["area_drift"], "volume drift": m["volume_drift"], "hole t": m["hole_t"],
                       "hole t error": err_t,
-                      "error": err if r["status"] == "completed" else math.inf, "wall_s": r["wall_time_s"],
+                      "error": err if r["status"] == "completed" else math.inf,
+                      "shape error": err_shape if r["status"] == "completed" else math.inf, "wall_s": r["wall_time_s"],
                       "stepping_s": r["stepping_time_s"],
                       "peak MiB": r["peak_memory_bytes"] / 2**20})
     Study.write_table(table, args.out / "speed_accuracy.csv")
     fig, axes = figure(1, 2, size=(5.2, 4.0))
-    cheapest = []
+    cheapest, cheapest_shape = [], []
     for b in backends:
+        for level in LEVELS:
+            ok = [t for t in table if t["backend"] == b and t["shape error"] <= level]
+            c = min(ok, key=lambda t: t["stepping_s"]) if ok else None
+            cheapest_shape.append({"backend": b, "error ≤": f"{level:.0%}", **(
+                {"N": c["N"], "eps/h": c["eps/h"], "cfl": c["cfl"], "stepping_s": c["stepping_s"], "wall_s": c["wall_s"],
+                 "error": c["shape error"]} if c else {"N": "not reached"})})
         pts = [(t["stepping_s"], t["error"], t) for t in table if t["backend"] == b and math.isfinite(t["error"])]
         if not pts:
             continue
@@ -161,6 +170,9 @@ def main() -> None:
         "## Cheapest setting per error level\n\n" + markdown_table(cheapest, ["backend", "error ≤", "N", "eps/h", "cfl", "stepping_s", "wall_s",
                                                                               "error"],
                                                                    {"stepping_s": ".1f", "wall_s": ".1f", "error": ".2e"}),
+        "## Cheapest setting per error level, shape only (bending energy, area and volume drift; no hole time)\n\n"
+        + markdown_table(cheapest_shape, ["backend", "error ≤", "N", "eps/h", "cfl", "stepping_s", "wall_s", "error"],
+                         {"stepping_s": ".1f", "wall_s": ".1f", "error": ".2e"}),
         "## All runs\n\n" + markdown_table(table, ["backend", "N", "eps/h", "cfl", "status", "bending error", "area drift",
                                                     "volume drift", "hole t", "hole t error", "stepping_s", "wall_s",
                                                     "peak MiB"],

@@ -218,3 +218,16 @@ def test_dt_min_is_validated(overrides, message):
 
     with pytest.raises(SceneError, match=message.replace("[", r"\[").replace("(", r"\(").replace(")", r"\)")):
         load_scene("ellipsoid_relaxation", overrides=[*SMALL, *overrides])
+
+
+def test_peak_memory_is_the_runs_own(tmp_path):
+    """A worker process that held 800 MB before must not report them as the next run's
+    peak (the harness reuses worker processes): the run resets the peak resident set."""
+    big = np.ones(100_000_000)  # 800 MB, touched
+    big_bytes = big.nbytes
+    del big
+    scene = load_scene("ellipsoid_relaxation", overrides=SMALL + ["time.t_end=0.02", "time.output_interval=0.01"])
+    summary = Run(scene, tmp_path / "run", quiet=True).execute().summary
+    if summary["peak_memory_scope"] != "run":
+        pytest.skip("this system cannot reset the peak resident set")
+    assert 0 < summary["peak_memory_bytes"] < 0.75 * big_bytes
