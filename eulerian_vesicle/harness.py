@@ -25,6 +25,7 @@ import io
 import itertools
 import json
 import math
+import multiprocessing
 import os
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
@@ -164,7 +165,16 @@ class Study:
             else:
                 # Largest grids first: the pool's tail is then made of the short runs.
                 todo.sort(key=lambda i: -math.prod(_resolve(variants[i], self.extra_overrides).grid.shape))
-                with ProcessPoolExecutor(max_workers=min(self.workers, len(todo))) as pool:
+                # One fresh process per run (max_tasks_per_child=1): a reused worker keeps
+                # the heap of its earlier, larger runs, and its resident set then says
+                # nothing about the next run's memory.  Forked from a server that has the
+                # package loaded, so a run costs no re-import.
+                ctx = None
+                if "forkserver" in multiprocessing.get_all_start_methods():
+                    ctx = multiprocessing.get_context("forkserver")
+                    ctx.set_forkserver_preload(["eulerian_vesicle.simulation", "eulerian_vesicle.harness"])
+                with ProcessPoolExecutor(max_workers=min(self.workers, len(todo)), mp_context=ctx,
+                                         max_tasks_per_child=1) as pool:
                     futures = {pool.submit(_run_one, variants[i], str(dirs[i]), self.extra_overrides): i for i in todo}
                     for fut in as_completed(futures):
                         i = futures[fut]

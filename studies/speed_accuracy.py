@@ -33,8 +33,11 @@ from _common import available_backends, figure, floats, markdown_table, parse_ar
 from topology import hole_opening  # noqa: E402
 
 from eulerian_vesicle.harness import Study, Variant, variant_grid  # noqa: E402
+from eulerian_vesicle.scene import load_scene  # noqa: E402
 
 LEVELS = (0.01, 0.05, 0.10)
+#: Outputs of the short run that measures a variant's peak memory in a fresh process.
+MEMORY_PROBE_OUTPUTS = 3
 
 
 def at_time(t, values, t_compare: float) -> float:
@@ -114,8 +117,14 @@ def main() -> None:
                        {"backend.name": b, "grid.n": finest_of[b], "time.cfl": 0.1}) for b in backends}
     rows = study.run(variants + list(refs.values()))
     ref_rows = {b: rows[len(variants) + k] for k, b in enumerate(backends)}
+    # Memory: each variant again for its first MEMORY_PROBE_OUTPUTS outputs (surface
+    # measurements included), each in a fresh process, so that its peak resident set is
+    # its own (a long run's figure can carry the heap an earlier run left in its worker).
+    probe = Study(args.out / "memory_probe", workers=args.workers, quiet=True)
+    probe_t = MEMORY_PROBE_OUTPUTS * load_scene(args.scene, overrides=list(fixed)).time.output_interval
+    probe_rows = probe.run([Variant(v.scene, (*v.overrides, f"time.t_end={probe_t!r}"), v.label) for v in variants])
     table = []
-    for r in rows[: len(variants)]:
+    for r, pr in zip(rows[: len(variants)], probe_rows):
         b = r["backend.name"]
         m, ref = end_metrics(r, t_cmp), end_metrics(ref_rows[b], t_cmp)
         err_e = abs(m["bending_end"] - ref["bending_end"]) / abs(ref["bending_end"]) if r["status"] == "completed" else math.inf
@@ -129,7 +138,7 @@ def main() -> None:
                       "error": err if r["status"] == "completed" else math.inf,
                       "shape error": err_shape if r["status"] == "completed" else math.inf, "wall_s": r["wall_time_s"],
                       "stepping_s": r["stepping_time_s"],
-                      "peak MiB": r["peak_memory_bytes"] / 2**20})
+                      "peak MiB": pr["peak_memory_bytes"] / 2**20})
     Study.write_table(table, args.out / "speed_accuracy.csv")
     fig, axes = figure(1, 2, size=(5.2, 4.0))
     cheapest, cheapest_shape = [], []
@@ -166,7 +175,9 @@ def main() -> None:
         + f", CFL 0.1).  Error = the largest of the bending-energy error and the area and volume drift differences "
         f"at t = {t_cmp:g}, and the hole-time error.  Cost: the wall time of the time stepping "
         "(`stepping_s`; the surface measurements, the same ruler for both backends, are in `wall_s` only), "
-        + (f"{args.workers} runs side by side, one FFT thread each." if args.workers > 1 else "one run at a time."),
+        + (f"{args.workers} runs side by side, one FFT thread each." if args.workers > 1 else "one run at a time.")
+        + f"  Peak memory: the peak resident set of the same variant run for its first {MEMORY_PROBE_OUTPUTS} "
+        "outputs (surface measurements included) in a fresh process, interpreter and libraries included.",
         "## Cheapest setting per error level\n\n" + markdown_table(cheapest, ["backend", "error ≤", "N", "eps/h", "cfl", "stepping_s", "wall_s",
                                                                               "error"],
                                                                    {"stepping_s": ".1f", "wall_s": ".1f", "error": ".2e"}),
