@@ -223,11 +223,17 @@ def test_dt_min_is_validated(overrides, message):
 def test_peak_memory_is_the_runs_own(tmp_path):
     """A worker process that held 800 MB before must not report them as the next run's
     peak (the harness reuses worker processes): the run resets the peak resident set."""
-    big = np.ones(100_000_000)  # 800 MB, touched
+    def resident() -> int:
+        with open("/proc/self/status") as fh:
+            return next(int(line.split()[1]) * 1024 for line in fh if line.startswith("VmRSS:"))
+
+    big = np.ones(100_000_000)  # 800 MB, touched: the process's peak is now above them
     big_bytes = big.nbytes
-    del big
+    del big  # returned to the system (a large allocation is its own mapping)
+    before = resident()
     scene = load_scene("ellipsoid_relaxation", overrides=SMALL + ["time.t_end=0.02", "time.output_interval=0.01"])
     summary = Run(scene, tmp_path / "run", quiet=True).execute().summary
     if summary["peak_memory_scope"] != "run":
         pytest.skip("this system cannot reset the peak resident set")
-    assert 0 < summary["peak_memory_bytes"] < 0.75 * big_bytes
+    # a 16^3 run needs a few MB on top of what the process already holds
+    assert 0 < summary["peak_memory_bytes"] < before + 0.5 * big_bytes
