@@ -20,13 +20,16 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import numpy as np  # noqa: E402
-from _common import available_backends, figure, markdown_table, parse_args, save_figure, write_summary  # noqa: E402
+from _common import available_backends, figure, floats, markdown_table, parse_args, save_figure, write_summary  # noqa: E402
 
 from eulerian_vesicle.harness import Study, variant_grid  # noqa: E402
 
 #: Relative departure of the final interface energy from the finest-Δt run above which a
 #: completed run counts as inaccurate.
 INACCURATE = 0.05
+#: Map 1: a completed relaxation whose total energy rises between two outputs by more
+#: than this fraction of its initial energy violates the energy law: unstable.
+ENERGY_RISE_TOLERANCE = 1e-4
 #: Map 2: a run stops as "collapsed" when its adaptive step falls below this fraction of
 #: the jet's initial advective step (``time.dt_min``): it would need that many times the
 #: planned steps (a level set fragmenting below the grid drives its bending bound down).
@@ -38,11 +41,23 @@ LEDGER_TOLERANCE = 0.01
 CODES = {"stable": 0, "inaccurate": 1, "unstable": 2, "collapsed": 2}
 
 
-def classify(row, ref_energy: float | None) -> str:
+def energy_rise(row) -> float:
+    """Largest rise of the total energy (kinetic + interface) between outputs, relative
+    to the initial energy: a relaxation in a viscous fluid dissipates, so by the energy
+    law (2.18) / (5.4) the total may only fall (upkeep and penalties included)."""
+    d = Study.diagnostics(row)
+    e = [a + b for a, b in zip(floats(d, "kinetic_energy"), floats(d, "interface_energy"))]
+    rises = [b - a for a, b in zip(e, e[1:]) if math.isfinite(a + b)]
+    return max([0.0, *rises]) / abs(e[0]) if e and e[0] else math.nan
+
+
+def classify(row, ref_energy: float | None, dissipative: bool = False) -> str:
     if row["status"] == "step-collapsed":
         return "collapsed"
     if row["status"] != "completed":
         return "unstable"
+    if dissipative and not energy_rise(row) <= ENERGY_RISE_TOLERANCE:
+        return "unstable"  # it completed, but it made energy: an instability the guard has not caught yet
     e = float(row.get("final_interface_energy", "nan"))
     if ref_energy is not None and math.isfinite(ref_energy) and abs(e - ref_energy) > INACCURATE * abs(ref_energy):
         return "inaccurate"
@@ -108,9 +123,10 @@ def main() -> None:
             col = [r for r in rows if b != "phasefield" or r["phasefield.interface_width_cells"] == w]
             ref = next((float(r["final_interface_energy"]) for r in col if r["status"] == "completed"), None)
             for ix, r in enumerate(col):
-                c = classify(r, ref)
+                c = classify(r, ref, dissipative=True)
                 grid[ix][iy] = CODES[c]
                 table.append({"map": "dt x eps/h", "backend": b, "dt": r["time.dt"], "eps/h": w, "class": c,
+                              "energy rise": energy_rise(r) if r["status"] == "completed" else math.nan,
                               "reported": r.get("blow_up_quantity", ""), "at step": r.get("blow_up_step", "")})
         draw(axes[0][j], grid, dts, ys, "Δt", "ε/h" if b == "phasefield" else "", f"{b}: relaxation, fixed Δt")
         prow = study.run(jet_variants(b, nus, speeds, paper_fixed))
@@ -129,13 +145,17 @@ def main() -> None:
         draw(axes[1][j], grid2, nus, speeds, "ν", "jet speed / 50π", f"{b}: disc in a jet, CFL step")
     save_figure(fig, args.out / "stability_maps.png")
     Study.write_table(table, args.out / "stability.csv")
-    sections.append(f"Inaccurate: final interface energy more than {INACCURATE:.0%} off the smallest-Δt run (map 1); "
+    sections.append(f"Unstable (map 1) also when a completed relaxation's total energy rises between outputs by more than "
+                    f"{ENERGY_RISE_TOLERANCE:g} of its initial value (the energy law forbids it; the blow-up guard trips "
+                    "later, or, with few steps, never).  "
+                    f"Inaccurate: final interface energy more than {INACCURATE:.0%} off the smallest-Δt run (map 1); "
                     f"max|ledger residual| × t_end above {LEDGER_TOLERANCE:.0%} of the energy (map 2).  Collapsed (red, map 2): the adaptive step "
                     f"fell below {COLLAPSE_FRACTION:g} of the jet's initial advective step and the run stopped "
                     "(`time.dt_min`).  'reported' is what the run's blow-up guard "
                     "named when it stopped the run (see `eulerian_vesicle.simulation.BlowUp`).")
     sections.append("## Δt × ε/h\n\n" + markdown_table([t for t in table if t["map"] == "dt x eps/h"],
-                                                        ["backend", "dt", "eps/h", "class", "reported", "at step"]))
+                                                        ["backend", "dt", "eps/h", "class", "energy rise", "reported",
+                                                         "at step"], {"energy rise": ".1e"}))
     sections.append("## ν × jet speed\n\n" + markdown_table([t for t in table if t["map"] == "nu x jet"],
                                                              ["backend", "nu", "jet / 50π", "class", "ledger / E", "reported",
                                                               "at step"], {"ledger / E": ".2e"}))
