@@ -152,10 +152,12 @@ def main() -> None:
         pts = [(t["stepping_s"], t["error"], t) for t in table if t["backend"] == b and math.isfinite(t["error"])]
         if not pts:
             continue
-        axes[0][0].loglog([p[0] for p in pts], [max(p[1], 1e-12) for p in pts], "o", alpha=0.4)
+        color = f"C{backends.index(b)}"
+        axes[0][0].loglog([p[0] for p in pts], [max(p[1], 1e-12) for p in pts], "o", alpha=0.4, color=color)
         front = pareto(pts)
-        axes[0][0].loglog([p[0] for p in front], [max(p[1], 1e-12) for p in front], "-", lw=2, label=f"{b}: Pareto front")
-        axes[0][1].loglog([p[2]["peak MiB"] for p in pts], [max(p[1], 1e-12) for p in pts], "o", label=b)
+        axes[0][0].loglog([p[0] for p in front], [max(p[1], 1e-12) for p in front], "-", lw=2, color=color,
+                          label=f"{b}: Pareto front")
+        axes[0][1].loglog([p[2]["peak MiB"] for p in pts], [max(p[1], 1e-12) for p in pts], "o", color=color, label=b)
         for level in LEVELS:
             ok = [p for p in pts if p[1] <= level]
             if ok:
