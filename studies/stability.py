@@ -145,6 +145,20 @@ def main() -> None:
         draw(axes[1][j], grid2, nus, speeds, "ν", "jet speed / 50π", f"{b}: disc in a jet, CFL step")
     save_figure(fig, args.out / "stability_maps.png")
     Study.write_table(table, args.out / "stability.csv")
+    findings = []
+    for b in backends:
+        m1 = [t for t in table if t["map"] == "dt x eps/h" and t["backend"] == b]
+        for w in dict.fromkeys(t["eps/h"] for t in m1):
+            col = sorted((t for t in m1 if t["eps/h"] == w or (w != w and t["eps/h"] != t["eps/h"])), key=lambda t: t["dt"])
+            ok = [t["dt"] for t in col[: next((k for k, t in enumerate(col) if t["class"] != "stable"), len(col))]]
+            label = f"ε/h = {w:g}" if w == w else "relaxation"
+            findings.append(f"- **{b}**, {label}: stable for Δt ≤ {ok[-1]:g}" if ok else f"- **{b}**, {label}: no stable Δt")
+        m2 = [t for t in table if t["map"] == "nu x jet" and t["backend"] == b]
+        bad = [t for t in m2 if t["class"] != "stable"]
+        findings.append(f"- **{b}**, disc in a jet: " + ("stable and accurate at every ν and jet speed of the map" if not bad else
+                        f"{len(bad)} of {len(m2)} cells not stable: " + ", ".join(
+                            f"ν = {t['nu']:g} jet {t['jet / 50π']:g}×: {t['class']}" for t in bad)))
+    sections.append("## Findings\n\n" + "\n".join(findings))
     sections.append(f"Unstable (map 1) also when a completed relaxation's total energy rises between outputs by more than "
                     f"{ENERGY_RISE_TOLERANCE:g} of its initial value (the energy law forbids it; the blow-up guard trips "
                     "later, or, with few steps, never).  "

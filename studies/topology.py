@@ -111,7 +111,27 @@ def main() -> None:
     save_figure(fig, args.out / "topology.png")
     Study.write_table(rows, args.out / "topology_runs.csv")
     Study.write_table(table, args.out / "hole_opening.csv")
+    findings = []
+    for b in backends:
+        sub = [x for x in table if x["backend"] == b]
+        if not sub:
+            continue
+        times = ", ".join(f"N = {x['N']}: " + (f"{x['hole opens at t']:.5f}" if math.isfinite(x["hole opens at t"])
+                                                else "none by the end") for x in sub)
+        verdict = ""
+        if len(sub) >= 2:
+            last, prev = sub[-1], sub[-2]
+            if math.isfinite(last["hole opens at t"] + prev["hole opens at t"]):
+                spacing = 2 * max(last["± (output spacing)"], prev["± (output spacing)"])
+                change = abs(last["hole opens at t"] - prev["hole opens at t"])
+                verdict = (f"; the finest two grids differ by {change:.1e}, "
+                           + ("within one output spacing: converged to the output resolution" if change <= spacing * 1.001
+                              else f"more than the output spacing {spacing:.1e}: not converged"))
+            else:
+                verdict = "; the finest grids do not both open the hole by the end: no convergence shown"
+        findings.append(f"- **{b}**: hole opens at {times}{verdict}.")
     sections = [
+        "## Findings\n\n" + "\n".join(findings),
         f"Scene `{args.scene}`; phase field at "
         + ("fixed ε = 0.2454 (ε/h = 2.5 N/64)" if args.fixed_eps else "fixed ε/h = 2.5 (ε shrinks with h)")
         + ".  Grey lines: the paper's snapshot times (Fig. 3.1).  Drifts: relative "
