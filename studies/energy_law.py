@@ -1,8 +1,9 @@
 """Energy-law study: both backends, the paper's scene and a relaxation scene.
 
 * Energy components and the ledger residual over time on the paper's disc in a jet
-  (``disc_in_jet_outflow`` by default, or ``--scene disc_in_jet``) for each backend — the residual is ``ΔE/Δt`` plus the dissipation
-  over the step (``eulerian_vesicle.energy``): the discrete energy law (2.18) / (5.4).
+  (``disc_in_jet_outflow`` by default, or ``--scene disc_in_jet``) for each backend —
+  the residual is ``ΔE/Δt`` plus the dissipation over the step
+  (``eulerian_vesicle.energy``): the discrete energy law (2.18) / (5.4).
 * The residual's order in Δt on a relaxation in a viscous fluid (``ellipsoid_relaxation``
   with Navier–Stokes, ν = 1, fixed Δt halved three times): the largest |residual| after the
   start-up steps, against Δt.

@@ -72,6 +72,19 @@ def hole_time_error(t_run: float, t_ref: float) -> float:
     return math.inf if math.isfinite(t_run) or math.isfinite(t_ref) else math.nan
 
 
+def cheapest_per_level(table, backend: str, key: str) -> list[dict]:
+    """For each of :data:`LEVELS`, the run of ``backend`` with the least stepping time
+    whose ``key`` error is at most that level ("not reached" when none is)."""
+    out = []
+    for level in LEVELS:
+        ok = [t for t in table if t["backend"] == backend and t[key] <= level]
+        c = min(ok, key=lambda t: t["stepping_s"]) if ok else None
+        out.append({"backend": backend, "error ≤": f"{level:.0%}", **(
+            {"N": c["N"], "eps/h": c["eps/h"], "cfl": c["cfl"], "stepping_s": c["stepping_s"], "wall_s": c["wall_s"],
+             "error": c[key]} if c else {"N": "not reached"})})
+    return out
+
+
 def pareto(points):
     """Points (cost, error, row) not dominated in both."""
     front, best = [], math.inf
@@ -143,12 +156,8 @@ def main() -> None:
     fig, axes = figure(1, 2, size=(5.2, 4.0))
     cheapest, cheapest_shape = [], []
     for b in backends:
-        for level in LEVELS:
-            ok = [t for t in table if t["backend"] == b and t["shape error"] <= level]
-            c = min(ok, key=lambda t: t["stepping_s"]) if ok else None
-            cheapest_shape.append({"backend": b, "error ≤": f"{level:.0%}", **(
-                {"N": c["N"], "eps/h": c["eps/h"], "cfl": c["cfl"], "stepping_s": c["stepping_s"], "wall_s": c["wall_s"],
-                 "error": c["shape error"]} if c else {"N": "not reached"})})
+        cheapest += cheapest_per_level(table, b, "error")
+        cheapest_shape += cheapest_per_level(table, b, "shape error")
         pts = [(t["stepping_s"], t["error"], t) for t in table if t["backend"] == b and math.isfinite(t["error"])]
         if not pts:
             continue
@@ -158,14 +167,6 @@ def main() -> None:
         axes[0][0].loglog([p[0] for p in front], [max(p[1], 1e-12) for p in front], "-", lw=2, color=color,
                           label=f"{b}: Pareto front")
         axes[0][1].loglog([p[2]["peak MiB"] for p in pts], [max(p[1], 1e-12) for p in pts], "o", color=color, label=b)
-        for level in LEVELS:
-            ok = [p for p in pts if p[1] <= level]
-            if ok:
-                c = min(ok, key=lambda p: p[0])[2]
-                cheapest.append({"backend": b, "error ≤": f"{level:.0%}", "N": c["N"], "eps/h": c["eps/h"], "cfl": c["cfl"],
-                                 "stepping_s": c["stepping_s"], "wall_s": c["wall_s"], "error": c["error"]})
-            else:
-                cheapest.append({"backend": b, "error ≤": f"{level:.0%}", "N": "not reached"})
     for ax, xl in ((axes[0][0], "time stepping [s]"), (axes[0][1], "peak memory [MiB]")):
         ax.set_xlabel(xl)
         ax.set_ylabel("error against the finest run")
