@@ -79,7 +79,9 @@ class FluidState:
     t : float
         Time.
     u_hat : (d, *spectral_shape) complex array or None
-        Velocity coefficients (``None`` for the ``none`` model and prescribed flows).
+        Velocity coefficients (``None`` for the ``none`` model and prescribed flows),
+        zero outside the 2/3 box: :meth:`NavierStokes.initial_state` dealiases them
+        and a step keeps them so (its update reads only the box).
     u : (d, *shape) float array or None
         The same velocity in physical space (kept so a step never transforms twice).
     history : tuple of (array, float)
@@ -138,13 +140,18 @@ class NavierStokes:
 
     Notes
     -----
-    The step is ``û⁺ = E û + P(Σ_j C_j N̂⁻ʲ)`` with ``N̂ = F[u×ω + f]`` (ETD3 by
-    default, :mod:`.timestepping`; the 2/3 mask folded into the ``C_j``).  The Leray
-    projector ``P`` commutes with the scalar multipliers ``E, C_j``, so it is applied
-    once, to the combination, and the history is stored unprojected.  Outside its 9
-    FFTs a step is memory-bound, so its elementwise work is three compiled, threaded
-    passes (:mod:`.fluid_kernels`): ``ik×û``; ``u×ω + f`` with the report's three sums;
-    the ETD update with the projection and the next FFT's ``1/N``.
+    The step is ``û⁺ = E û + P(M Σ_j C_j N̂⁻ʲ)`` with ``N̂ = F[u×ω + f]`` (ETD3 by
+    default, :mod:`.timestepping`) and the 2/3 mask ``M``.  The Leray projector ``P``
+    commutes with the scalar multipliers ``E, C_j``, so it is applied once, to the
+    combination, and the history is stored unprojected.  Outside its 9 FFTs a step is
+    memory-bound, so its elementwise work is three compiled, threaded passes
+    (:mod:`.fluid_kernels`): ``ik×û``; ``u×ω + f`` with the report's three sums; the
+    ETD update with the projection and the next FFT's ``1/N``.  Since ``û`` and the
+    ``M C_j`` vanish outside the 2/3 box (``(2/3)³ ≈ 30 %`` of the modes), the first and
+    last passes read only the box, and the multipliers, functions of ``|k|²``, come from
+    a table over the box's shells (:func:`shells_of_box`) rather than from arrays of
+    every mode: at 128³ the update reads 61 MB instead of 247 MB and writes 66 MB
+    instead of 102 MB (the new ``û`` is written inside the box only).
     """
 
     def __init__(
@@ -164,11 +171,15 @@ class NavierStokes:
         self.viscosity = float(viscosity)
         self.advection = bool(advection)
         self.model = FluidModel.NAVIER_STOKES if advection else FluidModel.STOKES
-        self.integrator = ExponentialIntegrator(
-            -self.viscosity * grid.k2, scheme=scheme, explicit_mask=grid.dealias_mask
-        )
-        k2 = grid.k2_odd
-        self._inv_k2 = np.where(k2 > 0, 1.0 / np.where(k2 > 0, k2, 1.0), 0.0)
+        # The multipliers E, C_j and 1/|k|² depend on |k|² only, and the C_j vanish
+        # outside the 2/3 box: the update reads them from a table over the box's shells
+        # (a few thousand values at 128³) instead of five arrays of N³/2 values.
+        box = dealias_box(grid)
+        self._x_slot, self._y_slot, _ = box
+        self._shell, k2_shells, k2_odd_shells = shells_of_box(grid, box)
+        self.integrator = ExponentialIntegrator(-self.viscosity * k2_shells, scheme=scheme)
+        self._inv_k2_shells = np.where(k2_odd_shells > 0, 1.0 / np.where(k2_odd_shells > 0, k2_odd_shells, 1.0), 0.0)
+        self._table: tuple[object, np.ndarray] | None = None
         self._k1d = kernels.axis_wavenumbers(grid.k)
         # Work buffers reused by every step (never part of a returned state).
         self._w_hat = transform.empty_spectral((3,))
@@ -178,7 +189,18 @@ class NavierStokes:
         # once no state or view refers to it any more (:mod:`.buffers`): fresh pages
         # cost the kernel's zeroing, ~15 % of a step at 128³.
         self._spectral_pool = RecyclingPool(lambda: transform.empty_spectral((3,)), limit=STATE_POOL_LIMIT)
+        # The velocities' own pool: its arrays start zeroed and the update writes them
+        # only inside the 2/3 box, so they stay zero outside it without being rewritten
+        # (a third of the update pass's writes at 128³).  States' arrays are read-only
+        # by contract; one written outside the box would break this, as any in-place
+        # change to a state breaks the recycling itself.
+        self._velocity_pool = RecyclingPool(self._zero_spectral, limit=STATE_POOL_LIMIT)
         self._real_pool = RecyclingPool(lambda: transform.empty_real((3,)), limit=STATE_POOL_LIMIT)
+
+    def _zero_spectral(self) -> np.ndarray:
+        a = self.transform.empty_spectral((3,))
+        a[...] = 0.0
+        return a
 
     # -- state ---------------------------------------------------------------
     def initial_state(self, u0: np.ndarray | None, t0: float = 0.0) -> FluidState:
@@ -206,7 +228,8 @@ class NavierStokes:
     def _vorticity(self, u_hat: np.ndarray) -> np.ndarray:
         """ω = ∇×u in physical space, in the solver's work buffer (3 backward FFTs)."""
         # the inverse FFT's 1/N is folded into the kernel's pass
-        kernels.vorticity_hat(kernels.as_floats(u_hat), *self._k1d, 1.0 / self.grid.size, kernels.as_floats(self._w_hat))
+        kernels.vorticity_hat(kernels.as_floats(u_hat), *self._k1d, self._x_slot, self._y_slot,
+                              self._shell.shape[2], 1.0 / self.grid.size, kernels.as_floats(self._w_hat))
         return self.transform.backward(self._w_hat, out=self._omega, overwrite_input=True, normalized=False)
 
     def _level_terms(self, state: FluidState, force: np.ndarray | None) -> FluidReport:
@@ -230,24 +253,34 @@ class NavierStokes:
             return None, report
         return self.transform.forward(self._rhs, out=self._spectral_pool.take()), report
 
+    def _coefficient_table(self, c) -> np.ndarray:
+        """The shells' ``(E, C_0, C_1, C_2, 1/|k|²)`` as one ``(n_shells, 5)`` table
+        (unused ``C_j`` zero), rebuilt only when the integrator's coefficients change."""
+        if self._table is None or self._table[0] is not c:
+            table = np.zeros((self._inv_k2_shells.size, 5))
+            table[:, 0] = c.E
+            for j, cj in enumerate(c.C):
+                table[:, 1 + j] = cj
+            table[:, 4] = self._inv_k2_shells
+            self._table = (c, table)
+        return self._table[1]
+
     def _update(self, u_hat: np.ndarray, n_hat: np.ndarray | None, history: tuple, dt: float) -> tuple[np.ndarray, np.ndarray]:
         """``û⁺ = E û + P(Σ_j C_j N̂⁻ʲ)`` in one fused pass; returns ``û⁺`` and ``û⁺/N``
         (the latter in the work buffer, for the backward FFT to destroy)."""
-        out = self._spectral_pool.take()
+        out = self._velocity_pool.take()
         if n_hat is None:
             c = self.integrator.coefficients(dt)
-            coef, n = (), ()
+            n = ()
         else:
             history = history[: self.integrator.history_length]
             c = self.integrator.coefficients(dt, *(h for _, h in history))
             n = (n_hat, *(nj for nj, _ in history))
-            coef = c.C
+        table = self._coefficient_table(c)
         # unused slots get any array of the right shape (the kernel reads only len(n))
-        n_terms = n
-        coef = tuple(coef) + (c.E,) * (3 - len(coef))
-        n = tuple(n) + (u_hat,) * (3 - len(n))
-        kernels.etd_update(u_hat, c.E, *coef, *n, len(n_terms), *self._k1d, self._inv_k2, 1.0 / self.grid.size,
-                           out, self._w_hat)
+        slots = tuple(n) + (u_hat,) * (3 - len(n))
+        kernels.etd_update(u_hat, self._shell, table, *slots, len(n), *self._k1d, self._x_slot, self._y_slot,
+                           1.0 / self.grid.size, out, self._w_hat, True)
         return out, self._w_hat
 
     def step(self, state: FluidState, force: np.ndarray | None, dt: float) -> tuple[FluidState, FluidReport]:
@@ -278,6 +311,45 @@ class NavierStokes:
         if not self.advection:
             return float("inf")
         return _advective_bound(self.grid, state.u, cfl)
+
+
+def dealias_box(grid: Grid) -> tuple[np.ndarray, np.ndarray, int]:
+    """The 2/3 box of a 3D grid's spectral array, as the kernels index it.
+
+    Returns ``(x_slot, y_slot, nz_keep)``: ``x_slot[i]`` is the position of spectral
+    plane ``i`` among the kept ones along the first axis (``-1`` where the 2/3 rule
+    removes it), ``y_slot`` the same along the second, ``nz_keep`` the number of kept
+    modes ``0 … nz_keep − 1`` along the halved last axis.  Their product is exactly
+    :attr:`Grid.dealias_mask` (the rule is separable; checked here).
+    """
+    mask = grid.dealias_mask
+    keep = [mask.any(axis=tuple(b for b in range(3) if b != a)) for a in range(3)]
+    slots = []
+    for a in (0, 1):
+        slot = np.full(keep[a].size, -1, dtype=np.int64)
+        slot[keep[a]] = np.arange(int(keep[a].sum()))
+        slots.append(slot)
+    nz_keep = int(keep[2].sum())
+    box = keep[0][:, None, None] & keep[1][None, :, None] & keep[2][None, None, :]
+    if not (keep[2][:nz_keep].all() and np.array_equal(mask, box)):
+        raise AssertionError("the dealiasing mask is not a box with a prefix of the halved axis")
+    return slots[0], slots[1], nz_keep
+
+
+def shells_of_box(grid: Grid, box: tuple[np.ndarray, np.ndarray, int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Group the box's modes by their pair ``(|k|², |k|²_odd)`` (exact float equality).
+
+    Returns ``shell`` (int32, the box's shape ``(n_kept_x, n_kept_y, nz_keep)``: the
+    shell of each kept mode) and each shell's ``|k|²`` and ``|k|²_odd``.  A function of
+    ``|k|²`` evaluated on the shells and looked up through ``shell`` equals, bit for bit,
+    the same function evaluated mode by mode.
+    """
+    x_slot, y_slot, nz_keep = box
+    sub = np.ix_(np.flatnonzero(x_slot >= 0), np.flatnonzero(y_slot >= 0), np.arange(nz_keep))
+    pairs = np.stack([grid.k2[sub].ravel(), grid.k2_odd[sub].ravel()], axis=1)
+    values, inverse = np.unique(pairs, axis=0, return_inverse=True)
+    shell = inverse.reshape(grid.k2[sub].shape).astype(np.int32)
+    return shell, values[:, 0].copy(), values[:, 1].copy()
 
 
 def _advective_bound(grid: Grid, u: np.ndarray, cfl: float) -> float:

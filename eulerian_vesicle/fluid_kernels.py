@@ -38,20 +38,36 @@ _JIT = {"parallel": True, "cache": True, "fastmath": False, "nogil": True}
 
 
 @nb.njit(**_JIT)
-def vorticity_hat(u_hat, kx, ky, kz, scale, out):  # pragma: no cover - compiled
+def vorticity_hat(u_hat, kx, ky, kz, x_slot, y_slot, nz_keep, scale, out):  # pragma: no cover - compiled
     """``out = scale · i k × û`` (the coefficients of ``ω = ∇×u``, times ``scale``).
 
     ``scale`` folds the inverse FFT's ``1/N`` into the pass.  ``u_hat`` and ``out`` are
     the float64 views ``(3, n_x, n_y, 2(n_z//2 + 1))`` of the complex coefficients
     (real and imaginary parts interleaved: plain real arithmetic, which the compiler
     vectorizes); ``kx, ky, kz`` the wavenumbers of the three axes (Nyquist zeroed).
+
+    ``û`` is dealiased (zero outside the 2/3 box, which the solver's states keep), so
+    only the box is read: ``x_slot[i] < 0`` or ``y_slot[j] < 0`` marks a plane or row
+    outside it, ``nz_keep`` the modes kept along the halved axis; everything outside is
+    written as zero (the backward FFT reads the whole array).
     """
     nx, ny, nz = u_hat.shape[1], u_hat.shape[2], u_hat.shape[3] // 2
     for i in nb.prange(nx):
+        if x_slot[i] < 0:
+            for m in range(3):
+                for j in range(ny):
+                    for l in range(2 * nz):
+                        out[m, i, j, l] = 0.0
+            continue
         a = kx[i] * scale
         for j in range(ny):
+            if y_slot[j] < 0:
+                for m in range(3):
+                    for l in range(2 * nz):
+                        out[m, i, j, l] = 0.0
+                continue
             b = ky[j] * scale
-            for l in range(nz):
+            for l in range(nz_keep):
                 c = kz[l] * scale
                 re = 2 * l
                 im = re + 1
@@ -62,6 +78,9 @@ def vorticity_hat(u_hat, kx, ky, kz, scale, out):  # pragma: no cover - compiled
                 out[1, i, j, im] = c * u_hat[0, i, j, re] - a * u_hat[2, i, j, re]
                 out[2, i, j, re] = b * u_hat[0, i, j, im] - a * u_hat[1, i, j, im]
                 out[2, i, j, im] = a * u_hat[1, i, j, re] - b * u_hat[0, i, j, re]
+            for m in range(3):
+                for l in range(2 * nz_keep, 2 * nz):
+                    out[m, i, j, l] = 0.0
 
 
 @nb.njit(parallel=True, cache=True, nogil=True, fastmath={"reassoc", "contract"})
@@ -105,7 +124,7 @@ def rotational_rhs(u, w, f, has_force, advect, out):  # pragma: no cover - compi
 
 
 @nb.njit(**_JIT)
-def etd_update(u_hat, E, c0, c1, c2, n0, n1, n2, terms, kx, ky, kz, inv_k2, inv_n, out, scaled):  # pragma: no cover
+def etd_update(u_hat, shell, table, n0, n1, n2, terms, kx, ky, kz, x_slot, y_slot, inv_n, out, scaled, out_boxed):  # pragma: no cover
     """``û⁺ = E û + P(Σ_j C_j N̂⁻ʲ)`` and ``scaled = û⁺/N``, in one pass.
 
     ``P`` is the Leray projector ``v − k (k·v)/|k|²``; it commutes with the scalar
@@ -113,34 +132,64 @@ def etd_update(u_hat, E, c0, c1, c2, n0, n1, n2, terms, kx, ky, kz, inv_k2, inv_
     of ``(c_j, n_j)`` are used (the scheme's start; unused ones may be any array of
     the right shape).  ``scaled`` is the input of the backward FFT that gives the
     new ``u`` with its ``1/N`` folded in.
+
+    The multipliers depend on ``|k|²`` only, and the ``C_j`` vanish outside the 2/3
+    box, where ``û`` is zero too (the solver's states are dealiased): so only the box
+    is read, and ``E, C_0, C_1, C_2, 1/|k|²`` come from a small table indexed by the
+    mode's shell, ``table[shell[x_slot[i], y_slot[j], l], :]`` (``x_slot, y_slot < 0``:
+    outside the box; ``shell.shape[2]`` modes kept along the halved axis).  Outside the
+    box ``û⁺ = 0`` is written.  This reads ~30 % of what full coefficient arrays and
+    history terms would (the box is ``(2/3)³`` of the modes), the step's largest pass.
     """
     nx, ny, nz = u_hat.shape[1], u_hat.shape[2], u_hat.shape[3]
+    nz_keep = shell.shape[2]
     for i in nb.prange(nx):
+        si = x_slot[i]
+        if si < 0:
+            for m in range(3):
+                for j in range(ny):
+                    for l in range(nz):
+                        scaled[m, i, j, l] = 0j
+                if not out_boxed:
+                    for j in range(ny):
+                        for l in range(nz):
+                            out[m, i, j, l] = 0j
+            continue
         a = kx[i]
         for j in range(ny):
+            sj = y_slot[j]
+            if sj < 0:
+                for m in range(3):
+                    for l in range(nz):
+                        scaled[m, i, j, l] = 0j
+                    if not out_boxed:
+                        for l in range(nz):
+                            out[m, i, j, l] = 0j
+                continue
             b = ky[j]
-            for l in range(nz):
+            for l in range(nz_keep):
                 c = kz[l]
+                t = shell[si, sj, l]
                 v0 = 0j
                 v1 = 0j
                 v2 = 0j
                 if terms >= 1:
-                    q = c0[i, j, l]
+                    q = table[t, 1]
                     v0 += q * n0[0, i, j, l]
                     v1 += q * n0[1, i, j, l]
                     v2 += q * n0[2, i, j, l]
                 if terms >= 2:
-                    q = c1[i, j, l]
+                    q = table[t, 2]
                     v0 += q * n1[0, i, j, l]
                     v1 += q * n1[1, i, j, l]
                     v2 += q * n1[2, i, j, l]
                 if terms >= 3:
-                    q = c2[i, j, l]
+                    q = table[t, 3]
                     v0 += q * n2[0, i, j, l]
                     v1 += q * n2[1, i, j, l]
                     v2 += q * n2[2, i, j, l]
-                s = (a * v0 + b * v1 + c * v2) * inv_k2[i, j, l]
-                e = E[i, j, l]
+                s = (a * v0 + b * v1 + c * v2) * table[t, 4]
+                e = table[t, 0]
                 r0 = e * u_hat[0, i, j, l] + v0 - a * s
                 r1 = e * u_hat[1, i, j, l] + v1 - b * s
                 r2 = e * u_hat[2, i, j, l] + v2 - c * s
@@ -150,6 +199,12 @@ def etd_update(u_hat, E, c0, c1, c2, n0, n1, n2, terms, kx, ky, kz, inv_k2, inv_
                 scaled[0, i, j, l] = r0 * inv_n
                 scaled[1, i, j, l] = r1 * inv_n
                 scaled[2, i, j, l] = r2 * inv_n
+            for m in range(3):
+                for l in range(nz_keep, nz):
+                    scaled[m, i, j, l] = 0j
+                if not out_boxed:
+                    for l in range(nz_keep, nz):
+                        out[m, i, j, l] = 0j
 
 
 def as_floats(a: np.ndarray) -> np.ndarray:

@@ -227,3 +227,52 @@ def test_cfl_bound(transform_factory):
     state = fluid.initial_state(3.0 * taylor_green_2d(grid))
     h = grid.spacing[0]
     assert fluid.max_stable_dt(state, 0.5) == pytest.approx(0.5 * h / 3.0, rel=1e-12)
+
+
+# --- the update pass against the textbook step ---------------------------------------
+
+from eulerian_vesicle.fluid import dealias_box, shells_of_box  # noqa: E402
+from eulerian_vesicle.timestepping import ExponentialIntegrator  # noqa: E402
+
+
+@pytest.mark.parametrize("shape", [(12, 10, 9), (16, 16, 16)], ids=["odd-mixed", "cube"])
+def test_dealias_box_is_the_mask(shape):
+    """The kernels' box description reproduces the 2/3 mask exactly, odd sizes too."""
+    grid = Grid(shape, (2.0, 3.0, 1.5))
+    x_slot, y_slot, nz_keep = dealias_box(grid)
+    box = (x_slot >= 0)[:, None, None] & (y_slot >= 0)[None, :, None] & (np.arange(grid.spectral_shape[2]) < nz_keep)
+    assert np.array_equal(box, grid.dealias_mask)
+    shell, k2, k2_odd = shells_of_box(grid, (x_slot, y_slot, nz_keep))
+    sub = np.ix_(np.flatnonzero(x_slot >= 0), np.flatnonzero(y_slot >= 0), np.arange(nz_keep))
+    # the lookup reproduces both symbols bit for bit (so do the φ-functions of them)
+    assert np.array_equal(k2[shell], grid.k2[sub]) and np.array_equal(k2_odd[shell], grid.k2_odd[sub])
+    assert k2.size < shell.size  # shells are shared: the table is smaller than the box
+
+
+def test_fused_update_equals_the_textbook_etd3_step(transform_factory, rng):
+    """The compiled pass (shell table, box-only reads, zero writes outside) gives the
+    step that full arrays give: ``û⁺ = E û + P(M Σ_j C_j N̂⁻ʲ)`` with the 2/3 mask
+    ``M`` and the Leray projector ``P``, here over variable steps on a box with unequal
+    sides (so |k|² is not an integer lattice), through the scheme's start."""
+    grid = Grid((16, 12, 10), (2 * math.pi, 5.0, 4.0))
+    T = transform_factory(grid.shape)
+    nu = 0.05
+    fluid = NavierStokes(grid, T, nu)
+    ref = ExponentialIntegrator(-nu * grid.k2, scheme="etd3", explicit_mask=grid.dealias_mask)
+    state = fluid.initial_state(random_smooth(grid, T, rng, kmax=5, batch=(3,)))
+    u_hat, history = state.u_hat.copy(), ()
+    for dt in (0.01, 0.013, 0.008, 0.011, 0.009):
+        force = random_smooth(grid, T, rng, kmax=7, batch=(3,))  # has modes beyond the 2/3 box
+        # the textbook explicit term N̂ = F[u × ω + f] at this level, from the reference û
+        u = T.backward(u_hat)
+        w = T.backward(sp.curl(grid, u_hat))
+        n_hat = T.forward(np.cross(u, w, axis=0) + force)
+        c = ref.coefficients(dt, *(h for _, h in history))
+        v = sum(cj * nj for cj, nj in zip(c.C, (n_hat, *(nj for nj, _ in history))))
+        u_hat = c.E * u_hat + sp.leray_project(grid, v)
+        history = ref.push(history, n_hat, dt, 2)
+        state, _ = fluid.step(state, force, dt)
+        scale = np.abs(u_hat).max()
+        assert np.abs(state.u_hat - u_hat).max() < 1e-13 * scale
+        assert np.abs(state.u - T.backward(u_hat)).max() < 1e-13 * np.abs(state.u).max()
+        assert np.all(state.u_hat[:, ~grid.dealias_mask] == 0)
