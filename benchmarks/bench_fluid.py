@@ -26,7 +26,9 @@ Samples of the step and of the FFTs alternate and every ratio is formed per samp
 within a minute, which medians of separate blocks do not cancel.  Beside it: the
 machine's streaming bandwidth (a threaded triad), the bytes the step's elementwise
 passes must move, and the "floor ratio" the step would reach if those passes ran at
-that bandwidth and nothing else cost anything.
+that bandwidth and nothing else cost anything.  The last column is the step when
+every step has a new Δt, as under CFL control: it includes recomputing the ETD
+multipliers.
 
 Each size runs in a fresh subprocess so that peak memory (``ru_maxrss``) belongs to
 that size alone.  Usage::
@@ -117,6 +119,15 @@ def measure(n: int, repeats: int, threads: int, effort: str) -> dict:
         step_s = (time.perf_counter() - t0) / steps_per_run
         rows.append((step_s, cold.time(n_fft), hot.time(n_fft), _fft_only_step(fluid, steps_per_run)))
     steps, cold_s, hot_s, fft_only = (np.array(c) for c in zip(*rows))
+    # A run under CFL control changes Δt every step, and with it the ETD multipliers
+    # (which depend on the last three steps): the same steps with a new Δt each time.
+    # After the fixed-step samples, so that their multipliers stay cached.
+    adaptive = []
+    for r in range(repeats):
+        t0 = time.perf_counter()
+        for k in range(steps_per_run):
+            state, _ = fluid.step(state, force_field, dt * (1.0 + 1e-3 * (r * steps_per_run + k + 1)))
+        adaptive.append((time.perf_counter() - t0) / steps_per_run)
     in_step = fft_only / fft_count
     fft_time = float(np.median(in_step))
     bandwidth = _stream_bandwidth(T, repeats)
@@ -126,6 +137,7 @@ def measure(n: int, repeats: int, threads: int, effort: str) -> dict:
         "N": n,
         "threads": T.threads,
         "step_s": float(np.median(steps)),
+        "adaptive_step_s": float(np.median(adaptive)),
         "fft_count": fft_count,
         "fft_s": fft_time,
         "fft_cache_s": float(np.median(hot_s)),
@@ -249,14 +261,14 @@ def main() -> None:
     print(machine_line(threads, args.effort))
     print(f"{'N':>5} {'thr':>4} {'s/step':>10} {'FFTs':>5} {'s/FFT in step':>14} {'ratio':>6} {'(min-max)':>11}"
           f" {'s/FFT cached':>13} {'ratio':>6} {'s/FFT memory':>13} {'ratio':>6}"
-          f" {'peak [N³ fields]':>17} {'GB/s':>6} {'MB moved':>9} {'floor ratio':>12}")
+          f" {'peak [N³ fields]':>17} {'GB/s':>6} {'MB moved':>9} {'floor ratio':>12} {'s/step, new Δt':>15}")
     for n in args.sizes:
         r = measure_in_subprocess(__file__, n, args.repeats, threads, args.effort)
         print(f"{r['N']:>5} {r['threads']:>4} {r['step_s']:>10.4g} {r['fft_count']:>5} {r['fft_s']:>14.4g}"
               f" {r['ratio']:>6.2f} {r['ratio_min']:>5.2f}-{r['ratio_max']:<5.2f}"
               f" {r['fft_cache_s']:>13.4g} {r['ratio_cache']:>6.2f} {r['fft_memory_s']:>13.4g} {r['ratio_memory']:>6.2f}"
               f" {r['peak_fields']:>17.1f} {r['bandwidth_Bps'] / 1e9:>6.2f} {r['elementwise_bytes'] / 1e6:>9.0f}"
-              f" {r['floor_ratio']:>12.2f}")
+              f" {r['floor_ratio']:>12.2f} {r['adaptive_step_s']:>15.4g}")
 
 
 if __name__ == "__main__":
