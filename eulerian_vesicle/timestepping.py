@@ -131,14 +131,22 @@ class ExponentialIntegrator:
     Notes
     -----
     Coefficients depend on ``(h, h_p)`` only; the last set is cached, so a run at a
-    fixed step computes them once.  A variable step (CFL control) recomputes them,
-    costing a few array passes, which is cheap next to the FFTs of a step.
+    fixed step computes them once.  A variable step (CFL control) recomputes them
+    every step.  The φ-functions are then evaluated on the symbol's distinct values
+    only (a symbol of ``|k|²`` takes a few thousand values on a 128³ grid, a zero
+    symbol one) and spread to the array by an index, which gives the same numbers bit
+    for bit: at 128³ an ETD3 set costs ~130 ms evaluated per mode (more than a
+    Navier–Stokes step) against a few gathers.
     """
 
     def __init__(self, symbol: np.ndarray, scheme: str = "etd2", explicit_mask: np.ndarray | None = None):
         if scheme not in SCHEMES:
             raise ValueError(f"scheme {scheme!r} is not one of {', '.join(SCHEMES)}")
         self.symbol = np.asarray(symbol, dtype=float)
+        # the distinct values of the symbol and where each entry's value sits among them
+        levels, inverse = np.unique(self.symbol, return_inverse=True)
+        self._levels = levels
+        self._inverse = inverse.reshape(self.symbol.shape).astype(np.int32 if levels.size < 2**31 else np.int64)
         self.scheme = scheme
         self.order = SCHEMES[scheme][0]
         self._mask = None if explicit_mask is None else np.asarray(explicit_mask, dtype=float)
@@ -158,7 +166,7 @@ class ExponentialIntegrator:
         if cached is not None and cached.steps == key:
             return cached
         third = len(prev) >= 2
-        E, *phis = phi_functions(self.symbol * dt, with_phi3=third)
+        E, *phis = phi_functions(self._levels * dt, with_phi3=third)
         h = dt
         if not prev:
             C = (h * phis[0],)
@@ -178,10 +186,18 @@ class ExponentialIntegrator:
                 -r / h1 - q * (1 / h1 + 1 / h2) / s12,
                 q / (h2 * s12),
             )
+        E, C = self._spread(E), tuple(self._spread(c) for c in C)
         if self._mask is not None:
             C = tuple(c * self._mask for c in C)
         self._cache = ETDCoefficients(key, E, C)
         return self._cache
+
+    def _spread(self, values: np.ndarray) -> np.ndarray:
+        """From the symbol's distinct values back to its shape (a constant symbol, such
+        as the level set's zero, gives a read-only broadcast view: no array at all)."""
+        if values.size == 1:
+            return np.broadcast_to(values[0], self.symbol.shape)
+        return values[self._inverse]
 
     def advance(self, y_hat: np.ndarray, explicit_hat: np.ndarray,
                 history: tuple[tuple[np.ndarray, float], ...], dt: float) -> np.ndarray:

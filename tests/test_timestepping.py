@@ -137,3 +137,28 @@ def test_adams_bashforth_limits_and_imaginary_axis():
 def test_unknown_scheme():
     with pytest.raises(ValueError, match="scheme 'rk4' is not one of etd1, etd2"):
         ExponentialIntegrator(np.zeros(3), "rk4")
+
+
+@pytest.mark.parametrize("scheme", ["etd1", "etd2", "etd3"])
+def test_coefficients_from_distinct_values_equal_per_entry(scheme):
+    """The φ-functions are evaluated on the symbol's distinct values and spread back:
+    the multipliers equal those of the closed formulas evaluated entry by entry, bit
+    for bit, across the series threshold and for a constant symbol."""
+    rng = np.random.default_rng(3)
+    levels = -np.concatenate([[0.0], np.geomspace(1e-6, 1e3, 40)])
+    symbol = rng.choice(levels, size=(6, 7, 5))  # repeated values, in any order
+    h, h1, h2 = 0.013, 0.011, 0.017
+    for sym in (symbol, np.zeros((4, 3))):
+        integ = ExponentialIntegrator(sym, scheme=scheme)
+        c = integ.coefficients(h, h1, h2)
+        third = scheme == "etd3"
+        E, p1, p2, *p3 = phi_functions(sym * h, with_phi3=third)
+        assert c.E.shape == sym.shape and np.array_equal(c.E, E)
+        if scheme == "etd1":
+            assert np.array_equal(c.C[0], h * p1)
+        elif scheme == "etd2":
+            b = (h * h / h1) * p2
+            assert np.array_equal(c.C[0], h * p1 + b) and np.array_equal(c.C[1], -b)
+        else:
+            q = h * h * h1 * p2 + 2 * h**3 * p3[0]
+            assert np.array_equal(c.C[2], q / (h2 * (h1 + h2)))
