@@ -138,8 +138,10 @@ def etd_update(u_hat, shell, table, n0, n1, n2, terms, kx, ky, kz, x_slot, y_slo
     is read, and ``E, C_0, C_1, C_2, 1/|k|²`` come from a small table indexed by the
     mode's shell, ``table[shell[x_slot[i], y_slot[j], l], :]`` (``x_slot, y_slot < 0``:
     outside the box; ``shell.shape[2]`` modes kept along the halved axis).  Outside the
-    box ``û⁺ = 0`` is written.  This reads ~30 % of what full coefficient arrays and
-    history terms would (the box is ``(2/3)³`` of the modes), the step's largest pass.
+    box ``scaled = 0`` is written (the FFT destroyed it), and ``û⁺ = 0`` unless
+    ``out_boxed`` says that ``out`` is zero there already (an array only ever written
+    inside the box).  At 128³ the pass reads 61 MB where full coefficient arrays and
+    history terms are 247 MB (the box is ``(2/3)³`` of the modes).
     """
     nx, ny, nz = u_hat.shape[1], u_hat.shape[2], u_hat.shape[3]
     nz_keep = shell.shape[2]
