@@ -276,3 +276,40 @@ def test_fused_update_equals_the_textbook_etd3_step(transform_factory, rng):
         assert np.abs(state.u_hat - u_hat).max() < 1e-13 * scale
         assert np.abs(state.u - T.backward(u_hat)).max() < 1e-13 * np.abs(state.u).max()
         assert np.all(state.u_hat[:, ~grid.dealias_mask] == 0)
+
+
+class _CountingTransform:
+    """A transform that counts the scalar FFTs it performs (a batch of 3 counts 3)."""
+
+    def __init__(self, inner):
+        self.inner, self.count = inner, 0
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+    def _n(self, a, core):
+        return int(np.prod(a.shape[: a.ndim - len(core)]))
+
+    def forward(self, a, out=None):
+        self.count += self._n(a, self.inner.real_shape)
+        return self.inner.forward(a, out=out)
+
+    def backward(self, a_hat, out=None, overwrite_input=False, normalized=True):
+        self.count += self._n(a_hat, self.inner.spectral_shape)
+        return self.inner.backward(a_hat, out=out, overwrite_input=overwrite_input, normalized=normalized)
+
+
+@pytest.mark.parametrize("advection, force, expected", [(True, True, 9), (True, False, 9), (False, True, 9), (False, False, 6)])
+def test_a_step_performs_the_documented_number_of_ffts(transform_factory, rng, advection, force, expected):
+    """The benchmark's floor is "9 FFTs per step" (3 for ω, 3 for u×ω + f, 3 for the new
+    u): count them, with and without a force, for Navier–Stokes and Stokes (unforced
+    Stokes has no explicit term and skips its 3 forward transforms)."""
+    grid = Grid.cube(12)
+    T = _CountingTransform(transform_factory(grid.shape))
+    fluid = NavierStokes(grid, T, 0.01, advection=advection)
+    state = fluid.initial_state(random_smooth(grid, T.inner, rng, kmax=3, batch=(3,)))
+    f = random_smooth(grid, T.inner, rng, kmax=2, batch=(3,)) if force else None
+    for _ in range(3):  # the scheme's start (ETD1, ETD2) and a full ETD3 step
+        T.count = 0
+        state, _ = fluid.step(state, f, 1e-3)
+        assert T.count == expected
