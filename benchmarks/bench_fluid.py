@@ -97,11 +97,11 @@ def measure(n: int, repeats: int, threads: int, effort: str) -> dict:
     peak = _rss_bytes()
     field = 8 * n**3
 
-    # The FFT two ways: "in cache" repeats one transform on the same pair of arrays (at
-    # 128³ a pair is 34 MB, which a large last-level cache holds); "from memory" cycles
-    # through as many pairs as the step holds fields, so each transform finds its data
-    # where a step's transform finds it: in memory, evicted by the passes between.
-    # Every FFT of a step meets the second condition, so it is the floor the ratio uses.
+    # Besides the step's own FFTs (the headline floor), one FFT two ways: "cached"
+    # repeats one transform on the same pair of arrays (at 128³ a pair is 34 MB, which a
+    # large last-level cache holds); "from memory" cycles through as many pairs as the
+    # step holds fields, so each transform finds its data where a step's transform
+    # finds it: in memory, evicted by the passes between.
     pairs_in_memory = max(2, int(np.ceil((peak - baseline) / field / 2)))
     rng = np.random.default_rng(0)
     hot = _FFTPairs(T, 1, rng)

@@ -144,9 +144,10 @@ class ExponentialIntegrator:
             raise ValueError(f"scheme {scheme!r} is not one of {', '.join(SCHEMES)}")
         self.symbol = np.asarray(symbol, dtype=float)
         # the distinct values of the symbol and where each entry's value sits among them
+        # (none needed for a constant symbol, which spreads as a broadcast view)
         levels, inverse = np.unique(self.symbol, return_inverse=True)
         self._levels = levels
-        self._inverse = inverse.reshape(self.symbol.shape).astype(np.int32 if levels.size < 2**31 else np.int64)
+        self._inverse = None if levels.size == 1 else inverse.reshape(self.symbol.shape).astype(np.int32 if levels.size < 2**31 else np.intp)
         self.scheme = scheme
         self.order = SCHEMES[scheme][0]
         self._mask = None if explicit_mask is None else np.asarray(explicit_mask, dtype=float)
