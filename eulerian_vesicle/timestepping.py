@@ -147,7 +147,8 @@ class ExponentialIntegrator:
         # (none needed for a constant symbol, which spreads as a broadcast view)
         levels, inverse = np.unique(self.symbol, return_inverse=True)
         self._levels = levels
-        self._inverse = None if levels.size == 1 else inverse.reshape(self.symbol.shape).astype(np.int32 if levels.size < 2**31 else np.intp)
+        index_type = np.int32 if levels.size < 2**31 else np.intp
+        self._inverse = None if levels.size == 1 else inverse.reshape(self.symbol.shape).astype(index_type)
         self.scheme = scheme
         self.order = SCHEMES[scheme][0]
         self._mask = None if explicit_mask is None else np.asarray(explicit_mask, dtype=float)
