@@ -1,20 +1,31 @@
 """Phase-field energies of a vesicle and their first variations.
 
-Du, Liu, Ryham & Wang, Physica D 238 (2009), §2, with MODEL.md's conventions:
+Du, Liu, Ryham & Wang, Physica D 238 (2009), §2, with docs/phasefield.md's conventions:
 ``φ ≈ +1`` inside the vesicle, ``φ ≈ −1`` outside, interface width ``ε``,
 spontaneous curvature ``κ`` (the bending modulus ``κ0`` is 1)::
 
     W(φ)   = Δφ − (φ² − 1)φ/ε² − 2κ(φ² − 1)/ε
     G_ε(φ) = (1/c0) ∫ (ε/2) W² dx,                          c0 = 8√2/3    (2.1)
     S_ε(φ) = (1/c1) ∫ (ε/2)|∇φ|² + (φ² − 1)²/(4ε) dx,       c1 = 2√2/3
-    V(φ)   = ∫ φ dx                       (enclosed volume = (V + |Ω|)/2)
+    V(φ)   = ∫ g(φ) dx,  g(φ) = (3φ − φ³)/2        (enclosed volume = (V + |Ω|)/2)
 
-and the Euler–Lagrange operators ``∫ E'(φ) v dx = d/ds E(φ + s v)|_{s=0}`` (the
+(``g = φ``, the paper's ``V = ∫φ``, is kept as the ``"bulk"`` volume functional, see
+below), and the Euler–Lagrange operators ``∫ E'(φ) v dx = d/ds E(φ + s v)|_{s=0}`` (the
 definition after (2.1)), for ``κ`` independent of ``φ``::
 
     G_ε'(φ) = (ε/c0) [ΔW − ((3φ² − 1)/ε² + 4κφ/ε) W]
     S_ε'(φ) = (1/c1) [−εΔφ + (φ³ − φ)/ε]
-    V'(φ)   = 1
+    V'(φ)   = g'(φ) = 3(1 − φ²)/2        (1 for the bulk functional)
+
+Why ``g``: a multiplier or penalty ``λ`` on ``V`` adds ``λ V'`` to the chemical
+potential.  With ``V' = 1`` it acts in the bulk too and shifts both bulk phases by
+``δ ≈ −λ c0 ε³/4``, which the whole box turns into a change of the *enclosed* volume
+(``∫φ`` can be held to round-off while the vesicle inflates).  ``g'(±1) = 0`` confines
+the variation to the interface, ``g(±1) = ±1`` keeps ``(V + |Ω|)/2`` the enclosed
+volume, and ``g`` odd keeps the flat-interface bias zero.  For the tanh profile the
+curvature bias of the enclosed volume is ``4 I_g ε² ∫H dS`` with
+``I_g = ∫_0^∞ (1 − g(tanh s)) s ds``: ``π²/24`` for ``g = φ`` and ``(π²/6 − 1)/4`` for the
+cubic (2.6 times smaller).
 
 Derivation: ``δW = Δv − (3φ² − 1)v/ε² − 4κφ v/ε``, so
 ``δG_ε = (ε/c0) ∫ W δW`` and ``Δ`` is moved onto ``W`` (self-adjoint on the periodic
@@ -98,11 +109,15 @@ __all__ = [
     "chemical_potential",
 ]
 
-#: ``c0 = 8√2/3``: makes ``G_ε → ∫ ½ H² dS`` for the tanh profile (MODEL.md).
+#: ``c0 = 8√2/3``: makes ``G_ε → ∫ ½ H² dS`` for the tanh profile (docs/phasefield.md).
 BENDING_NORMALIZATION = 8.0 * math.sqrt(2.0) / 3.0
 
-#: ``c1 = 2√2/3``: makes ``S_ε → area`` for the tanh profile (MODEL.md).
+#: ``c1 = 2√2/3``: makes ``S_ε → area`` for the tanh profile (docs/phasefield.md).
 AREA_NORMALIZATION = 2.0 * math.sqrt(2.0) / 3.0
+
+#: The volume functionals ``V = ∫ g(φ)``: ``"interface"``, ``g = (3φ − φ³)/2`` (the
+#: default: ``g'(±1) = 0``), and ``"bulk"``, ``g = φ`` (the paper's ``∫φ``).
+VOLUME_FUNCTIONALS = ("interface", "bulk")
 
 
 @dataclass(frozen=True, eq=False)
@@ -130,8 +145,12 @@ class PhaseFieldParameters:
 
     interface_width: float
     spontaneous_curvature: float | np.ndarray = 0.0
+    volume_functional: str = "interface"
 
     def __post_init__(self) -> None:
+        if self.volume_functional not in VOLUME_FUNCTIONALS:
+            raise ValueError(f"volume_functional {self.volume_functional!r} is not one of "
+                             f"{', '.join(VOLUME_FUNCTIONALS)}")
         eps = float(self.interface_width)
         if not (eps > 0 and math.isfinite(eps)):
             raise ValueError(f"interface_width must be positive and finite, got {self.interface_width!r}")
@@ -165,13 +184,15 @@ class FunctionalTerms:
     area : float
         ``S_ε(φ)`` (length²).
     volume : float
-        ``V(φ) = ∫ φ`` (length³); the enclosed volume is ``(V + |Ω|)/2``.
+        ``V(φ) = ∫ g(φ)`` (length³); the enclosed volume is ``(V + |Ω|)/2``.
     curvature : (N_x, N_y, N_z) ndarray
         ``W(φ)`` on the nodes (``≈ −2φ'(d)(H − √2κ)``).
     bending_variation : (N_x, N_y, N_z) ndarray
         ``G_ε'(φ)`` on the nodes.
     area_variation : (N_x, N_y, N_z) ndarray
-        ``S_ε'(φ)`` on the nodes.  ``V' = 1`` is not stored.
+        ``S_ε'(φ)`` on the nodes.
+    volume_variation : (N_x, N_y, N_z) ndarray or float
+        ``V'(φ) = g'(φ)`` on the nodes (the float ``1.0`` for the bulk functional).
     """
 
     bending_energy: float
@@ -180,6 +201,7 @@ class FunctionalTerms:
     curvature: np.ndarray
     bending_variation: np.ndarray
     area_variation: np.ndarray
+    volume_variation: np.ndarray | float = 1.0
 
 
 # --- the pieces, in physical space ---------------------------------------------------
@@ -367,19 +389,28 @@ def area_variation(
     return _area_from_laplacian(grid, phi, _laplacian_on_nodes(grid, transform, phi_hat), params)[1]
 
 
-def volume_functional(grid: Grid, phi: np.ndarray) -> float:
-    """``V(φ) = ∫ φ dx`` (length³) by the trapezoid rule; enclosed volume ``(V + |Ω|)/2``."""
-    return float(spectral.integral(grid, phi))
+def volume_functional(grid: Grid, phi: np.ndarray, kind: str = "interface") -> float:
+    """``V(φ) = ∫ g(φ) dx`` (length³) by the trapezoid rule; enclosed volume ``(V + |Ω|)/2``.
+
+    ``kind = "interface"``: ``g = (3φ − φ³)/2``; ``"bulk"``: ``g = φ`` (module docstring).
+    """
+    if kind == "bulk":
+        return float(spectral.integral(grid, phi))
+    return float(0.5 * spectral.integral(grid, phi * (3.0 - phi * phi)))
 
 
-def volume_variation(grid: Grid) -> np.ndarray:
-    """``V'(φ) = 1`` on the nodes."""
-    return np.ones(grid.shape)
+def volume_variation(grid: Grid, phi: np.ndarray | None = None, kind: str = "interface") -> np.ndarray:
+    """``V'(φ) = g'(φ)`` on the nodes: ``3(1 − φ²)/2``, or ``1`` for ``kind = "bulk"``."""
+    if kind == "bulk":
+        return np.ones(grid.shape)
+    if phi is None:
+        raise ValueError("the interface volume functional's variation needs phi")
+    return 1.5 * (1.0 - phi * phi)
 
 
-def enclosed_volume(grid: Grid, phi: np.ndarray) -> float:
+def enclosed_volume(grid: Grid, phi: np.ndarray, kind: str = "interface") -> float:
     """Volume of the region ``φ > 0`` as the phase field measures it: ``(V(φ) + |Ω|)/2``."""
-    return 0.5 * (volume_functional(grid, phi) + grid.volume)
+    return 0.5 * (volume_functional(grid, phi, kind) + grid.volume)
 
 
 def functional_terms(
@@ -396,7 +427,7 @@ def functional_terms(
     Returns
     -------
     FunctionalTerms
-        ``G_ε``, ``S_ε``, ``V``, ``W``, ``G_ε'``, ``S_ε'``.
+        ``G_ε``, ``S_ε``, ``V``, ``W``, ``G_ε'``, ``S_ε'``, ``V'``.
 
     Notes
     -----
@@ -408,27 +439,29 @@ def functional_terms(
     w = _curvature(phi, lap_phi, params)
     area, area_var = _area_from_laplacian(grid, phi, lap_phi, params)
     energy, bending_var = _bending_from_curvature(grid, transform, phi, w, params)
+    kind = params.volume_functional
     return FunctionalTerms(
         bending_energy=energy,
         area=area,
-        volume=volume_functional(grid, phi),
+        volume=volume_functional(grid, phi, kind),
         curvature=w,
         bending_variation=bending_var,
         area_variation=area_var,
+        volume_variation=1.0 if kind == "bulk" else volume_variation(grid, phi, kind),
     )
 
 
 def chemical_potential(
     terms: FunctionalTerms, volume_multiplier: float = 0.0, area_multiplier: float = 0.0
 ) -> np.ndarray:
-    """``ξ = G_ε'(φ) + λ + μ S_ε'(φ)`` (paper (2.2), (2.4), with MODEL.md's slip fixed).
+    """``ξ = G_ε'(φ) + λ V'(φ) + μ S_ε'(φ)`` (paper (2.2), (2.4), with the slip fixed).
 
     Parameters
     ----------
     terms : FunctionalTerms
         From :func:`functional_terms`.
     volume_multiplier : float
-        ``λ`` (pressure-like, multiplies ``V' = 1``).
+        ``λ`` (pressure-like, multiplies ``V'``).
     area_multiplier : float
         ``μ`` (tension-like, multiplies ``S_ε'``).
 
@@ -436,7 +469,7 @@ def chemical_potential(
     -------
     xi : (N_x, N_y, N_z) ndarray
     """
-    xi = terms.bending_variation + volume_multiplier
+    xi = terms.bending_variation + volume_multiplier * terms.volume_variation
     if area_multiplier:
         xi = xi + area_multiplier * terms.area_variation
     return xi

@@ -289,7 +289,7 @@ def measure(case: BiasCase, n: int, eps: float, periodic: bool = True) -> dict:
     else:
         phi = shapes.tanh_profile(case.distance(*grid.coords), eps)
     start = time.perf_counter()
-    terms = functional_terms(grid, _transform(n), phi, PhaseFieldParameters(eps))
+    terms = functional_terms(grid, _transform(n), phi, PhaseFieldParameters(eps, volume_functional="bulk"))
     seconds = time.perf_counter() - start
     ref = case.reference
     a2, _ = bias_coefficients(case)

@@ -19,6 +19,7 @@ from functools import lru_cache
 
 import numpy as np
 import pytest
+from scipy.integrate import quad
 
 from eulerian_vesicle import shapes
 from eulerian_vesicle import spectral as sp
@@ -125,7 +126,8 @@ def test_variations_are_exact_discrete_gradients(kappa_kind, transform_factory, 
     energies = {
         "G": (lambda f: pf.bending_energy(grid, T, f, params), terms.bending_variation, 6),
         "S": (lambda f: pf.area_functional(grid, T, f, params), terms.area_variation, 4),
-        "V": (lambda f: pf.volume_functional(grid, f), pf.volume_variation(grid), 1),
+        "V": (lambda f: pf.volume_functional(grid, f, "bulk"), pf.volume_variation(grid, kind="bulk"), 1),
+        "Vg": (lambda f: pf.volume_functional(grid, f, "interface"), terms.volume_variation, 3),
     }
     directions = [random_smooth(grid, T, rng, kmax=4) for _ in range(2)]
     directions.append(rng.standard_normal(grid.shape))
@@ -135,7 +137,7 @@ def test_variations_are_exact_discrete_gradients(kappa_kind, transform_factory, 
         for name, (energy, variation, degree) in energies.items():
             exact = sp.inner(grid, variation, v)
             extrapolated, raw = _richardson_derivative(energy, phi, v, 0.1, degree)
-            if name == "V":  # ∫v may be ≈ 0: compare with ∫|v|
+            if name in ("V", "Vg"):  # ∫v may be ≈ 0: compare with ∫|v|
                 assert abs(extrapolated - exact) < 1e-12 * scale
                 continue
             rel = abs(extrapolated - exact) / abs(exact)
@@ -191,6 +193,7 @@ def test_functional_terms_share_work_and_count_ffts(transform_factory):
     assert terms.bending_energy == pytest.approx(pf.bending_energy(grid, inner, phi, params), rel=1e-14)
     assert terms.area == pytest.approx(pf.area_functional(grid, inner, phi, params), rel=1e-13)
     assert terms.volume == pf.volume_functional(grid, phi)
+    np.testing.assert_array_equal(terms.volume_variation, pf.volume_variation(grid, phi))
     np.testing.assert_allclose(terms.bending_variation, G_var, rtol=0, atol=1e-12 * np.abs(G_var).max())
     alone = pf.bending_variation(grid, inner, phi, params)
     np.testing.assert_allclose(terms.bending_variation, alone, rtol=0, atol=1e-12 * np.abs(G_var).max())
@@ -199,7 +202,8 @@ def test_functional_terms_share_work_and_count_ffts(transform_factory):
     np.testing.assert_allclose(terms.curvature, pf.curvature_field(grid, inner, phi, params), rtol=0,
                                atol=1e-12 * np.abs(terms.curvature).max())
     xi = pf.chemical_potential(terms, volume_multiplier=0.7, area_multiplier=-1.3)
-    np.testing.assert_allclose(xi, G_var + 0.7 - 1.3 * S_var, rtol=0, atol=1e-12 * np.abs(xi).max())
+    np.testing.assert_allclose(xi, G_var + 0.7 * terms.volume_variation - 1.3 * S_var, rtol=0,
+                               atol=1e-12 * np.abs(xi).max())
     assert pf.enclosed_volume(grid, phi) == pytest.approx(0.5 * (terms.volume + grid.volume), rel=1e-15)
 
 
@@ -231,12 +235,19 @@ def test_sphere_normalization(radius):
         terms = pf.functional_terms(grid, T, phi, pf.PhaseFieldParameters(eps))
         assert abs(terms.bending_energy - g_exact) < tol * g_exact, (n, terms.bending_energy - g_exact)
         assert abs(terms.area - s_exact) < tol * s_exact, (n, terms.area - s_exact)
-        v_enc = pf.enclosed_volume(grid, phi)
+        v_enc = pf.enclosed_volume(grid, phi, "bulk")
         assert abs(v_enc - v_exact) < max(tol, tail) * v_exact, (n, v_enc - v_exact)
     # the diffuse offsets from the sharp values are real and of the predicted size
     assert terms.area - 4 * math.pi * radius**2 == pytest.approx(4 * math.pi * M2 * eps**2, rel=1e-6)
     volume_offset = 2 * math.pi**3 / 3 * radius * eps**2
     assert v_enc - 4 / 3 * math.pi * radius**3 == pytest.approx(volume_offset, rel=1e-3)
+    # the interface functional g = (3φ − φ³)/2: bias 4 I_g ε² ∫H dS with
+    # 4 I_g = 4∫_0^∞ (1 − g(tanh s)) s ds = π²/6 − 1 = m₂ (quadrature below), i.e.
+    # 2.55 times smaller than the bulk functional's π²/6
+    four_ig = 4 * quad(lambda s: (1 - (3 * math.tanh(s) - math.tanh(s) ** 3) / 2) * s, 0, 40)[0]
+    assert four_ig == pytest.approx(M2, rel=1e-10)
+    v_int = pf.enclosed_volume(grid, phi)  # the default: the interface functional
+    assert v_int - 4 / 3 * math.pi * radius**3 == pytest.approx(four_ig * eps**2 * 4 * math.pi * radius, rel=1e-3)
 
 
 def test_sphere_spontaneous_curvature_enters_as_sqrt2_kappa():
