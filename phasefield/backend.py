@@ -2,15 +2,23 @@
 
 State: the phase field ``φ`` (``+1`` inside, ``−1`` outside).  Dynamics, (2.2)–(2.5)::
 
-    φ_t + u·∇φ = −γ ξ,        ξ = G_ε'(φ) + λ + μ S_ε'(φ),        f = ξ ∇φ  (on the fluid)
+    φ_t + u·∇φ = −γ ξ,        ξ = G_ε'(φ) + λ V'(φ) + μ S_ε'(φ),        f = ξ ∇φ  (on the fluid)
 
-with ``λ, μ`` Lagrange multipliers, penalty slopes ``M_V (V − V0)``, ``M_A (S_ε − A0)``,
+with the volume functional ``V = ∫ g(φ)``, ``g = (3φ − φ³)/2`` by default (its
+variation vanishes in the bulk, so a multiplier cannot leak volume through the bulk
+phases; ``volume_functional = "bulk"`` is the paper's ``∫φ``), ``λ, μ`` Lagrange
+multipliers, penalty slopes ``M_V (V − V0)``, ``M_A (S_ε − A0)``,
 or zero, per constraint (:class:`~eulerian_vesicle.backend.ConstraintSpec`).  The
 energy of the law (2.18) is ``G_ε`` plus, for penalties, ``(M_A/2)(S_ε − A0)²`` and
 ``(M_V/2)(V − V0)²``; its dissipation is ``γ∫ξ²``.
 
 Time stepping
 -------------
+Default: the relaxed scalar-auxiliary-variable step of :mod:`phasefield.sav` (first
+order; a modified energy decreases at every ``Δt``; derivation and measurements in
+``docs/phasefield.md``).  The alternative, ``scheme = "etd2"`` (second order, bounded
+step), is described in the rest of this section.
+
 Exponential time differencing (ETD2, :mod:`eulerian_vesicle.timestepping`) with the
 stiff linear part ``c(k) = −γ σ (ε/c0)(|k|² + 2/ε²)²`` taken exactly and everything
 else explicit: ``N = −u·∇φ − γξ − cφ``.  ``(ε/c0)(Δ − 2/ε²)²`` is the Hessian of
@@ -121,11 +129,14 @@ from eulerian_vesicle.shapes import tanh_profile
 from eulerian_vesicle.timestepping import ExponentialIntegrator
 
 from . import functional as _functional
+from . import sav as _sav
 from .functional import BENDING_NORMALIZATION, FunctionalTerms, PhaseFieldParameters, functional_terms
 
 __all__ = [
     "PhaseFieldBackend",
     "PhaseFieldState",
+    "PHASEFIELD_SCHEMES",
+    "DEFAULT_SCHEME",
     "DEFAULT_MOBILITY",
     "DEFAULT_STABILIZATION",
     "DEFAULT_INTERFACE_WIDTH_CELLS",
@@ -154,6 +165,21 @@ DEFAULT_STABILIZATION = 1.0
 #: and 11 at 0.5; at 0.2, ``G_ε`` agrees with CFL 0.05 to 1e-4 over 1000 steps (32³) and
 #: the coupled scene with a quarter step to 0.2 % (``studies/phasefield_stability.py``).
 DEFAULT_CFL = 0.2
+
+#: The phase field's time schemes: ``"sav"`` (relaxed scalar auxiliary variable,
+#: :mod:`phasefield.sav`: a modified energy decreases at every ``Δt``), ``"etd2"`` and
+#: ``"etd1"`` (exponential time differencing, stable for a bounded ``Δt``).
+PHASEFIELD_SCHEMES = ("sav", "etd2", "etd1")
+
+#: Default scheme: the energy-stable one (``docs/phasefield.md`` compares them).
+DEFAULT_SCHEME = "sav"
+
+#: ``η`` of the SAV relaxation: the fraction of the physical dissipation ``γΔt‖μ‖²``
+#: that relaxing ``r`` towards the true energy may give back (besides all of the
+#: numerical dissipation).  ``Ẽ`` then still falls by ``(1 − η)γΔt‖μ‖²`` a step.
+#: Jiang, Zhang & Zhao (2022) use values in ``[0, 1)``; 0.5 lets the modified energy
+#: track the true one even when a large step's linearization is poor.
+DEFAULT_SAV_RELAXATION = 0.5
 
 #: Newton iterations and tolerance of the constraint projection (relative to the
 #: target); the correction is O(Δt³) per step, so one iteration reaches it.
@@ -215,6 +241,19 @@ class PhaseFieldState:
     velocity_prev : (3, *shape) array or None
         ``u^{n−1}``, the velocity of the step that produced this level (for the
         multipliers' velocity extrapolation; ``None`` at level 0 or without a flow).
+    sav_r, sav_offset : float
+        The SAV scheme's auxiliary scalar ``r`` and its offset ``C``
+        (:mod:`phasefield.sav`; NaN for the ETD schemes).
+    sav_gap : float
+        ``r² − (E₁ + C)``: the modified energy minus the true one (0 whenever the
+        relaxation closes, which is almost always).
+    transport_history : tuple of (array, float)
+        ``(F[u·∇φ], Δt)`` of earlier levels, newest first (the SAV scheme's
+        Adams–Bashforth transport).
+    sav_penalty : tuple of float
+        ``(s_V, s_A)``: the SAV scheme's auxiliary constraint values of the penalties
+        (``X − X0`` whenever the relaxation could reset them; empty at level 0, where
+        they are the true values).
     """
 
     t: float
@@ -231,6 +270,11 @@ class PhaseFieldState:
     dt_prev: float | None = None
     upkeep: float = 0.0
     velocity_prev: np.ndarray | None = None
+    sav_r: float = math.nan
+    sav_offset: float = math.nan
+    sav_gap: float = 0.0
+    transport_history: tuple = ()
+    sav_penalty: tuple = ()
 
 
 class PhaseFieldBackend:
@@ -283,7 +327,9 @@ class PhaseFieldBackend:
         stabilization: float = DEFAULT_STABILIZATION,
         constraint_projection: bool = True,
         cfl: float = DEFAULT_CFL,
-        scheme: str = "etd2",
+        scheme: str = DEFAULT_SCHEME,
+        volume_functional: str = "interface",
+        sav_relaxation: float = DEFAULT_SAV_RELAXATION,
     ) -> None:
         h = min(grid.spacing)
         if interface_width is not None and interface_width_cells is not None:
@@ -294,23 +340,34 @@ class PhaseFieldBackend:
             raise ValueError(f"mobility must be > 0, got {mobility!r}")
         if not stabilization >= 1:
             raise ValueError(f"stabilization must be >= 1, got {stabilization!r}")
+        if scheme not in PHASEFIELD_SCHEMES:
+            raise ValueError(f"scheme {scheme!r} is not one of {', '.join(PHASEFIELD_SCHEMES)}")
+        if not 0.0 <= sav_relaxation <= 1.0:
+            raise ValueError(f"sav_relaxation must be in [0, 1], got {sav_relaxation!r}")
         self.grid = grid
         self.transform = transform
         self.physics = physics
-        self.params = PhaseFieldParameters(eps, physics.spontaneous_curvature / math.sqrt(2.0))
+        kappa = physics.spontaneous_curvature / math.sqrt(2.0)
+        self.params = PhaseFieldParameters(eps, kappa, volume_functional)
+        self.scheme = scheme
+        self.sav_relaxation = float(sav_relaxation)
         self.mobility = float(mobility)
         self.stabilization = float(stabilization)
         self.constraint_projection = bool(constraint_projection)
         self.cfl = float(cfl)
         bulk_hessian = (eps / BENDING_NORMALIZATION) * (grid.k2 + 2.0 / eps**2) ** 2
+        # L of the SAV split (energy units per φ²): the bulk Hessian, taken implicitly
+        self._sav_symbol = self.stabilization * bulk_hessian
         symbol = -self.mobility * self.stabilization * bulk_hessian
-        if physics.volume.mode == "penalty":
+        if physics.volume.mode == "penalty" and volume_functional == "bulk" and scheme != "sav":
             # The volume penalty's slope M_V (V − V0) is linear in the mean mode alone
             # (V = |Ω| φ̂_0 / N): its part −γ M_V |Ω| of the k = 0 symbol is integrated
             # exactly, so it sets no step bound (only the constant −γ M_V V0 is explicit).
             symbol[spectral.mean_mode_index(grid)] -= self.mobility * physics.volume.stiffness * grid.volume
         self._symbol = symbol
-        self.integrator = ExponentialIntegrator(symbol, scheme=scheme)
+        self.integrator = ExponentialIntegrator(symbol, scheme="etd2" if scheme == "sav" else scheme)
+        # Adams–Bashforth-3 weights of the SAV scheme's transport: ETD3 of a zero symbol
+        self._transport_weights = ExponentialIntegrator(np.zeros(1), scheme="etd3")
         self._tension_cache: tuple[int, float] | None = None  # (calls since refresh, ‖P(S'∇φ)‖²)
 
     @property
@@ -337,7 +394,7 @@ class PhaseFieldBackend:
         self, terms: FunctionalTerms, grad_phi: np.ndarray, velocity: np.ndarray | None,
         velocity_prev: np.ndarray | None, ratio: float,
     ) -> tuple[float, float]:
-        """``(⟨ũ·∇φ⟩, ⟨S' ũ·∇φ⟩)`` for ``ũ = (1 + r) u − r u_prev``.
+        """``(⟨V' ũ·∇φ⟩, ⟨S' ũ·∇φ⟩)`` for ``ũ = (1 + r) u − r u_prev``.
 
         ``u`` alone if there is no ``u_prev``; zeros without a flow.  Dot products only,
         no temporaries of ũ.
@@ -346,10 +403,12 @@ class PhaseFieldBackend:
             return 0.0, 0.0
         dv = self.grid.cell_volume
         s_grad = terms.area_variation * grad_phi  # S'∇φ
-        rate_v = spectral.dot(grad_phi, velocity) * dv
+        vp_ = terms.volume_variation
+        v_grad = grad_phi if np.ndim(vp_) == 0 else vp_ * grad_phi  # V'∇φ (V' = 1: ∇φ)
+        rate_v = spectral.dot(v_grad, velocity) * dv
         rate_a = spectral.dot(s_grad, velocity) * dv
         if velocity_prev is not None and ratio != 0.0:
-            rate_v = (1.0 + ratio) * rate_v - ratio * spectral.dot(grad_phi, velocity_prev) * dv
+            rate_v = (1.0 + ratio) * rate_v - ratio * spectral.dot(v_grad, velocity_prev) * dv
             rate_a = (1.0 + ratio) * rate_a - ratio * spectral.dot(s_grad, velocity_prev) * dv
         return rate_v, rate_a
 
@@ -362,18 +421,16 @@ class PhaseFieldBackend:
         """
         g = self.grid
         vol, area = self.physics.volume, self.physics.area
-        lam = vol.stiffness * (terms.volume - volume_target) if vol.mode == "penalty" else 0.0
-        mu = area.stiffness * (terms.area - area_target) if area.mode == "penalty" else 0.0
+        lam, mu = self._penalty_slopes(terms, area_target, volume_target)
         unknown = [c for c, spec in (("lambda", vol), ("mu", area)) if spec.mode == "multipliers"]
         if not unknown:
             return lam, mu
-        sp_ = terms.area_variation
-        int_s = float(spectral.integral(g, sp_))
-        int_g = float(spectral.integral(g, terms.bending_variation))
+        sp_, vp_ = terms.area_variation, terms.volume_variation
+        int_vv, int_vs, int_vg = self._volume_gram(vp_, sp_, terms.bending_variation)
         int_ss = spectral.inner(g, sp_, sp_)
         int_gs = spectral.inner(g, terms.bending_variation, sp_)
-        matrix = np.array([[g.volume, int_s], [int_s, int_ss]])
-        rhs = np.array([-int_g - rates[0] / self.mobility, -int_gs - rates[1] / self.mobility])
+        matrix = np.array([[int_vv, int_vs], [int_vs, int_ss]])
+        rhs = np.array([-int_vg - rates[0] / self.mobility, -int_gs - rates[1] / self.mobility])
         if unknown == ["lambda", "mu"]:
             lam, mu = np.linalg.solve(matrix, rhs)
         elif unknown == ["lambda"]:
@@ -382,9 +439,19 @@ class PhaseFieldBackend:
             mu = (rhs[1] - matrix[1, 0] * lam) / matrix[1, 1]
         return float(lam), float(mu)
 
+    def _volume_gram(self, vp_, sp_, gp_) -> tuple[float, float, float]:
+        """``(⟨V'V'⟩, ⟨V'S'⟩, ⟨V'G'⟩)`` (``V' = 1`` for the bulk functional: ``|Ω|``, ``∫S'``, ``∫G'``)."""
+        g = self.grid
+        if np.ndim(vp_) == 0:
+            return (float(vp_) ** 2 * g.volume, float(vp_) * float(spectral.integral(g, sp_)),
+                    float(vp_) * float(spectral.integral(g, gp_)))
+        return spectral.inner(g, vp_, vp_), spectral.inner(g, vp_, sp_), spectral.inner(g, vp_, gp_)
+
     def _chemical_potential(self, terms: FunctionalTerms, lam: float, mu: float) -> np.ndarray:
-        env = {"gp": terms.bending_variation, "sp": terms.area_variation, "lam": lam, "mu": mu}
-        return ne.evaluate("gp + lam + mu * sp" if mu else "gp + lam", local_dict=env)
+        """``ξ = G_ε' + λ V' + μ S_ε'`` on the nodes."""
+        env = {"gp": terms.bending_variation, "sp": terms.area_variation, "vp": terms.volume_variation,
+               "lam": lam, "mu": mu}
+        return ne.evaluate("gp + lam * vp + mu * sp" if mu else "gp + lam * vp", local_dict=env)
 
     def _complete(
         self,
@@ -400,21 +467,39 @@ class PhaseFieldBackend:
         explicit_prev_hat: np.ndarray | None = None,
         dt_prev: float | None = None,
         upkeep: float = 0.0,
+        solved: tuple[float, float] | None = None,
     ) -> PhaseFieldState:
         """Build a complete level.
 
         ``∇φ`` if there is a flow, the multipliers for the velocity
-        ``(1 + ratio) velocity − ratio velocity_prev``, and ``ξ``.
+        ``(1 + ratio) velocity − ratio velocity_prev`` (or, for the SAV scheme, the
+        ``solved = (λ, μ)`` of its step for the multiplier-held constraints), and ``ξ``.
         """
         grad_phi = None if velocity is None else self._gradient(phi_hat)
-        rates = self._flow_rates(terms, grad_phi, velocity, velocity_prev, ratio)
-        lam, mu = self._multipliers(terms, rates, area_target, volume_target)
+        if solved is None:
+            rates = self._flow_rates(terms, grad_phi, velocity, velocity_prev, ratio)
+            lam, mu = self._multipliers(terms, rates, area_target, volume_target)
+        else:
+            lam, mu = self._penalty_slopes(terms, area_target, volume_target)
+            if self.physics.volume.mode == "multipliers":
+                lam = solved[0]
+            if self.physics.area.mode == "multipliers":
+                mu = solved[1]
         return PhaseFieldState(
             t=t, phi=phi, phi_hat=phi_hat, grad_phi=grad_phi, terms=terms, volume_multiplier=lam,
             area_multiplier=mu, xi=self._chemical_potential(terms, lam, mu), area_target=area_target,
             volume_target=volume_target, explicit_prev_hat=explicit_prev_hat, dt_prev=dt_prev, upkeep=upkeep,
             velocity_prev=velocity,
         )
+
+    def _penalty_slopes(
+        self, terms: FunctionalTerms, area_target: float, volume_target: float
+    ) -> tuple[float, float]:
+        """``(M_V (V − V0), M_A (S − A0))`` of the penalized constraints (0 for the others)."""
+        vol, area = self.physics.volume, self.physics.area
+        lam = vol.stiffness * (terms.volume - volume_target) if vol.mode == "penalty" else 0.0
+        mu = area.stiffness * (terms.area - area_target) if area.mode == "penalty" else 0.0
+        return lam, mu
 
     def _penalty_energy(self, area: float, volume: float, area_target: float, volume_target: float) -> float:
         e = 0.0
@@ -451,7 +536,16 @@ class PhaseFieldBackend:
         a0 = self.physics.area.target if self.physics.area.target is not None else terms.area
         v0 = self.physics.volume.target if self.physics.volume.target is not None else terms.volume
         state = self._complete(t0, phi, phi_hat, terms, a0, v0, velocity=velocity)
-        return replace(state, velocity_prev=None)  # level 0 has no u^{-1}
+        state = replace(state, velocity_prev=None)  # level 0 has no u^{-1}
+        if self.scheme == "sav":
+            quad, bending = self._sav_quadratic(phi_hat), terms.bending_energy
+            offset = _sav.offset_for(quad, bending)
+            state = replace(state, sav_r=math.sqrt(bending - quad + offset), sav_offset=offset)
+        return state
+
+    def _sav_quadratic(self, phi_hat: np.ndarray) -> float:
+        """``½⟨φ, Lφ⟩`` of the SAV split (Parseval; no FFT)."""
+        return 0.5 * spectral.spectral_inner(self.grid, phi_hat, self._sav_symbol * phi_hat)
 
     def force(self, state: PhaseFieldState) -> np.ndarray:
         """``f = ξ ∇φ`` of (2.2) on the nodes."""
@@ -491,7 +585,9 @@ class PhaseFieldBackend:
         lap = _functional._laplacian_on_nodes(g, self.transform, phi_hat)
         w = _functional._curvature(phi, lap, p)
         area, sp_ = _functional._area_from_laplacian(g, phi, lap, p)
-        volume = float(spectral.integral(g, phi))
+        kind = p.volume_functional
+        volume = _functional.volume_functional(g, phi, kind)
+        vp_ = 1.0 if kind == "bulk" else _functional.volume_variation(g, phi, kind)
         energy_before = p.interface_width / (2.0 * BENDING_NORMALIZATION) * spectral.inner(g, w, w)
         energy_before += self._penalty_energy(area, volume, area_target, volume_target)
         del lap, w
@@ -502,28 +598,33 @@ class PhaseFieldBackend:
             if (abs(rv) <= PROJECTION_TOLERANCE * max(abs(volume_target), g.volume)
                     and abs(ra) <= PROJECTION_TOLERANCE * abs(area_target)):
                 break
-            int_s = float(spectral.integral(g, sp_))
+            # Newton along the constraint gradients: φ ← φ + a V' + b S'
+            int_vv, int_vs, _ = self._volume_gram(vp_, sp_, sp_)
             if hold_v and hold_a:
-                j = np.array([[g.volume, int_s], [int_s, spectral.inner(g, sp_, sp_)]])
+                j = np.array([[int_vv, int_vs], [int_vs, spectral.inner(g, sp_, sp_)]])
                 a, b = np.linalg.solve(j, [-rv, -ra])
             elif hold_v:
-                a, b = -rv / g.volume, 0.0
+                a, b = -rv / int_vv, 0.0
             else:
                 a, b = 0.0, -ra / spectral.inner(g, sp_, sp_)
-            phi = ne.evaluate("phi + a + b * sp", local_dict={"phi": phi, "a": a, "b": b, "sp": sp_})
+            env = {"phi": phi, "a": a, "b": b, "sp": sp_, "vp": vp_}
+            phi = ne.evaluate("phi + a * vp + b * sp", local_dict=env)
             phi_hat = self.transform.forward(phi)
             terms = functional_terms(g, self.transform, phi, p, phi_hat)
-            area, volume, sp_ = terms.area, terms.volume, terms.area_variation
+            area, volume, sp_, vp_ = terms.area, terms.volume, terms.area_variation, terms.volume_variation
         if terms is None:  # already on the constraint: nothing changed
             return phi, phi_hat, functional_terms(g, self.transform, phi, p, phi_hat), 0.0
         energy_after = terms.bending_energy + self._penalty_energy(area, volume, area_target, volume_target)
         return phi, phi_hat, terms, energy_after - energy_before
 
     def advance(self, state: PhaseFieldState, velocity: np.ndarray | None, dt: float) -> PhaseFieldState:
-        """Take one ETD2 step of ``φ_t = −u·∇φ − γξ``.
+        """Take one step of ``φ_t = −u·∇φ − γξ`` with the backend's scheme.
 
-        ``u = u^n`` and ``ξ = ξ^n``: the same ``ξ`` that made the force on the fluid.
+        ``sav``: :meth:`_advance_sav`.  ``etd2``/``etd1``: ``u = u^n`` and ``ξ = ξ^n``,
+        the same ``ξ`` that made the force on the fluid.
         """
+        if self.scheme == "sav":
+            return self._advance_sav(state, velocity, dt)
         n_hat = self._explicit_hat(state, velocity)
         phi_hat = self.integrator.step(state.phi_hat, n_hat, state.explicit_prev_hat, dt, state.dt_prev)
         phi = self.transform.backward(phi_hat)
@@ -541,6 +642,101 @@ class PhaseFieldBackend:
             explicit_prev_hat=n_hat, dt_prev=dt, upkeep=upkeep,
         )
 
+    def _advance_sav(self, state: PhaseFieldState, velocity: np.ndarray | None, dt: float) -> PhaseFieldState:
+        """One relaxed SAV step (:mod:`phasefield.sav`; derivation in ``docs/phasefield.md``).
+
+        The relaxation (``L``) and the constraints are implicit, the rest of the
+        energy's gradient enters through ``r b`` with ``b`` at level ``n``, the transport
+        ``u·∇φ`` by Adams–Bashforth (1, 2, then 3 levels: the fluid's ETD3 weights with a
+        zero symbol).  Multiplier-held constraints satisfy ``⟨a_i, φ⁺ − φ⟩ = 0`` exactly
+        in the step (the projection then removes the second-order remainder).
+        FFTs: ``Lφ`` 1, ``b`` 1, one per multiplier-held constraint, the transport 1 (with a
+        flow), ``φ⁺`` 1, the functional at the new level 3, ``∇φ⁺`` 3 with a flow.
+        """
+        g, tr = self.grid, self.transform
+        symbol = self._sav_symbol
+        terms, a0, v0 = state.terms, state.area_target, state.volume_target
+        l_phi_hat = symbol * state.phi_hat
+        quad = 0.5 * spectral.spectral_inner(g, state.phi_hat, l_phi_hat)
+        bending = terms.bending_energy  # E₁ = G_ε − ½⟨φ,Lφ⟩: the penalties are rows of the solve
+        r, offset = state.sav_r, state.sav_offset
+        if bending - quad + offset < _sav.OFFSET_MARGIN * offset:
+            # re-anchor C, keeping Ẽ = ½⟨φ,Lφ⟩ + r² − C unchanged
+            new_offset = max(_sav.offset_for(quad, bending), offset)
+            r = math.sqrt(r * r + new_offset - offset)
+            offset = new_offset
+        big_r = math.sqrt(bending - quad + offset)
+        env = {"gp": terms.bending_variation, "lp": tr.backward(l_phi_hat), "rr": 1.0 / big_r}
+        b_hat = tr.forward(ne.evaluate("(gp - lp) * rr", local_dict=env))
+        del env
+        # one row per held constraint: a multiplier (compliance 0) or a penalty (1/M)
+        constraint_hats, compliances, offsets, held = [], [], [], []
+        for name, spec, value, target, direction in (
+            ("volume", self.physics.volume, terms.volume, v0, terms.volume_variation),
+            ("area", self.physics.area, terms.area, a0, terms.area_variation),
+        ):
+            if spec.mode == "off":
+                continue
+            d = np.full(g.shape, float(direction)) if np.ndim(direction) == 0 else direction
+            constraint_hats.append(tr.forward(d))
+            penalty = spec.mode == "penalty"
+            compliances.append(1.0 / spec.stiffness if penalty else 0.0)
+            aux = dict(zip(("volume", "area"), state.sav_penalty))
+            offsets.append(aux.get(name, value - target) if penalty else 0.0)
+            held.append(name)
+        transport_hat, history = None, ()
+        if velocity is not None:
+            grad = self._grad(state)
+            adv_hat = tr.forward(ne.evaluate("u0 * d0 + u1 * d1 + u2 * d2", local_dict={
+                **{f"u{a}": velocity[a] for a in range(3)}, **{f"d{a}": grad[a] for a in range(3)}}))
+            weights = self._transport_weights.coefficients(dt, *(h for _, h in state.transport_history))
+            transport_hat = float(weights.C[0][0]) * adv_hat
+            for cj, (hist, _) in zip(weights.C[1:], state.transport_history):
+                transport_hat += float(cj[0]) * hist
+            history = ((adv_hat, dt), *state.transport_history)[: self._transport_weights.history_length]
+        sol = _sav.solve_step(g, state.phi_hat, transport_hat, b_hat, tuple(constraint_hats), symbol, r,
+                              self.mobility * dt, tuple(compliances), tuple(offsets))
+        phi_hat = sol.phi_hat
+        phi = tr.backward(phi_hat)
+        quad_step = self._sav_quadratic(phi_hat)
+        upkeep = 0.0
+        if self.constraint_projection and self._holds_with_multipliers:
+            phi, phi_hat, new_terms, upkeep = self._project(phi, phi_hat, a0, v0)
+        else:
+            new_terms = functional_terms(g, tr, phi, self.params, phi_hat)
+        quad_new = self._sav_quadratic(phi_hat) if upkeep else quad_step
+        target_sq = new_terms.bending_energy - quad_new + offset
+        # What the relaxation may give back: the numerical dissipation and η of the
+        # physical one, less what the projection added to ½⟨φ,Lφ⟩.  It is spent first on
+        # resetting each penalty's auxiliary value s to the true X − X0, then on moving r
+        # towards R⁺ (Ẽ⁺ = the true energy when both fit).
+        allowance = (sol.numerical_dissipation + self.sav_relaxation * sol.dissipation
+                     - (quad_new - quad_step))
+        true_values = {"volume": new_terms.volume - v0, "area": new_terms.area - a0}
+        penalty_aux, gap = [], 0.0
+        for name, c, x in zip(held, compliances, sol.multipliers):
+            if c == 0:
+                continue
+            s_lin, s_true = c * x, true_values[name]
+            cost = 0.5 * (s_true * s_true - s_lin * s_lin) / c
+            if cost <= allowance:
+                allowance -= cost
+                penalty_aux.append(s_true)
+            else:
+                penalty_aux.append(s_lin)
+                gap += 0.5 * (s_lin * s_lin - s_true * s_true) / c
+        r_new = _sav.relaxed_auxiliary(sol.r, target_sq, allowance)
+        gap += r_new * r_new - target_sq
+        solved = dict(zip(held, sol.multipliers))
+        solved = (solved.get("volume", 0.0), solved.get("area", 0.0))
+        new = self._complete(state.t + dt, phi, phi_hat, new_terms, a0, v0, velocity=velocity, dt_prev=dt,
+                             upkeep=upkeep, solved=solved)
+        # penalties in the order (volume, area) of the state's field
+        aux = dict(zip([n for n, c in zip(held, compliances) if c > 0], penalty_aux))
+        penalty_state = (aux.get("volume", 0.0), aux.get("area", 0.0)) if aux else ()
+        return replace(new, sav_r=r_new, sav_offset=offset, sav_gap=gap, transport_history=history,
+                       sav_penalty=penalty_state)
+
     def absorb(self, state: PhaseFieldState, retain: np.ndarray) -> PhaseFieldState:
         """``φ ← −1 + (φ + 1)·retain`` (the exterior is ``φ = −1``), the level rebuilt.
 
@@ -557,16 +753,30 @@ class PhaseFieldBackend:
             velocity=state.velocity_prev, explicit_prev_hat=state.explicit_prev_hat, dt_prev=state.dt_prev,
             upkeep=state.upkeep,
         )
+        if self.scheme == "sav":
+            # r restarts at the absorbed level's true energy (the zone's energy change
+            # is booked from energy() before and after, the auxiliary gap included)
+            r = math.sqrt(terms.bending_energy - self._sav_quadratic(phi_hat) + state.sav_offset)
+            new = replace(new, sav_r=r, sav_offset=state.sav_offset, sav_gap=0.0,
+                          transport_history=state.transport_history, sav_penalty=())
         return new
 
     def energy(self, state: PhaseFieldState) -> Mapping[str, float]:
-        """``bending`` (``G_ε``) and, per penalized constraint, ``(M/2)(X − X0)²``."""
+        """Return the named energy terms of the level.
+
+        ``bending`` (``G_ε``), per penalized constraint ``(M/2)(X − X0)²`` and, for the SAV
+        scheme, ``sav_auxiliary`` (the modified energy minus the true one: their sum is
+        the energy the scheme decreases; the auxiliary term is 0 whenever the relaxation
+        closes).
+        """
         terms, area, volume = state.terms, self.physics.area, self.physics.volume
         out = {"bending": terms.bending_energy}
         if area.mode == "penalty":
             out["area_penalty"] = 0.5 * area.stiffness * (terms.area - state.area_target) ** 2
         if volume.mode == "penalty":
             out["volume_penalty"] = 0.5 * volume.stiffness * (terms.volume - state.volume_target) ** 2
+        if self.scheme == "sav":
+            out["sav_auxiliary"] = state.sav_gap
         return out
 
     def dissipation(self, state: PhaseFieldState) -> float:
@@ -574,7 +784,7 @@ class PhaseFieldBackend:
         return self.mobility * spectral.inner(self.grid, state.xi, state.xi)
 
     def upkeep_energy_change(self, state: PhaseFieldState) -> float:
-        """The exact energy change of the constraint projection that produced ``state``."""
+        """Return the exact energy change of the constraint projection that produced ``state``."""
         return state.upkeep
 
     def indicator(self, state: PhaseFieldState) -> np.ndarray:
@@ -627,7 +837,7 @@ class PhaseFieldBackend:
         return cache[1]
 
     def max_stable_dt(self, state: PhaseFieldState, velocity: np.ndarray | None) -> float:
-        """The smallest of the advective, penalty and tension–flow bounds.
+        """Return the smallest of the advective, penalty and tension–flow bounds.
 
         * Advection (explicit): ``cfl · h / max|u|``.
         * A penalty ``(M/2)(X − X0)²`` is explicit; its Hessian ``M X'⊗X'`` has the one
@@ -646,12 +856,17 @@ class PhaseFieldBackend:
             umax = max(float(np.max(np.abs(c))) for c in velocity)
             if umax > 0:
                 bound = self.cfl * min(g.spacing) / umax
-        stiffness = 0.0  # the volume penalty is in the implicit symbol: no bound
+        stiffness = 0.0
         sp_ = state.terms.area_variation
         int_ss = spectral.inner(g, sp_, sp_)
         if self.physics.area.mode == "penalty":
             stiffness += self.physics.area.stiffness * int_ss
-        if stiffness > 0:
+        vp_ = state.terms.volume_variation
+        if self.physics.volume.mode == "penalty" and np.ndim(vp_) > 0:
+            # the bulk functional's penalty is in the implicit symbol (no bound); the
+            # interface functional's Hessian M_V V'⊗V' is explicit
+            stiffness += self.physics.volume.stiffness * spectral.inner(g, vp_, vp_)
+        if stiffness > 0 and self.scheme != "sav":  # the SAV step is stable at every Δt
             bound = min(bound, PENALTY_SAFETY / (self.mobility * stiffness))
         if velocity is not None and self.physics.area.mode in ("multipliers", "penalty"):
             coupling = self._tension_coupling_cached(state)
@@ -669,7 +884,7 @@ class PhaseFieldBackend:
 
     # -- checkpoints -------------------------------------------------------------
     def to_arrays(self, state: PhaseFieldState) -> dict[str, np.ndarray]:
-        """The level as named arrays: ``φ``, targets, multipliers, ETD2 and velocity history."""
+        """Return the level as named arrays: ``φ``, targets, multipliers, scheme history."""
         out = {
             "t": np.array(state.t),
             "phi": state.phi,
@@ -684,6 +899,15 @@ class PhaseFieldBackend:
             out["explicit_prev_hat"] = state.explicit_prev_hat
         if state.velocity_prev is not None:
             out["velocity_prev"] = state.velocity_prev
+        if self.scheme == "sav":
+            out["sav_r"] = np.array(state.sav_r)
+            out["sav_offset"] = np.array(state.sav_offset)
+            out["sav_gap"] = np.array(state.sav_gap)
+            if state.sav_penalty:
+                out["sav_penalty"] = np.array(state.sav_penalty)
+            for j, (arr, h) in enumerate(state.transport_history):
+                out[f"transport_hat_{j}"] = arr
+                out[f"transport_dt_{j}"] = np.array(h)
         return out
 
     def from_arrays(self, arrays: Mapping[str, np.ndarray]) -> PhaseFieldState:
@@ -710,4 +934,10 @@ class PhaseFieldBackend:
             else None,
             dt_prev=None if math.isnan(dt_prev) else dt_prev, upkeep=float(arrays["upkeep"]),
             velocity_prev=velocity_prev,
+            sav_r=float(arrays.get("sav_r", math.nan)), sav_offset=float(arrays.get("sav_offset", math.nan)),
+            sav_gap=float(arrays.get("sav_gap", 0.0)),
+            sav_penalty=tuple(float(v) for v in arrays["sav_penalty"]) if "sav_penalty" in arrays else (),
+            transport_history=tuple(
+                (np.array(arrays[f"transport_hat_{j}"]), float(arrays[f"transport_dt_{j}"]))
+                for j in range(2) if f"transport_hat_{j}" in arrays),
         )

@@ -14,6 +14,8 @@ Scaled units: with no fluid the dynamics depend on ``γt`` only, so ``γ = 1`` a
 steps are values of ``γΔt``.  Grids 24³–32³, ``ε = 2.5h``.
 """
 
+import functools
+
 import numpy as np
 import pytest
 
@@ -27,6 +29,11 @@ from eulerian_vesicle.grid import Grid
 from eulerian_vesicle.initial import velocity_field
 from phasefield import functional as pf
 from phasefield.backend import MULTIPLIER_FEEDBACK_LIMIT, PhaseFieldBackend
+
+#: The tests in this file measure the ETD2 scheme with the paper's volume functional
+#: ``∫φ`` (their numbers are that scheme's); the default SAV scheme and the interface
+#: volume functional are tested in ``tests/test_phasefield_sav.py``.
+_etd2_backend = functools.partial(PhaseFieldBackend, scheme="etd2", volume_functional="bulk")
 
 PROLATE = (1.2, 1.8)  # equatorial, polar semi-axes: reduced volume 0.96
 
@@ -60,7 +67,7 @@ def relaxed_prolate(grid32, transform_factory):
     slow dynamics).
     """
     T = transform_factory(grid32.shape)
-    b = PhaseFieldBackend(grid32, T, _physics("multipliers"), mobility=1.0)
+    b = _etd2_backend(grid32, T, _physics("multipliers"), mobility=1.0)
     s = b.initialize(_distance(grid32))
     for _ in range(20):
         s = b.advance(s, None, 0.05)
@@ -74,7 +81,7 @@ def _weak_flow_run(
     grid, T, phi, mode, fluid, dt, t_end, projection=True, mobility=1e-2, stiffness=100.0, record=True
 ):
     """A run of ``phi`` in the weak planar strain (rate 1, ν = 0.1) through :class:`Coupling`."""
-    b = PhaseFieldBackend(
+    b = _etd2_backend(
         grid, T, _physics(mode, stiffness, stiffness), mobility=mobility, constraint_projection=projection
     )
     fl = make_fluid(fluid, grid, T, viscosity=0.1)
@@ -153,7 +160,7 @@ def test_penalty_error_is_multiplier_over_stiffness(grid32, transform_factory, r
     """
     T = transform_factory(grid32.shape)
     dt, n = 1e-4, 200
-    bm = PhaseFieldBackend(grid32, T, _physics("multipliers"), mobility=1.0)
+    bm = _etd2_backend(grid32, T, _physics("multipliers"), mobility=1.0)
     sm = bm.from_phase_field(relaxed_prolate)
     for _ in range(n):
         sm = bm.advance(sm, None, dt)
@@ -161,14 +168,14 @@ def test_penalty_error_is_multiplier_over_stiffness(grid32, transform_factory, r
     area_err, vol_err, slope_err_a, slope_err_v = [], [], [], []
     stiffnesses = (10.0, 40.0, 160.0)
     for m in stiffnesses:
-        b = PhaseFieldBackend(grid32, T, _physics("penalty", m, m), mobility=1.0)
+        b = _etd2_backend(grid32, T, _physics("penalty", m, m), mobility=1.0)
         s = b.from_phase_field(relaxed_prolate)
         assert dt < b.max_stable_dt(s, None)
         for _ in range(n):
             s = b.advance(s, None, dt)
         # the constraint errors from the functionals of φ itself, not from the backend
         da = pf.area_functional(grid32, T, s.phi, b.params) - s.area_target
-        dv = pf.volume_functional(grid32, s.phi) - s.volume_target
+        dv = pf.volume_functional(grid32, s.phi, "bulk") - s.volume_target
         area_err.append(abs(da))
         vol_err.append(abs(dv))
         slope_err_a.append(abs(m * da / mu - 1))
@@ -210,7 +217,7 @@ def test_penalty_energy_enters_the_ledger(grid32, transform_factory, relaxed_pro
     s = levels[-1]
     e = b.energy(s)
     area = pf.area_functional(grid32, T, s.phi, b.params)
-    volume = pf.volume_functional(grid32, s.phi)
+    volume = pf.volume_functional(grid32, s.phi, "bulk")
     assert e["area_penalty"] == pytest.approx(0.5 * m * (area - s.area_target) ** 2, rel=1e-9)
     assert e["volume_penalty"] == pytest.approx(0.5 * m * (volume - s.volume_target) ** 2, rel=1e-9)
     assert rows[-1].interface_energy == pytest.approx(sum(e.values()), rel=1e-14)
@@ -244,7 +251,7 @@ def test_bending_energy_decreases_at_every_step_with_multipliers(gamma_dt, grid3
     to the largest step claimed.  80 steps (γt up to 4: past the knee of the relaxation).
     """
     T = transform_factory(grid32.shape)
-    b = PhaseFieldBackend(grid32, T, _physics("multipliers"), mobility=1.0)
+    b = _etd2_backend(grid32, T, _physics("multipliers"), mobility=1.0)
     s = b.initialize(_distance(grid32))
     energies = [s.terms.bending_energy]
     for _ in range(80):
@@ -263,7 +270,7 @@ def test_energy_with_penalties_decreases_at_every_step(fraction, grid32, transfo
     volume penalty were explicit; it is in the implicit symbol, so it sets no bound.
     """
     T = transform_factory(grid32.shape)
-    b = PhaseFieldBackend(grid32, T, _physics("penalty", 10.0, 1e4), mobility=1.0)
+    b = _etd2_backend(grid32, T, _physics("penalty", 10.0, 1e4), mobility=1.0)
     s = b.initialize(_distance(grid32))
     dt = fraction * b.max_stable_dt(s, None)
     assert dt > 100 / (1.0 * 1e4 * grid32.volume)
@@ -327,7 +334,7 @@ def test_prolate_spheroid_relaxes_to_constant_chemical_potential(grid32, transfo
     volume held.
     """
     T = transform_factory(grid32.shape)
-    b = PhaseFieldBackend(grid32, T, _physics("multipliers"), mobility=1.0)
+    b = _etd2_backend(grid32, T, _physics("multipliers"), mobility=1.0)
     s0 = b.initialize(_distance(grid32))
     spread0, scale0 = b.chemical_potential_spread(s0)
     s = s0
@@ -380,7 +387,7 @@ def _relax_sphere(grid, T, fluid, dt, steps):
     (``fluid = 'none'``: no fluid).  Returns the first and last states, max|u| over the
     run and the per-step changes of φ.
     """
-    b = PhaseFieldBackend(grid, T, _physics("multipliers"), mobility=1.0)
+    b = _etd2_backend(grid, T, _physics("multipliers"), mobility=1.0)
     fl = make_fluid(fluid, grid, T, viscosity=1.0)
     fs = fl.initial_state(None)
     s = b.initialize(_distance(grid, "sphere"), velocity=fs.u)
@@ -465,7 +472,7 @@ def test_checkpoint_round_trip_continues_identically(grid32, transform_factory, 
     and all) continues as the uninterrupted run to round-off (φ̂ is recomputed from φ).
     """
     T = transform_factory(grid32.shape)
-    b = PhaseFieldBackend(grid32, T, _physics("multipliers"), mobility=1e-2)
+    b = _etd2_backend(grid32, T, _physics("multipliers"), mobility=1e-2)
     fl = make_fluid("navier-stokes", grid32, T, viscosity=0.1)
     fs = fl.initial_state(velocity_field("extension", {"rate": 1.0}, grid32))
     c = Coupling(fl, b)
@@ -526,7 +533,7 @@ def test_fft_count_per_step(with_flow, mode, expected, transform_factory):
     """
     grid = Grid.cube(16)
     T = _CountingTransform(transform_factory(grid.shape))
-    b = PhaseFieldBackend(grid, T, _physics(mode, 1.0, 1.0), mobility=1e-2)
+    b = _etd2_backend(grid, T, _physics(mode, 1.0, 1.0), mobility=1e-2)
     u = velocity_field("extension", {"rate": 1.0}, grid) if with_flow else None
     s = b.initialize(_distance(grid), velocity=u)
     s = b.advance(s, u, 1e-3)
@@ -566,7 +573,7 @@ def test_multiplier_feedback_threshold_is_where_the_run_goes_unstable(
     """
     T = transform_factory(grid32.shape)
     gamma = 1e-4
-    b = PhaseFieldBackend(grid32, T, _physics("multipliers"), mobility=gamma)
+    b = _etd2_backend(grid32, T, _physics("multipliers"), mobility=gamma)
     s0 = b.from_phase_field(relaxed_prolate)
     sp_ = s0.terms.area_variation
     var = sp.inner(grid32, sp_, sp_) - float(sp.integral(grid32, sp_)) ** 2 / grid32.volume

@@ -133,10 +133,12 @@ def test_resume_from_an_output_checkpoint_after_a_crash(tmp_path, monkeypatch):
 
 
 def test_blow_up_is_caught_and_reported(tmp_path, capsys):
-    """A penalty 10^4 times too stiff for the explicit step: the run must stop with the
-    step, the quantity and a cause, exit 2, and keep the good outputs."""
+    """A penalty 10^4 times too stiff for ETD2's explicit step (the SAV default takes it
+    implicitly and does not blow up): the run must stop with the step, the quantity and a
+    cause, exit 2, and keep the good outputs."""
     out = tmp_path / "boom"
     code = main(["run", "ellipsoid_relaxation", "--out", str(out), "--quiet", *sum((["--set", s] for s in SMALL), []),
+                 "--set", 'phasefield.scheme="etd2"',
                  "--set", 'membrane.area.constraint="penalty"', "--set", "membrane.area.stiffness=1e4",
                  "--set", "time.t_end=2.0", "--set", "time.output_interval=0.01"])
     err = capsys.readouterr().err

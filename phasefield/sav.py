@@ -1,0 +1,185 @@
+"""The relaxed scalar-auxiliary-variable (SAV) step of the constrained phase-field flow.
+
+The energy ``E(φ) = G_ε(φ) + P(φ)`` (bending plus any penalty) is split as
+``E = ½⟨φ, Lφ⟩ + E₁(φ)`` with ``L = σ(ε/c0)(Δ − 2/ε²)²`` (the bulk Hessian of ``G_ε``,
+diagonal in Fourier space, positive definite) and the auxiliary scalar
+``r = √(E₁(φ) + C)``.  One step from level ``n`` (backward Euler in ``L``, the
+transport ``T = u·∇φ`` by Adams–Bashforth weights ``β_j``)::
+
+    φ⁺ − φ = −Σ_j β_j T^{n−j} − γΔt μ,     μ = Lφ⁺ + r⁺ b + Σ_i λ_i a_i,
+    r⁺ − r = ½⟨b, φ⁺ − φ⟩,                  b = E₁'(φ)/√(E₁(φ) + C),
+    ⟨a_i, φ⁺ − φ⟩ = 0                        (each multiplier-held constraint),
+    λ_i = M_i s_i⁺,  s_i⁺ = s_i + ⟨a_i, φ⁺ − φ⟩   (each penalized one, s_i = X_i − X_i⁰),
+
+with ``a_i = V'(φ)`` or ``S_ε'(φ)`` at level ``n``.  A penalty is thus a multiplier with
+compliance ``1/M_i`` (the multiple-SAV treatment of Cheng & Shen, SIAM J. Sci. Comput.
+40, 2018, with the linearized constraint value as its auxiliary variable): its stiffness
+is implicit and sets no step bound, and ``E₁ = G_ε − ½⟨φ, Lφ⟩`` holds the bending alone.
+The step is linear in ``(φ⁺, r⁺, λ_i)``: ``φ⁺ = q₀ − r⁺ q_b − Σ λ_i q_i`` with ``q₀ = A⁻¹(φ − Σβ_j T^{n−j})``,
+``q_x = γΔt A⁻¹ x`` and ``A = 1 + γΔt L`` (a division per Fourier mode), and the scalars
+solve a system of at most 3 × 3 whose entries are Parseval inner products.
+
+Energy (the proof is in ``docs/phasefield.md``): with ``δ = φ⁺ − φ`` and the modified
+energy ``Ẽ = ½⟨φ, Lφ⟩ + r² − C + Σ_pen (M_i/2) s_i²``, taking ``⟨·, μ⟩`` of the first
+line gives exactly ::
+
+    Ẽ⁺ − Ẽ = −γΔt‖μ‖² − ⟨μ, Σβ_j T^{n−j}⟩ − ½⟨δ, Lδ⟩ − (r⁺ − r)² − Σ_pen (M_i/2)(s_i⁺ − s_i)²
+
+for every ``Δt``: without transport ``Ẽ`` decreases unconditionally.  The relaxation
+(Jiang, Zhang & Zhao, J. Comput. Phys. 456, 2022) then moves ``r⁺`` towards
+``R⁺ = √(E₁(φ⁺) + C)`` — which makes ``Ẽ⁺ = E(φ⁺)`` — as far as the numerical
+dissipation ``½⟨δ, Lδ⟩ + (r⁺ − r)²`` and a fraction ``η`` of the physical one allow, so
+the decrease survives and the modified energy equals the true one whenever it can.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from eulerian_vesicle import spectral
+from eulerian_vesicle.grid import Grid
+
+__all__ = ["SAVSolution", "solve_step", "relaxed_auxiliary", "offset_for"]
+
+#: The offset ``C`` of ``r = √(E₁ + C)`` is this many times ``max(½⟨φ,Lφ⟩, |E|, 1)`` at
+#: the level it is chosen for (``E₁ ≥ −½⟨φ,Lφ⟩`` because ``E ≥ 0``): ``E₁ + C`` starts at
+#: least ``½⟨φ,Lφ⟩`` above zero.
+OFFSET_FACTOR = 2.0
+
+#: Re-anchor ``C`` (raise it, keeping ``Ẽ`` unchanged by ``r² ← r² + ΔC``) when
+#: ``E₁ + C`` falls below this fraction of ``C``: the square root must stay away from 0.
+OFFSET_MARGIN = 0.25
+
+
+@dataclass(frozen=True)
+class SAVSolution:
+    """One solved step.
+
+    Attributes
+    ----------
+    phi_hat : array
+        ``φ̂⁺`` before any projection.
+    r : float
+        ``r⁺`` of the linear system (before relaxation).
+    multipliers : tuple of float
+        ``λ_i``, in the order of the constraint directions given.
+    dissipation : float
+        ``γΔt‖μ‖²`` (energy).
+    numerical_dissipation : float
+        ``½⟨δ, Lδ⟩ + (r⁺ − r)² + Σ (M_i/2)(s_i⁺ − s_i)²`` (energy): what the scheme
+        removes beyond the physics.
+    penalty_energy : float
+        ``Σ (M_i/2) s_i⁺²``: the penalties' energy at the linearized constraint values.
+    exchange : float
+        ``⟨μ, Σβ_j T^{n−j}⟩`` (energy): the transport's share, balanced by the fluid.
+    """
+
+    phi_hat: np.ndarray
+    r: float
+    multipliers: tuple[float, ...]
+    dissipation: float
+    numerical_dissipation: float
+    exchange: float
+    penalty_energy: float = 0.0
+
+
+def offset_for(quadratic: float, energy: float) -> float:
+    """Return the offset ``C`` for a level with ``½⟨φ,Lφ⟩ = quadratic`` and ``E = energy``."""
+    return OFFSET_FACTOR * max(quadratic, abs(energy), 1.0)
+
+
+def solve_step(
+    grid: Grid,
+    phi_hat: np.ndarray,
+    transport_hat: np.ndarray | None,
+    b_hat: np.ndarray,
+    constraint_hats: tuple[np.ndarray, ...],
+    symbol: np.ndarray,
+    r: float,
+    gamma_dt: float,
+    compliances: tuple[float, ...] = (),
+    offsets: tuple[float, ...] = (),
+) -> SAVSolution:
+    """Solve the linear SAV step (module docstring) in Fourier space.
+
+    Parameters
+    ----------
+    grid : Grid
+    phi_hat : array
+        ``φ̂`` at level ``n``.
+    transport_hat : array or None
+        ``F[Σβ_j T^{n−j}]``: the transport over the step (``Δt`` included), or ``None``.
+    b_hat : array
+        ``F[E₁'(φ)/√(E₁ + C)]``.
+    constraint_hats : tuple of arrays
+        ``F[a_i]`` for each multiplier-held or penalized constraint (may be empty).
+    symbol : array
+        ``L(k) ≥ 0`` (energy per length³ per φ²: the units of ``E'' ``).
+    r : float
+        ``r`` at level ``n``.
+    gamma_dt : float
+        ``γΔt``.
+    compliances, offsets : tuple of float
+        Per constraint, ``1/M_i`` and ``s_i = X_i − X_i⁰`` of a penalty, ``(0, 0)`` for a
+        multiplier (default: all multipliers).
+
+    Returns
+    -------
+    SAVSolution
+    """
+    inv = 1.0 / (1.0 + gamma_dt * symbol)
+    rhs = phi_hat if transport_hat is None else phi_hat - transport_hat
+    q0 = inv * rhs
+    d0 = q0 - phi_hat
+    dirs = (b_hat, *constraint_hats)
+    qs = [gamma_dt * inv * d for d in dirs]
+    n = len(dirs)
+    matrix = np.empty((n, n))
+    rhs_vec = np.empty(n)
+    for j, qj in enumerate(qs):
+        matrix[0, j] = 0.5 * spectral.spectral_inner(grid, b_hat, qj)
+    matrix[0, 0] += 1.0
+    rhs_vec[0] = r + 0.5 * spectral.spectral_inner(grid, b_hat, d0)
+    compliances = compliances or (0.0,) * len(constraint_hats)
+    offsets = offsets or (0.0,) * len(constraint_hats)
+    for i, ai in enumerate(constraint_hats, start=1):
+        for j, qj in enumerate(qs):
+            matrix[i, j] = spectral.spectral_inner(grid, ai, qj)
+        matrix[i, i] += compliances[i - 1]
+        rhs_vec[i] = spectral.spectral_inner(grid, ai, d0) + offsets[i - 1]
+    x = np.linalg.solve(matrix, rhs_vec)
+    new_hat = q0
+    for xj, qj in zip(x, qs):
+        new_hat = new_hat - xj * qj
+    # μ = Lφ⁺ + r⁺b + Σλ_i a_i, from φ⁺ − φ = −transport − γΔt μ (evaluated directly,
+    # not by dividing δ by γΔt, which cancels catastrophically for small γΔt)
+    mu_hat = symbol * new_hat
+    for xj, dj in zip(x, dirs):
+        mu_hat = mu_hat + xj * dj
+    delta = new_hat - phi_hat
+    dissipation = gamma_dt * spectral.spectral_inner(grid, mu_hat, mu_hat)
+    numerical = 0.5 * spectral.spectral_inner(grid, delta, symbol * delta) + (x[0] - r) ** 2
+    penalty = 0.0
+    for c, s0, xi in zip(compliances, offsets, x[1:]):
+        if c > 0:  # s⁺ = λ/M = c λ; (M/2) s⁺² and (M/2)(s⁺ − s)²
+            numerical += 0.5 * (c * xi - s0) ** 2 / c
+            penalty += 0.5 * c * xi * xi
+    exchange = 0.0 if transport_hat is None else spectral.spectral_inner(grid, mu_hat, transport_hat)
+    return SAVSolution(new_hat, float(x[0]), tuple(float(v) for v in x[1:]), float(dissipation),
+                       float(numerical), float(exchange), float(penalty))
+
+
+def relaxed_auxiliary(r_solved: float, target_sq: float, allowance: float) -> float:
+    """Return the relaxed ``r⁺``.
+
+    That is the value closest to ``R⁺ = √target_sq`` with ``r⁺² ≤ r_solved² + allowance``
+    (``allowance ≥ 0``: the dissipation the relaxation may give back); ``R⁺`` itself when
+    it fits, and then ``Ẽ⁺`` is the true energy.
+    """
+    bound = r_solved * r_solved + max(allowance, 0.0)
+    if target_sq <= bound:
+        return math.sqrt(max(target_sq, 0.0))
+    return math.sqrt(bound)

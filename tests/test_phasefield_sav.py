@@ -1,0 +1,194 @@
+"""The phase field's default scheme (relaxed SAV) and volume functional (``∫ g(φ)``).
+
+* Energy stability at every step: the modified energy ``Ẽ`` is non-increasing by
+  construction (``phasefield/sav.py``), and so is the true ``G_ε`` (+ penalties) at steps
+  100× the largest step at which ETD2 keeps ``G_ε`` monotone (``γΔt = 0.06`` at 32³,
+  ``phasefield/backend.py``), with multipliers and with penalties, and from the oblate
+  start on which ETD2 blows up at ``γΔt = 0.02`` (64³).
+* The volume of the zero level: the paper's ``∫φ`` with a multiplier shifts the bulk
+  phases by ``δ ≈ −λ c0 ε³/4`` and leaks enclosed volume through the box; ``∫ g(φ)``
+  with ``g'(±1) = 0`` leaves the bulk at ``±1``.  Measured on the marching-cubes mesh of
+  the zero level (not the backend's own functional).
+* Order: SAV is first order in time, against an ETD2 run at a 16× smaller step (a
+  different scheme, second order) as the reference.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from eulerian_vesicle import shapes
+from eulerian_vesicle.backend import ConstraintSpec, MembranePhysics
+from eulerian_vesicle.coupling import Coupling
+from eulerian_vesicle.fluid import make_fluid
+from eulerian_vesicle.geometry import measure_surface
+from eulerian_vesicle.grid import Grid
+from eulerian_vesicle.initial import velocity_field
+from phasefield.backend import PhaseFieldBackend
+
+#: Largest ``γΔt`` at which ETD2 (σ = 1) keeps ``G_ε`` non-increasing on the 32³ prolate
+#: relaxation (module docstring of ``phasefield/backend.py``).
+ETD2_MONOTONE_LIMIT = 0.06
+
+
+def _physics(mode, stiffness=0.0):
+    spec = ConstraintSpec(mode, stiffness=stiffness if mode == "penalty" else 0.0)
+    return MembranePhysics(area=spec, volume=spec)
+
+
+def _spheroid(grid, a, c):
+    return np.broadcast_to(shapes.spheroid(*grid.coords, a, c), grid.shape).copy()
+
+
+@pytest.fixture(scope="module")
+def grid32():
+    """Return the 32³ grid on [−π, π)³ (ε = 2.5h = 0.49)."""
+    return Grid.cube(32)
+
+
+@pytest.mark.parametrize("mode, stiffness", [("multipliers", 0.0), ("penalty", 100.0), ("penalty", 1e4)])
+@pytest.mark.parametrize("factor", [1.0, 10.0, 100.0])
+def test_energy_never_increases_at_any_step(mode, stiffness, factor, grid32, transform_factory):
+    """Energy falls at every step, at steps up to 100× the ETD2 limit.
+
+    ``Ẽ`` falls at every step for ``γΔt`` up to 100× the ETD2 limit (a prolate spheroid
+    relaxing with no fluid, 40 steps), and so does the true ``G_ε + P`` with multipliers
+    and with a moderate penalty.  A stiff penalty (``M = 1e4``) is where the guarantee is
+    the modified energy's only: the linearized constraint value the scheme carries drifts
+    from the true one at second order, and ``(M/2)(X − X0)²`` of the true one can rise
+    (measured: +0.14 in the first step at ``γΔt = 0.06``); the difference is the
+    ``sav_auxiliary`` energy term, booked in the ledger.
+    """
+    T = transform_factory(grid32.shape)
+    b = PhaseFieldBackend(grid32, T, _physics(mode, stiffness), mobility=1.0)
+    s = b.initialize(_spheroid(grid32, 1.2, 1.8))
+    assert b.max_stable_dt(s, None) == float("inf")
+    dt = factor * ETD2_MONOTONE_LIMIT
+    modified, true = [sum(b.energy(s).values())], [s.terms.bending_energy]
+    for _ in range(40):
+        s = b.advance(s, None, dt)
+        e = b.energy(s)
+        modified.append(sum(e.values()))
+        true.append(sum(v for k, v in e.items() if k != "sav_auxiliary"))
+    assert np.all(np.isfinite(modified))
+    scale = 1e-12 * modified[0]
+    assert np.all(np.diff(modified) <= scale), np.diff(modified).max()
+    if stiffness < 1e4:
+        assert np.all(np.diff(true) <= scale), np.diff(true).max()
+        assert true[-1] < true[0] - 0.1
+
+
+def test_oblate_start_that_breaks_etd2_relaxes_monotonically(transform_factory):
+    """The oblate start that ETD2 loses relaxes monotonically with SAV.
+
+    The oblate start of reduced volume ≈ 0.7 at 64³ (ε = 2.5h), both multipliers: ETD2
+    at ``γΔt = 0.02`` loses the surface within 10 steps; SAV decreases ``G_ε`` at every step
+    at ``γΔt = 0.02`` and at 100× that, and holds the mesh volume and area (5 steps).
+    """
+    grid = Grid.cube(64)
+    T = transform_factory(grid.shape)
+    d = _spheroid(grid, 2.4, 0.75)
+    etd = PhaseFieldBackend(grid, T, _physics("multipliers"), mobility=1e-2, scheme="etd2")
+    s = etd.initialize(d)
+    for _ in range(10):
+        s = etd.advance(s, None, 2.0)
+    assert not (np.isfinite(s.terms.bending_energy) and s.terms.bending_energy < 31.2)
+    b = PhaseFieldBackend(grid, T, _physics("multipliers"), mobility=1e-2)
+    for gamma_dt in (0.02, 2.0):
+        s = b.initialize(d)
+        m0 = measure_surface(s.phi, grid.spacing, grid.origin)
+        energies = [s.terms.bending_energy]
+        for _ in range(5):
+            s = b.advance(s, None, gamma_dt / b.mobility)
+            energies.append(s.terms.bending_energy)
+        assert np.all(np.diff(energies) < 0), energies
+        m = measure_surface(s.phi, grid.spacing, grid.origin)
+        assert abs(m.volume / m0.volume - 1) < 5e-3 and abs(m.area / m0.area - 1) < 1e-2
+
+
+def test_interface_volume_functional_does_not_shift_the_bulk(grid32, transform_factory):
+    """The interface volume functional leaves the bulk phases in place.
+
+    With a volume multiplier λ ≠ 0 the bulk functional ``∫φ`` shifts both bulk phases
+    by ``δ ≈ −λ c0 ε³/4`` (c0 = 8√2/3), which the box turns into enclosed volume; the
+    interface functional leaves the far field at ``−1`` (20× less shift, although its
+    multiplier is 15× larger) and the mesh volume leaks
+    less (prolate relaxation at 32³, γt = 5).
+    """
+    T = transform_factory(grid32.shape)
+    d = _spheroid(grid32, 1.2, 1.8)
+    corner = (0, 0, 0)  # the box corner, 3.6 from the vesicle: bulk
+    drift, shift = {}, {}
+    for kind in ("bulk", "interface"):
+        b = PhaseFieldBackend(grid32, T, _physics("multipliers"), mobility=1.0, volume_functional=kind)
+        s = b.initialize(d)
+        v0 = measure_surface(s.phi, grid32.spacing, grid32.origin).volume
+        for _ in range(50):
+            s = b.advance(s, None, 0.1)
+        drift[kind] = measure_surface(s.phi, grid32.spacing, grid32.origin).volume / v0 - 1
+        shift[kind] = float(s.phi[corner] + 1.0)
+        lam = s.volume_multiplier
+        if kind == "bulk":
+            eps = b.interface_width
+            predicted = -lam * (8 * np.sqrt(2) / 3) * eps**3 / 4
+            assert shift[kind] == pytest.approx(predicted, rel=0.1)
+    print("mesh volume drift", drift, "bulk shift", shift)
+    # measured: bulk shift −4.0e-3 (predicted −4.1e-3), interface 8.2e-5
+    # measured: mesh volume +4.1 % (bulk), +2.6 % (interface) at this very diffuse 32³
+    # (ε = 0.49 against R0 ≈ 1.5): the rest is the profile's own relaxation, O(ε³); at
+    # 64³ over γt = 10 the interface functional's drift is 2e-4 against 1.2e-2 (bulk)
+    assert abs(drift["interface"]) < 0.7 * abs(drift["bulk"])
+    assert abs(shift["interface"]) < 0.05 * abs(shift["bulk"])
+
+
+def test_sav_is_first_order_against_an_etd2_reference(grid32, transform_factory):
+    """SAV is first order in time.
+
+    ``G_ε(γt = 0.4)`` of the prolate relaxation: error against ETD2 at
+    ``γΔt = 6.25e-4`` halves with the step (observed order in [0.8, 1.3]; measured 0.77,
+    0.86 from 10 steps, pre-asymptotic).
+    """
+    T = transform_factory(grid32.shape)
+    d = _spheroid(grid32, 1.2, 1.8)
+    t_end = 0.4
+    ref = PhaseFieldBackend(grid32, T, _physics("multipliers"), mobility=1.0, scheme="etd2")
+    s = ref.initialize(d)
+    for _ in range(640):
+        s = ref.advance(s, None, t_end / 640)
+    g_ref = s.terms.bending_energy
+    errors = []
+    for steps in (20, 40, 80):
+        b = PhaseFieldBackend(grid32, T, _physics("multipliers"), mobility=1.0)
+        s = b.initialize(d)
+        for _ in range(steps):
+            s = b.advance(s, None, t_end / steps)
+        errors.append(abs(s.terms.bending_energy - g_ref))
+    orders = np.log2(np.array(errors[:-1]) / np.array(errors[1:]))
+    print("errors", errors, "orders", orders)
+    assert np.all((orders > 0.8) & (orders < 1.3)), orders
+
+
+def test_sav_checkpoint_round_trip_with_a_flow(grid32, transform_factory):
+    """A checkpoint keeps ``r``, ``C`` and the transport history.
+
+    ``to_arrays``/``from_arrays`` round-trip them, and the restored run continues as the
+    uninterrupted one to round-off.
+    """
+    T = transform_factory(grid32.shape)
+    b = PhaseFieldBackend(grid32, T, _physics("multipliers"), mobility=1e-2)
+    fl = make_fluid("navier-stokes", grid32, T, viscosity=0.1)
+    fs = fl.initial_state(velocity_field("extension", {"rate": 1.0}, grid32))
+    c = Coupling(fl, b)
+    state = c.initial_state(fs, b.initialize(_spheroid(grid32, 1.2, 1.8), velocity=fs.u))
+    for _ in range(3):
+        state, _ = c.step(state, 0.004)
+    arrays = {k: np.array(v) for k, v in b.to_arrays(state.interface).items()}
+    restored = b.from_arrays(arrays)
+    assert len(restored.transport_history) == 2 and restored.sav_r == state.interface.sav_r
+    branch = c.initial_state(state.fluid, restored)
+    for _ in range(4):
+        state, _ = c.step(state, 0.004)
+        branch, _ = c.step(branch, 0.004)
+    assert np.abs(state.interface.phi - branch.interface.phi).max() < 1e-12
+    assert state.interface.sav_r == pytest.approx(branch.interface.sav_r, rel=1e-13)
