@@ -30,14 +30,21 @@ from scipy import optimize
 from . import shapes
 from .grid import Grid
 
-__all__ = ["velocity_field", "initial_distance", "disc_semi_axes", "oblate_area"]
+__all__ = ["velocity_field", "initial_distance", "disc_semi_axes", "oblate_area", "distance_from_phase"]
+
+#: ``distance_from_phase`` clips ``φ`` to ``±(1 − PHASE_CLIP)`` before inverting the
+#: profile (``artanh(±1)`` is infinite, and a stored tanh rounds to ``±1`` a few widths
+#: out): the recovered distance saturates at ``±√2 ε artanh(1 − PHASE_CLIP)`` (≈ 10.3 ε),
+#: far beyond the profiles both backends rebuild from it.  The scene module documents
+#: the same value (``eulerian_vesicle.scene.PHASE_CLIP``).
+PHASE_CLIP = 1e-6
 
 
 def velocity_field(kind: str, params: Mapping[str, Any], grid: Grid) -> np.ndarray:
-    """The velocity ``(3, *grid.shape)`` of a scene's ``[flow]`` table."""
+    """Return the velocity ``(3, *grid.shape)`` of a scene's ``[flow]`` table."""
     x, y, z = grid.coords
     zeros = np.zeros(grid.shape)
-    kx, ky, kz = (2 * math.pi / l for l in grid.lengths)
+    kx, ky, kz = (2 * math.pi / length for length in grid.lengths)
     if kind == "zero":
         return np.zeros((3, *grid.shape))
     if kind == "jet":
@@ -94,11 +101,27 @@ def disc_semi_axes(area: float, volume: float) -> tuple[float, float]:
     return a, ratio * a
 
 
+def distance_from_phase(phi: np.ndarray, width: float, clip: float = PHASE_CLIP) -> np.ndarray:
+    """Invert the phase-field profile: ``d = √2 ε artanh(φ)``, ``ε = width``.
+
+    ``φ = tanh(d/(√2 ε))`` is :func:`eulerian_vesicle.shapes.tanh_profile` (positive
+    inside).  ``φ`` is clipped to ``±(1 − clip)`` first, so
+    ``|d| ≤ √2 ε artanh(1 − clip)``; inside that band the inversion is exact up to
+    round-off, ``δd ≈ √2 ε δφ/(1 − φ²)``.
+    """
+    if not (width > 0 and math.isfinite(width)):
+        raise ValueError(f"width must be > 0 and finite, got {width!r}")
+    bound = 1.0 - clip
+    return math.sqrt(2.0) * float(width) * np.arctanh(np.clip(np.asarray(phi, dtype=float), -bound, bound))
+
+
 def initial_distance(kind: str, params: Mapping[str, Any], grid: Grid) -> np.ndarray:
     """Signed distance (positive inside) of a scene's ``[shape]`` on the periodic grid.
 
     Each shape is evaluated with minimum-image coordinates about its centre, so it may
-    cross the box boundary.
+    cross the box boundary.  A ``file`` holds the array ``field``: a signed distance
+    (``params["field"] = "distance"``, the default) or a phase field (``"phase"``,
+    converted by :func:`distance_from_phase` with ``params["width"]``).
     """
     x, y, z = grid.coords
     L = grid.lengths
@@ -125,5 +148,11 @@ def initial_distance(kind: str, params: Mapping[str, Any], grid: Grid) -> np.nda
                             periodic(shapes.sphere, params["radius"], center=c1))
     if kind == "file":
         with np.load(params["path"], allow_pickle=False) as data:
-            return np.array(data["field"], dtype=float)
+            field = np.array(data["field"], dtype=float)
+        holds = params.get("field", "distance")
+        if holds == "distance":
+            return field
+        if holds == "phase":
+            return distance_from_phase(field, params["width"])
+        raise ValueError(f"file field {holds!r} is neither 'distance' nor 'phase'")
     raise ValueError(f"shape kind {kind!r} is unknown")

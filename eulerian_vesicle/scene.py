@@ -22,6 +22,8 @@ Schema (defaults in brackets)::
                 constraint = multipliers | penalty | off [off]
                 target [initial value]          stiffness (penalty only)
     [shape]     kind = sphere | spheroid | torus | disc | two-spheres | file (+ parameters)
+                (file: path, field = distance | phase, width (phase only): see
+                docs/scenes.md)
     [backend]   name = phasefield | levelset | none
     [phasefield], [levelset]   the backend's own parameters (its constructor's keywords)
     [outflow]   axis = x | y | z   width [0.6]   velocity_rate [5000]   interface_rate [2e4]
@@ -30,16 +32,22 @@ Schema (defaults in brackets)::
     [output]    mesh_every [1]  checkpoint_every [10]  ply [true]
     [numerics]  fft = pyfftw | scipy [pyfftw]   threads [auto]   planner [FFTW_MEASURE]
                 runaway_factor [1e3]
+
+The full schema, key by key, with the semantic rules (stability bounds, output
+interval, targets, initial-field files) is in ``docs/scenes.md``.
 """
 
 from __future__ import annotations
 
 import copy
+import difflib
 import importlib.resources
 import inspect
 import math
 import tomllib
 import warnings
+import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
@@ -48,6 +56,7 @@ import numpy as np
 
 from .backend import BACKENDS, CONSTRAINT_MODES, ConstraintSpec, MembranePhysics
 from .fluid import FluidModel
+from .timestepping import SCHEMES
 
 __all__ = [
     "SceneError",
@@ -60,6 +69,8 @@ __all__ = [
     "resolve_scene_path",
     "FLOW_KINDS",
     "SHAPE_KINDS",
+    "FIELD_KINDS",
+    "MAX_CFL",
 ]
 
 FLOW_KINDS = ("zero", "jet", "shear", "extension", "taylor-green")
@@ -77,6 +88,32 @@ WARN_INTERFACE_CELLS = 2.0
 #: A shape must leave this many grid spacings between itself and its periodic copy.
 SHAPE_MARGIN_CELLS = 4.0
 
+#: What an initial-field file (``[shape] kind = "file"``) holds: a signed distance
+#: (positive inside, length units) or a phase-field indicator in [-1, 1] (positive
+#: inside, the profile ``tanh(d/(sqrt(2) width))`` of :func:`eulerian_vesicle.shapes.tanh_profile`).
+FIELD_KINDS = ("distance", "phase")
+#: A phase file may overshoot [-1, 1] by this much (a spectral solver's Gibbs
+#: overshoot).  Its distance is ``sqrt(2) width artanh(phi)`` after clipping phi to
+#: +-(1 - eulerian_vesicle.initial.PHASE_CLIP) (see initial.distance_from_phase).
+PHASE_RANGE_TOLERANCE = 1e-3
+
+#: Largest stable CFL number of each multistep scheme on the imaginary axis (explicit
+#: advection: eigenvalues ``i theta``, ``theta = pi CFL`` per axis for spectral derivatives).
+#: Adams-Bashforth 3 (ETD3 with the zero symbol) is stable for ``theta <= 0.7236``
+#: (tests/test_timestepping.py::test_adams_bashforth_limits_and_imaginary_axis; derived in
+#: the docstring of eulerian_vesicle/timestepping.py; measured for the level set's
+#: transport in studies/levelset_stability.py); AB2 (ETD2) and Euler (ETD1) amplify
+#: imaginary eigenvalues at every step size, so their bound is 0.  This table belongs
+#: next to ``timestepping.SCHEMES``; it lives here until it is moved.
+AB3_IMAGINARY_AXIS_THETA = 0.7236
+MAX_CFL = {"etd1": 0.0, "etd2": 0.0, "etd3": AB3_IMAGINARY_AXIS_THETA / math.pi}
+#: The fluid's multistep scheme (``make_fluid``'s default; a scene cannot choose it).
+FLUID_SCHEME = "etd3"
+
+#: ``time.output_interval`` with a fixed ``time.dt`` must be an integer multiple of it
+#: within this relative tolerance.
+OUTPUT_INTERVAL_RTOL = 1e-9
+
 
 class SceneError(ValueError):
     """An invalid scene: the message names the key, the value and what is allowed."""
@@ -89,15 +126,40 @@ class SceneWarning(UserWarning):
 _REQUIRED = object()
 
 
-class _Table:
-    """Reads one TOML table, remembering which keys were used (the rest are errors)."""
+def _unknown_key_error(t: "_Table", unknown: list[str], allowed) -> SceneError:
+    """Name each unknown key, with the closest allowed one (``difflib``) as a suggestion."""
+    allowed = sorted(allowed)
+    names = []
+    for k in unknown:
+        close = difflib.get_close_matches(k, allowed, n=1)
+        names.append(f"'{t.key(k)}'" + (f" (did you mean '{t.key(close[0])}'?)" if close else ""))
+    where = f"[{t.path}]" if t.path else "the top level"
+    plural = "s" if len(unknown) > 1 else ""
+    listed = ", ".join(allowed) or "(none)"
+    return SceneError(f"unknown scene key{plural} {', '.join(names)} in {where}; allowed here: {listed}")
 
-    def __init__(self, data: Mapping[str, Any], path: str):
+
+class _Table:
+    """Reads one TOML table, remembering which keys were used (the rest are errors).
+
+    ``expect`` declares the keys a table may hold and rejects the others at once, before
+    any value is read: an unknown key (a typo such as ``t_ned``) is named even when a
+    required key (``t_end``) is also missing.
+    """
+
+    def __init__(self, data: Mapping[str, Any], path: str, allowed=None):
         if not isinstance(data, Mapping):
             raise SceneError(f"scene key '{path}' must be a table, got {data!r}")
         self.data = dict(data)
         self.path = path
         self.used: set[str] = set()
+        if allowed is not None:
+            self.expect(allowed)
+
+    def expect(self, allowed) -> None:
+        unknown = sorted(set(self.data) - set(allowed))
+        if unknown:
+            raise _unknown_key_error(self, unknown, allowed)
 
     def key(self, name: str) -> str:
         return f"{self.path}.{name}" if self.path else name
@@ -105,7 +167,8 @@ class _Table:
     def has(self, name: str) -> bool:
         return name in self.data
 
-    def get(self, name: str, kind: type | tuple, default: Any = _REQUIRED, *, choices=None, check=None, what=""):
+    def get(self, name: str, kind: type | tuple, default: Any = _REQUIRED, *, choices=None, check=None,
+            what=""):
         self.used.add(name)
         if name not in self.data:
             if default is _REQUIRED:
@@ -114,31 +177,31 @@ class _Table:
         value = self.data[name]
         if kind is float and isinstance(value, int) and not isinstance(value, bool):
             value = float(value)
-        if kind is not None and not (isinstance(value, kind) and not (isinstance(value, bool) and kind in (int, float))):
+        bool_as_number = isinstance(value, bool) and kind in (int, float)
+        if kind is not None and not (isinstance(value, kind) and not bool_as_number):
             tname = kind.__name__ if isinstance(kind, type) else " or ".join(k.__name__ for k in kind)
             raise SceneError(f"scene key '{self.key(name)}' = {value!r}: must be a {tname}")
         if choices is not None and value not in choices:
-            raise SceneError(f"scene key '{self.key(name)}' = {value!r}: must be one of {', '.join(map(str, choices))}")
+            allowed = ", ".join(map(str, choices))
+            raise SceneError(f"scene key '{self.key(name)}' = {value!r}: must be one of {allowed}")
         if check is not None:
             ok, rule = check(value)
             if not ok:
                 raise SceneError(f"scene key '{self.key(name)}' = {value!r}: must be {rule}")
         return value
 
-    def sub(self, name: str, required: bool = False) -> "_Table":
+    def sub(self, name: str, required: bool = False, allowed=None) -> "_Table":
         self.used.add(name)
         if name not in self.data:
             if required:
                 raise SceneError(f"scene table '[{self.key(name)}]' is missing")
             return _Table({}, self.key(name))
-        return _Table(self.data[name], self.key(name))
+        return _Table(self.data[name], self.key(name), allowed)
 
     def finish(self) -> None:
         unknown = sorted(set(self.data) - self.used)
         if unknown:
-            allowed = ", ".join(sorted(self.used)) or "(none)"
-            where = f"[{self.path}]" if self.path else "the top level"
-            raise SceneError(f"unknown scene key '{self.key(unknown[0])}' in {where}; allowed here: {allowed}")
+            raise _unknown_key_error(self, unknown, self.used)
 
 
 def _positive(v):
@@ -157,7 +220,7 @@ def _vector3(t: _Table, name: str, default=None, positive=False):
     v = t.get(name, (list, int, float), default if default is not None else _REQUIRED)
     if isinstance(v, (int, float)):
         v = [float(v)] * 3
-    if len(v) != 3 or not all(isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c) for c in v):
+    if len(v) != 3 or not all(_is_number(c) and math.isfinite(c) for c in v):
         raise SceneError(f"scene key '{t.key(name)}' = {v!r}: must be a number or a list of 3 finite numbers")
     if positive and not all(c > 0 for c in v):
         raise SceneError(f"scene key '{t.key(name)}' = {v!r}: must be > 0")
@@ -175,8 +238,11 @@ class GridConfig:
 
 @dataclass(frozen=True)
 class TimeConfig:
-    """``dt`` fixed, or ``cfl`` adaptive (``dt``, if also given, is then the first step
-    and ``dt_max`` the cap); outputs every ``output_interval`` of simulated time."""
+    """The clock: a fixed step ``dt``, or an adaptive one at CFL number ``cfl``.
+
+    With ``cfl``, ``dt`` (if also given) is the first step and ``dt_max`` the cap;
+    outputs every ``output_interval`` of simulated time.
+    """
 
     t_end: float
     output_interval: float
@@ -197,8 +263,10 @@ class FluidConfig:
 
 @dataclass(frozen=True)
 class FlowConfig:
-    """Initial velocity (dynamic fluids) or the prescribed velocity.  ``params`` holds
-    the kind's parameters (see :func:`eulerian_vesicle.initial.velocity_field`)."""
+    """Initial velocity (dynamic fluids) or the prescribed velocity.
+
+    ``params`` holds the kind's parameters (see :func:`eulerian_vesicle.initial.velocity_field`).
+    """
 
     kind: str
     params: Mapping[str, Any]
@@ -267,6 +335,11 @@ class Scene:
 
 # --- parsing -----------------------------------------------------------------------------
 
+_TOP_KEYS = ("name", "description", "grid", "time", "fluid", "flow", "membrane", "shape", "backend",
+             *BACKENDS, "outflow", "output", "numerics")
+_TIME_KEYS = ("t_end", "dt", "cfl", "output_interval", "dt_max", "dt_min")
+_CONSTRAINT_KEYS = ("constraint", "target", "stiffness")
+
 _FLOW_PARAMS = {
     "zero": {},
     "jet": {"amplitude": 50 * math.pi, "sharpness": 48 / math.pi**2},
@@ -301,19 +374,43 @@ def _parse_grid(t: _Table) -> GridConfig:
 def _parse_time(t: _Table, grid: GridConfig) -> TimeConfig:
     t_end = t.get("t_end", float, check=_positive)
     dt = t.get("dt", float, None, check=_positive)
-    cfl = t.get("cfl", float, None, check=lambda v: (0 < v <= 2, "in (0, 2]"))
+    max_cfl = MAX_CFL[FLUID_SCHEME]
+    cfl = t.get("cfl", float, None, check=lambda v: (
+        0 < v <= max_cfl,
+        f"in (0, {max_cfl:.4g}]: the fluid's {FLUID_SCHEME} scheme (Adams-Bashforth 3 on advection) is "
+        f"stable on the imaginary axis for CFL <= {AB3_IMAGINARY_AXIS_THETA:g}/pi = {max_cfl:.4g} "
+        "(scene.MAX_CFL)"))
     if dt is None and cfl is None:
         raise SceneError(f"scene table '[{t.path}]' needs 'dt' (a fixed step) or 'cfl' (an adaptive one)")
-    out = t.get("output_interval", float, t_end / 10, check=_positive)
+    if dt is not None and dt > t_end:
+        raise SceneError(f"scene key '{t.key('dt')}' = {dt!r}: must be <= time.t_end = {t_end!r}")
+    fixed = cfl is None
+    # The default: a tenth of the run, rounded to a whole number of fixed steps.
+    default_out = t_end / 10 if not fixed else dt * max(1, round(t_end / 10 / dt))
+    out = t.get("output_interval", float, default_out, check=_positive)
+    if out > t_end * (1 + OUTPUT_INTERVAL_RTOL):
+        raise SceneError(f"scene key '{t.key('output_interval')}' = {out!r}: "
+                         f"must be <= time.t_end = {t_end!r}")
+    if fixed:
+        ratio = out / dt
+        k = round(ratio)
+        if k < 1 or abs(ratio - k) > OUTPUT_INTERVAL_RTOL * ratio:
+            lo, hi = max(1, math.floor(ratio)), max(1, math.ceil(ratio))
+            fits = [m * dt for m in (lo, hi) if m * dt <= t_end * (1 + OUTPUT_INTERVAL_RTOL)] or [dt]
+            near = " or ".join(dict.fromkeys(f"{v:.12g}" for v in fits))
+            raise SceneError(
+                f"scene key '{t.key('output_interval')}' = {out!r}: must be a whole multiple of the fixed "
+                f"step time.dt = {dt!r} (it is {ratio:.6g} steps); the nearest valid intervals are {near}"
+            )
+    if t.has("dt_max") and fixed:
+        raise SceneError(f"scene key '{t.key('dt_max')}' = {t.data['dt_max']!r}: applies to the adaptive "
+                         "step only; give time.cfl, or drop dt_max")
     dt_max = t.get("dt_max", float, math.inf, check=_positive)
-    dt_min = t.get("dt_min", float, 0.0, check=lambda v: (0 <= v < dt_max, f"in [0, time.dt_max = {dt_max:g})"))
+    dt_min = t.get("dt_min", float, 0.0,
+                   check=lambda v: (0 <= v < dt_max, f"in [0, time.dt_max = {dt_max:g})"))
     if dt_min > 0 and cfl is None:
         raise SceneError(f"scene key '{t.key('dt_min')}' = {dt_min!r}: applies to the adaptive step only; "
                          "give time.cfl, or drop dt_min")
-    if dt is not None and dt > t_end:
-        raise SceneError(f"scene key '{t.key('dt')}' = {dt!r}: must be <= time.t_end = {t_end!r}")
-    if out > t_end:
-        raise SceneError(f"scene key '{t.key('output_interval')}' = {out!r}: must be <= time.t_end = {t_end!r}")
     t.finish()
     return TimeConfig(t_end, out, dt, cfl, dt_max, dt_min)
 
@@ -321,30 +418,97 @@ def _parse_time(t: _Table, grid: GridConfig) -> TimeConfig:
 def _parse_constraint(t: _Table) -> ConstraintSpec:
     mode = t.get("constraint", str, "off", choices=CONSTRAINT_MODES)
     target = t.get("target", float, None, check=_finite)
+    if mode == "off" and target is not None:
+        raise SceneError(f"scene key '{t.key('target')}' = {target!r} is only used with "
+                         "constraint = \"multipliers\" or \"penalty\", not 'off'")
     stiffness = t.get("stiffness", float, 0.0 if mode != "penalty" else _REQUIRED, check=_positive,
                       what="a penalty constraint needs its stiffness M of (M/2)(X - X0)^2")
     if mode != "penalty" and t.has("stiffness"):
-        raise SceneError(f"scene key '{t.key('stiffness')}' is only used with constraint = \"penalty\", not {mode!r}")
+        raise SceneError(f"scene key '{t.key('stiffness')}' is only used with constraint = \"penalty\", "
+                         f"not {mode!r}")
     t.finish()
     return ConstraintSpec(mode, target, stiffness)
 
 
-def _parse_kind_table(t: _Table, table: Mapping[str, Mapping[str, Any]], kinds: tuple[str, ...], extra: dict) -> tuple[str, dict]:
+def _check_targets(membrane: MembranePhysics, backend: str, grid: GridConfig) -> None:
+    """Check the membrane targets, values of the backend's own functionals (ConstraintSpec).
+
+    The area (``S_eps`` for the phase field) must be > 0; the volume is the enclosed
+    volume in ``(0, |Omega|)`` for the level set; for the phase field it is
+    ``V = int phi`` (enclosed volume ``(V + |Omega|)/2``) in ``(-|Omega|, 0)``: a vesicle
+    encloses less than half the box, and a value >= 0 is almost surely an enclosed volume
+    given by mistake.
+    """
+    box = math.prod(grid.lengths)
+    area, volume = membrane.area, membrane.volume
+    if area.mode != "off" and area.target is not None and not area.target > 0:
+        raise SceneError(f"scene key 'membrane.area.target' = {area.target!r}: must be > 0 (the membrane's "
+                         "area; omit it to hold the initial area)")
+    if volume.mode == "off" or volume.target is None:
+        return
+    v = volume.target
+    if backend == "phasefield":
+        if not -box < v < 0:
+            raise SceneError(
+                f"scene key 'membrane.volume.target' = {v!r}: must be in (-|Omega|, 0) = ({-box:.6g}, 0): "
+                "the phase field's volume functional is V = int phi = 2 x enclosed volume - |Omega| "
+                f"(this value encloses "
+                f"{(v + box) / 2:.6g} of the box's {box:.6g}; a vesicle encloses less than half of it); "
+                "omit the target to hold the initial value"
+            )
+    elif not 0 < v < box:
+        raise SceneError(
+            f"scene key 'membrane.volume.target' = {v!r}: must be in (0, |Omega|) = (0, {box:.6g}) "
+            "(the enclosed volume; omit it to hold the initial volume)"
+        )
+
+
+def _parse_kind_table(t: _Table, table: Mapping[str, Mapping[str, Any]], kinds: tuple[str, ...],
+                      extra: dict) -> tuple[str, dict]:
+    # Unknown keys first (against every kind's keys, then against the chosen kind's),
+    # so that a typo is named even when a required key is also missing.
+    keys_of = {k: {"kind", *table[k], *extra.get(k, {})} for k in kinds}
+    named = t.data.get("kind")
+    known = isinstance(named, str) and named in keys_of
+    t.expect(keys_of[named] if known else set().union(*keys_of.values()))
     kind = t.get("kind", str, choices=kinds)
     params = {}
     for name, default in table[kind].items():
-        params[name] = t.get(name, float, default, check=_positive if default is _REQUIRED or default > 0 else _finite)
+        check = _positive if default is _REQUIRED or default > 0 else _finite
+        params[name] = t.get(name, float, default, check=check)
     for name, reader in extra.get(kind, {}).items():
         params[name] = reader(t, name)
     return kind, params
+
+
+def _read_field_kind(t: _Table, name: str) -> str:
+    return t.get(name, str, choices=FIELD_KINDS,
+                 what='what the file holds: "distance" (a signed distance, positive inside) or "phase" '
+                      '(an indicator in [-1, 1], positive inside, of interface width shape.width)')
+
+
+def _read_field_width(t: _Table, name: str) -> float | None:
+    holds = t.data.get("field")
+    if holds != "phase":
+        if t.has(name):
+            t.used.add(name)
+            raise SceneError(f"scene key '{t.key(name)}' = {t.data[name]!r} is only used with "
+                             f"field = \"phase\", not {holds!r}")
+        return None
+    return t.get(name, float, check=_positive,
+                 what="a phase file needs the interface width eps of its profile phi = tanh(d/(sqrt(2) eps)) "
+                      "(length units), to recover the distance d")
 
 
 def _parse_shape(t: _Table, grid: GridConfig) -> ShapeConfig:
     center = lambda tt, name: _vector3(tt, name, default=0.0)  # noqa: E731
     extra = {k: {"center": center} for k in SHAPE_KINDS if k != "file"}
     extra["two-spheres"]["axis"] = lambda tt, name: tt.get(name, int, 1, choices=(0, 1, 2))
-    extra["file"] = {"path": lambda tt, name: tt.get(name, str)}
+    extra["file"] = {"path": lambda tt, name: tt.get(name, str, what="the .npz holding the array 'field'"),
+                     "field": _read_field_kind, "width": _read_field_width}
     kind, params = _parse_kind_table(t, _SHAPE_PARAMS, SHAPE_KINDS, extra)
+    if kind == "file" and params["width"] is None:
+        del params["width"]
     t.finish()
     _check_shape_fits(kind, params, grid, t.path)
     return ShapeConfig(kind, params)
@@ -373,11 +537,12 @@ def _shape_extent(kind: str, p: Mapping[str, Any]) -> tuple[float, float, float]
 
 def _check_shape_fits(kind: str, p: Mapping[str, Any], grid: GridConfig, path: str) -> None:
     if kind == "torus" and not p["major"] > p["minor"]:
-        raise SceneError(f"scene key '{path}.minor' = {p['minor']!r}: must be < {path}.major = {p['major']!r} (a ring torus)")
+        raise SceneError(f"scene key '{path}.minor' = {p['minor']!r}: must be < {path}.major = "
+                         f"{p['major']!r} (a ring torus)")
     if kind == "two-spheres" and not p["separation"] > 2 * p["radius"]:
         raise SceneError(
-            f"scene key '{path}.separation' = {p['separation']!r}: must exceed 2 x radius = {2 * p['radius']!r} "
-            "(the spheres would overlap)"
+            f"scene key '{path}.separation' = {p['separation']!r}: must exceed 2 x radius = "
+            f"{2 * p['radius']!r} (the spheres would overlap)"
         )
     if kind == "disc":
         from .initial import disc_semi_axes
@@ -391,28 +556,98 @@ def _check_shape_fits(kind: str, p: Mapping[str, Any], grid: GridConfig, path: s
         margin = SHAPE_MARGIN_CELLS * length / n
         if e > length - margin:
             raise SceneError(
-                f"scene table '[{path}]': a {kind} of extent {e:.4g} along axis {'xyz'[axis]} does not fit in the box "
-                f"of length {length:.4g} (it must leave {SHAPE_MARGIN_CELLS:g} grid spacings to its periodic copy)"
+                f"scene table '[{path}]': a {kind} of extent {e:.4g} along axis {'xyz'[axis]} does not fit "
+                f"in the box of length {length:.4g} (it must leave {SHAPE_MARGIN_CELLS:g} grid spacings to "
+                "its periodic copy)"
             )
 
 
-def _backend_keywords(name: str) -> set[str]:
+def _backend_defaults(name: str) -> dict[str, Any]:
+    """Return the backend constructor's own keywords and their defaults."""
     module, cls = BACKENDS[name].split(":")
     backend_cls = getattr(importlib.import_module(module), cls)
     params = inspect.signature(backend_cls.__init__).parameters
-    return {p for p in params if p not in ("self", "grid", "transform", "physics")}
+    return {p: v.default for p, v in params.items() if p not in ("self", "grid", "transform", "physics")}
 
 
-def _parse_backend_table(t: _Table, name: str, grid: GridConfig, warn: list[str]) -> dict:
-    allowed = _backend_keywords(name)
-    unknown = sorted(set(t.data) - allowed)
-    if unknown:
-        raise SceneError(f"unknown scene key '{t.key(unknown[0])}' in [{t.path}]; allowed here: {', '.join(sorted(allowed))}")
+def _is_number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _check_backend_type(t: _Table, key: str, value: Any, default: Any) -> None:
+    """Ask for a value of the default's type (a number where the default is ``None``)."""
+    if isinstance(default, bool):
+        ok, tname = isinstance(value, bool), "a boolean"
+    elif isinstance(default, int):
+        ok, tname = isinstance(value, int) and not isinstance(value, bool), "an integer"
+    elif isinstance(default, float) or default is None:
+        ok, tname = _is_number(value), "a number"
+    elif isinstance(default, str):
+        ok, tname = isinstance(value, str), "a string"
+    else:  # pragma: no cover - no such keyword today
+        return
+    if not ok:
+        raise SceneError(f"scene key '{t.key(key)}' = {value!r}: must be {tname}")
+    if _is_number(value) and not math.isfinite(value):
+        raise SceneError(f"scene key '{t.key(key)}' = {value!r}: must be finite")
+
+
+def _check_backend_stepping(t: _Table, name: str, params: dict, defaults: dict, fluid: FluidModel,
+                            warn: list[str]) -> None:
+    """Check the backend's transport scheme and CFL number against :data:`MAX_CFL`."""
+    scheme = params.get("scheme", defaults.get("scheme"))
+    if "cfl" in params and not params["cfl"] > 0:
+        raise SceneError(f"scene key '{t.key('cfl')}' = {params['cfl']!r}: must be > 0")
+    advected = fluid is not FluidModel.NONE
+    if name == "levelset":
+        if scheme not in SCHEMES:
+            raise SceneError(f"scene key '{t.key('scheme')}' = {scheme!r}: "
+                             f"must be one of {', '.join(SCHEMES)}")
+        # Pure transport (a zero symbol): Adams-Bashforth on the imaginary axis.
+        if advected and MAX_CFL[scheme] == 0:
+            raise SceneError(
+                f"scene key '{t.key('scheme')}' = {scheme!r}: with fluid.model = \"{fluid.value}\" the level "
+                f"set is advected, and {scheme} is unstable on the imaginary axis at every CFL (it amplifies "
+                f"each advected mode at every step); use \"etd3\" (stable for CFL <= {MAX_CFL['etd3']:.4g})"
+            )
+        cfl = params.get("cfl")
+        if cfl is not None and MAX_CFL[scheme] > 0 and cfl > MAX_CFL[scheme]:
+            raise SceneError(
+                f"scene key '{t.key('cfl')}' = {cfl!r}: must be in (0, {MAX_CFL[scheme]:.4g}]: the level "
+                f"set's {scheme} transport is stable on the imaginary axis for CFL <= {MAX_CFL[scheme]:.4g} "
+                "(scene.MAX_CFL)"
+            )
+    elif name == "phasefield":
+        # The backend checks its own scheme names (it may offer more than the ETD family).
+        # ETD2 is its designed ETD scheme: its stiff symbol damps the largest wavenumbers
+        # that AB2 would amplify (phasefield/backend.py, "Time stepping").
+        if scheme == "etd3":
+            warn.append(
+                f"scene key '{t.key('scheme')}' = 'etd3': the phase field's ETD3 has large-step roots "
+                "outside the unit disc at the interface modes (phasefield/backend.py, 'Time stepping'), "
+                "which brings a stiff step bound back; its designed scheme is \"etd2\""
+            )
+        elif scheme == "etd1" and advected:
+            warn.append(
+                f"scene key '{t.key('scheme')}' = 'etd1': with fluid.model = \"{fluid.value}\" the phase "
+                "field is advected, and etd1 (exponential Euler) is unstable on the imaginary axis at every "
+                "CFL; only the stiff symbol's damping holds it; \"etd2\" is the designed scheme"
+            )
+
+
+def _parse_backend_table(t: _Table, name: str, grid: GridConfig, warn: list[str],
+                         fluid: FluidModel = FluidModel.NONE) -> dict:
+    defaults = _backend_defaults(name)
+    t.expect(defaults)
     params = dict(t.data)
     for k, v in params.items():
-        if isinstance(v, float) and not math.isfinite(v):
-            raise SceneError(f"scene key '{t.key(k)}' = {v!r}: must be finite")
-    h = min(l / n for l, n in zip(grid.lengths, grid.shape))
+        _check_backend_type(t, k, v, defaults[k])
+    if "interface_width" in params and "interface_width_cells" in params:
+        raise SceneError(f"scene keys '{t.key('interface_width')}' = {params['interface_width']!r} and "
+                         f"'{t.key('interface_width_cells')}' = {params['interface_width_cells']!r}: "
+                         "give one of them, not both")
+    _check_backend_stepping(t, name, params, defaults, fluid, warn)
+    h = min(length / n for length, n in zip(grid.lengths, grid.shape))
     width_cells = None
     if "interface_width" in params:
         width_cells = params["interface_width"] / h
@@ -423,13 +658,14 @@ def _parse_backend_table(t: _Table, name: str, grid: GridConfig, warn: list[str]
     if width_cells is not None:
         if not width_cells >= MIN_INTERFACE_CELLS:
             raise SceneError(
-                f"scene key '{t.key(key)}' = {params[key]!r}: the interface is {width_cells:.3g} grid spacings wide; "
-                f"it must be at least {MIN_INTERFACE_CELLS:g} (h = {h:.4g})"
+                f"scene key '{t.key(key)}' = {params[key]!r}: the interface is {width_cells:.3g} grid "
+                f"spacings wide; it must be at least {MIN_INTERFACE_CELLS:g} (h = {h:.4g})"
             )
         if width_cells < WARN_INTERFACE_CELLS:
             warn.append(
-                f"scene key '{t.key(key)}' = {params[key]!r}: the interface is only {width_cells:.3g} grid spacings wide "
-                f"(< {WARN_INTERFACE_CELLS:g}); the profile is under-resolved and the run may be inaccurate or unstable"
+                f"scene key '{t.key(key)}' = {params[key]!r}: the interface is only {width_cells:.3g} grid "
+                f"spacings wide (< {WARN_INTERFACE_CELLS:g}); the profile is under-resolved and the run may "
+                "be inaccurate or unstable"
             )
     return params
 
@@ -437,49 +673,51 @@ def _parse_backend_table(t: _Table, name: str, grid: GridConfig, warn: list[str]
 def parse_scene(doc: Mapping[str, Any], origin: str = "<scene>") -> Scene:
     """Validate a scene document (the dict ``tomllib`` returns)."""
     doc = copy.deepcopy(dict(doc))
-    top = _Table(doc, "")
+    top = _Table(doc, "", _TOP_KEYS)
     name = top.get("name", str, Path(origin).stem)
     description = top.get("description", str, "")
-    grid = _parse_grid(top.sub("grid", required=True))
-    time = _parse_time(top.sub("time", required=True), grid)
-    ft = top.sub("fluid")
+    grid = _parse_grid(top.sub("grid", required=True, allowed=("n", "length")))
+    time = _parse_time(top.sub("time", required=True, allowed=_TIME_KEYS), grid)
+    ft = top.sub("fluid", allowed=("model", "viscosity"))
     fluid = FluidConfig(
         FluidModel(ft.get("model", str, "navier-stokes", choices=[m.value for m in FluidModel])),
         ft.get("viscosity", float, 0.0, check=_nonnegative),
     )
     ft.finish()
-    if fluid.model is FluidModel.NAVIER_STOKES and time.cfl is None and time.dt is None:  # pragma: no cover - caught above
-        raise SceneError("time step missing")
     flt = top.sub("flow")
     default_flow = "zero"
     kind, params = _parse_kind_table(flt, _FLOW_PARAMS, FLOW_KINDS, {}) if flt.data else (default_flow, {})
     flt.finish()
     flow = FlowConfig(kind, params)
     if fluid.model is FluidModel.NONE and kind != "zero":
-        raise SceneError(f"scene key 'flow.kind' = {kind!r}: fluid.model = \"none\" carries no velocity; use \"zero\" or another fluid model")
+        raise SceneError(f"scene key 'flow.kind' = {kind!r}: fluid.model = \"none\" carries no velocity; "
+                         "use \"zero\" or another fluid model")
     if fluid.model is FluidModel.PRESCRIBED and kind == "zero":
         warn_zero = True
     else:
         warn_zero = False
-    mt = top.sub("membrane")
+    mt = top.sub("membrane", allowed=("spontaneous_curvature", "area", "volume"))
     membrane = MembranePhysics(
         spontaneous_curvature=mt.get("spontaneous_curvature", float, 0.0, check=_finite),
-        area=_parse_constraint(mt.sub("area")),
-        volume=_parse_constraint(mt.sub("volume")),
+        area=_parse_constraint(mt.sub("area", allowed=_CONSTRAINT_KEYS)),
+        volume=_parse_constraint(mt.sub("volume", allowed=_CONSTRAINT_KEYS)),
     )
     mt.finish()
-    bt = top.sub("backend", required=True)
+    bt = top.sub("backend", required=True, allowed=("name",))
     backend_name = bt.get("name", str, choices=BACKEND_NAMES)
     bt.finish()
+    if backend_name != "none":
+        _check_targets(membrane, backend_name, grid)
     warn: list[str] = []
     if warn_zero:
-        warn.append("fluid.model = \"prescribed\" with flow.kind = \"zero\": the membrane relaxes in a fluid at rest; "
-                    "fluid.model = \"none\" does the same without the fluid arrays")
+        warn.append("fluid.model = \"prescribed\" with flow.kind = \"zero\": the membrane relaxes in a fluid "
+                    "at rest; fluid.model = \"none\" does the same without the fluid arrays")
     backend_params: dict[str, Any] = {}
     for name_ in BACKENDS:
         sub = top.sub(name_)
         if sub.data or name_ == backend_name:
-            parsed = _parse_backend_table(sub, name_, grid, warn if name_ == backend_name else [])
+            chosen = name_ == backend_name
+            parsed = _parse_backend_table(sub, name_, grid, warn if chosen else [], fluid.model)
             if name_ == backend_name:
                 backend_params = parsed
     if backend_name == "none":
@@ -487,12 +725,13 @@ def parse_scene(doc: Mapping[str, Any], origin: str = "<scene>") -> Scene:
         if top.has("shape"):
             top.sub("shape")  # allowed (one file for several backends) but unused
         if membrane.area.mode != "off" or membrane.volume.mode != "off":
-            raise SceneError("scene table '[membrane]' holds constraints but backend.name = \"none\" has no membrane")
+            raise SceneError("scene table '[membrane]' holds constraints but backend.name = \"none\" "
+                             "has no membrane")
     else:
         shape = _parse_shape(top.sub("shape", required=True), grid)
     outflow = None
     if top.has("outflow"):
-        zt = top.sub("outflow")
+        zt = top.sub("outflow", allowed=("axis", *OUTFLOW_DEFAULTS))
         axis = zt.get("axis", str, choices=("x", "y", "z"))
         a = "xyz".index(axis)
         half = 0.25 * grid.lengths[a]
@@ -500,21 +739,24 @@ def parse_scene(doc: Mapping[str, Any], origin: str = "<scene>") -> Scene:
             axis=axis,
             width=zt.get("width", float, OUTFLOW_DEFAULTS["width"],
                          check=lambda v: (0 < v <= half, f"in (0, L/4 = {half:g}]")),
-            velocity_rate=zt.get("velocity_rate", float, OUTFLOW_DEFAULTS["velocity_rate"], check=_nonnegative),
-            interface_rate=zt.get("interface_rate", float, OUTFLOW_DEFAULTS["interface_rate"], check=_nonnegative),
+            velocity_rate=zt.get("velocity_rate", float, OUTFLOW_DEFAULTS["velocity_rate"],
+                                 check=_nonnegative),
+            interface_rate=zt.get("interface_rate", float, OUTFLOW_DEFAULTS["interface_rate"],
+                                  check=_nonnegative),
         )
         zt.finish()
         if fluid.model not in (FluidModel.NAVIER_STOKES, FluidModel.STOKES) and outflow.velocity_rate > 0:
-            warn.append(f"outflow.velocity_rate = {outflow.velocity_rate!r} with fluid.model = \"{fluid.model.value}\": "
-                        "only a dynamic fluid is forced; the zone only absorbs the interface")
-    ot = top.sub("output")
+            warn.append(f"outflow.velocity_rate = {outflow.velocity_rate!r} with "
+                        f"fluid.model = \"{fluid.model.value}\": only a dynamic fluid is forced; the zone "
+                        "only absorbs the interface")
+    ot = top.sub("output", allowed=("mesh_every", "checkpoint_every", "ply"))
     output = OutputConfig(
         mesh_every=ot.get("mesh_every", int, 1, check=lambda v: (v >= 0, ">= 0 (0: never)")),
         checkpoint_every=ot.get("checkpoint_every", int, 10, check=lambda v: (v >= 1, ">= 1")),
         ply=ot.get("ply", bool, True),
     )
     ot.finish()
-    nt = top.sub("numerics")
+    nt = top.sub("numerics", allowed=("fft", "threads", "planner", "runaway_factor"))
     numerics = NumericsConfig(
         fft=nt.get("fft", str, "pyfftw", choices=FFT_BACKENDS),
         threads=nt.get("threads", int, None, check=lambda v: (v >= 1, ">= 1")),
@@ -543,7 +785,7 @@ def shipped_scenes() -> dict[str, Path]:
 
 
 def resolve_scene_path(scene: str | Path) -> Path:
-    """A path to a scene file, or the name of a shipped scene."""
+    """Return the path of a scene file, or of a shipped scene given by name."""
     p = Path(scene)
     if p.suffix == ".toml" or p.exists():
         if not p.exists():
@@ -552,7 +794,8 @@ def resolve_scene_path(scene: str | Path) -> Path:
     shipped = shipped_scenes()
     if str(scene) in shipped:
         return shipped[str(scene)]
-    raise SceneError(f"scene {str(scene)!r} is neither a file nor a shipped scene; shipped: {', '.join(sorted(shipped))}")
+    raise SceneError(f"scene {str(scene)!r} is neither a file nor a shipped scene; "
+                     f"shipped: {', '.join(sorted(shipped))}")
 
 
 def _parse_value(text: str) -> Any:
@@ -599,30 +842,78 @@ def load_scene(scene: str | Path, overrides: list[str] | None = None, backend: s
         if not p.is_absolute():
             p = (path.parent / p).resolve()
         params = dict(scene_obj.shape.params, path=str(p))
-        _check_field_file(p, scene_obj.grid)
-        scene_obj = _replace_shape(scene_obj, ShapeConfig("file", params))
+        warn = _check_field_file(p, scene_obj.grid, params["field"])
+        for w in warn:
+            warnings.warn(w, SceneWarning, stacklevel=2)
+        scene_obj = _replace_shape(scene_obj, ShapeConfig("file", params), warn)
     return scene_obj
 
 
-def _replace_shape(scene: Scene, shape: ShapeConfig) -> Scene:
+def _replace_shape(scene: Scene, shape: ShapeConfig, warn: list[str] = ()) -> Scene:
     from dataclasses import replace
 
     raw = copy.deepcopy(dict(scene.raw))
     raw.setdefault("shape", {})["path"] = shape.params["path"]
-    return replace(scene, shape=shape, raw=raw)
+    return replace(scene, shape=shape, raw=raw, warnings=(*scene.warnings, *warn))
 
 
-def _check_field_file(path: Path, grid: GridConfig) -> None:
+def _check_field_file(path: Path, grid: GridConfig, holds: str = "distance") -> list[str]:
+    """Check an initial-field file (``[shape] kind = "file"``) and return its warnings.
+
+    The file must be a pickle-free ``.npz`` holding a real, finite array ``field`` of the
+    grid's shape that changes sign and fits what ``shape.field`` says it holds (a phase
+    in [-1, 1], a distance no larger than the box diagonal).  The warnings: a distance
+    that looks like a phase field.
+    """
+    where = f"scene key 'shape.path' = {str(path)!r}"
     if not path.exists():
-        raise SceneError(f"scene key 'shape.path' = {str(path)!r}: the file does not exist")
+        raise SceneError(f"{where}: the file does not exist")
+    if not path.is_file():
+        raise SceneError(f"{where}: not a file (a .npz archive holding the array 'field' is expected)")
     try:
-        with np.load(path, allow_pickle=False) as data:
-            if "field" not in data:
-                raise SceneError(f"scene key 'shape.path' = {str(path)!r}: the .npz holds {sorted(data.files)}, not 'field'")
+        data = np.load(path, allow_pickle=False)
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+        raise SceneError(f"{where}: cannot read it as .npz without pickle ({exc})") from None
+    if not isinstance(data, np.lib.npyio.NpzFile):
+        raise SceneError(f"{where}: a bare .npy array, not a .npz archive; "
+                         "save it as np.savez(path, field=array)")
+    with data:
+        if "field" not in data.files:
+            raise SceneError(f"{where}: the .npz holds {sorted(data.files)}, not 'field'")
+        try:
             f = data["field"]
-    except (OSError, ValueError) as exc:
-        raise SceneError(f"scene key 'shape.path' = {str(path)!r}: cannot read it as .npz without pickle ({exc})") from None
+        except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
+            raise SceneError(f"{where}: cannot read its array 'field' without pickle ({exc})") from None
+    if f.dtype.kind not in "iuf":
+        raise SceneError(f"{where}: 'field' has dtype {f.dtype}; it must be real numbers (a float or "
+                         "integer dtype, not complex, boolean, string or object)")
     if f.shape != grid.shape:
-        raise SceneError(f"scene key 'shape.path' = {str(path)!r}: 'field' has shape {f.shape}, the grid is {grid.shape}")
-    if not np.all(np.isfinite(f)) or not (f.max() > 0 > f.min()):
-        raise SceneError(f"scene key 'shape.path' = {str(path)!r}: 'field' must be finite and change sign (positive inside)")
+        raise SceneError(f"{where}: 'field' has shape {f.shape}, the grid is {grid.shape}")
+    f = f.astype(float, copy=False)
+    bad = ~np.isfinite(f)
+    if bad.any():
+        first = tuple(int(i) for i in np.argwhere(bad)[0])
+        raise SceneError(f"{where}: 'field' must be finite; {int(bad.sum())} values are NaN or infinite "
+                         f"(the first at index {first}: {f[first]!r})")
+    lo, hi = float(f.min()), float(f.max())
+    key = f"scene key 'shape.field' = {holds!r}"
+    if not hi > 0 > lo:
+        raise SceneError(f"{key}: 'field' in {str(path)!r} spans [{lo:.6g}, {hi:.6g}]; it must change sign "
+                         "(positive inside, negative outside) to hold a membrane")
+    warn = []
+    if holds == "phase":
+        if lo < -1 - PHASE_RANGE_TOLERANCE or hi > 1 + PHASE_RANGE_TOLERANCE:
+            raise SceneError(f"{key}: 'field' in {str(path)!r} spans [{lo:.6g}, {hi:.6g}]; a phase field "
+                             f"must lie in [-1, 1] (tolerance {PHASE_RANGE_TOLERANCE:g}); a signed distance "
+                             "is field = \"distance\"")
+    else:
+        diagonal = math.sqrt(sum(length * length for length in grid.lengths))
+        if max(hi, -lo) > diagonal:
+            raise SceneError(f"{key}: 'field' in {str(path)!r} spans [{lo:.6g}, {hi:.6g}]; a signed distance "
+                             f"on this box is at most its diagonal {diagonal:.6g} in magnitude (length "
+                             "units, not grid cells?)")
+        if lo >= -1 and hi <= 1 and np.mean(np.abs(f) > 0.99) > 0.5:
+            warn.append(f"{key}: 'field' in {str(path)!r} lies in [-1, 1] and is saturated at +-1 over most "
+                        "of the box: it looks like a phase field; if it is one, say field = \"phase\" and "
+                        "give shape.width")
+    return warn

@@ -1,5 +1,8 @@
-"""Scenes: every shipped scene validates, and every validation rule fires with a message
-that names the key, the value and what is allowed."""
+"""Scenes: every shipped scene validates.
+
+Every validation rule fires with a message that names the key, the value and what is
+allowed (the semantic rules: tests/test_scene_validation.py).
+"""
 
 import math
 
@@ -21,6 +24,7 @@ REQUIRED_SCENES = {"disc_in_jet", "sphere_at_rest", "ellipsoid_relaxation", "tor
 
 
 def base(**changes):
+    """Return a small valid scene with ``changes`` (``a__b`` is ``[a] b``; None deletes)."""
     doc = {
         "grid": {"n": 16},
         "time": {"t_end": 0.1, "dt": 0.01},
@@ -41,6 +45,7 @@ def base(**changes):
 
 
 def test_shipped_scenes_load_and_validate():
+    """Every shipped scene loads unchanged, with each available backend."""
     names = set(shipped_scenes())
     assert REQUIRED_SCENES <= names
     import importlib.util
@@ -54,6 +59,7 @@ def test_shipped_scenes_load_and_validate():
 
 
 def test_paper_scene_numbers():
+    """The paper's scene holds the paper's numbers."""
     s = load_scene("disc_in_jet")
     assert s.grid.shape == (64, 64, 64)
     h = 2 * math.pi / 64
@@ -66,6 +72,7 @@ def test_paper_scene_numbers():
 
 
 def test_the_default_scene_and_names():
+    """The CLI's default scene is shipped; unknown names and files are named."""
     from eulerian_vesicle.cli import DEFAULT_SCENE
 
     assert DEFAULT_SCENE in shipped_scenes()
@@ -86,27 +93,38 @@ def test_the_default_scene_and_names():
         ({"time__dt": None}, r"needs 'dt' \(a fixed step\) or 'cfl'"),
         ({"time__t_end": None}, r"'time.t_end' is missing"),
         ({"time__dt": 1.0}, r"'time.dt' = 1.0: must be <= time.t_end"),
-        ({"time__cfl": 3.0}, r"'time.cfl' = 3.0: must be in \(0, 2\]"),
+        ({"time__cfl": 3.0}, r"'time.cfl' = 3.0: must be in \(0, 0.2303\]: the fluid's etd3 scheme"),
         ({"time__output_interval": 5.0}, r"'time.output_interval' = 5.0: must be <= time.t_end"),
-        ({"fluid__model": "lbm"}, r"'fluid.model' = 'lbm': must be one of navier-stokes, stokes, prescribed, none"),
+        ({"fluid__model": "lbm"},
+         r"'fluid.model' = 'lbm': must be one of navier-stokes, stokes, prescribed, none"),
         ({"fluid__viscosity": -0.1}, r"'fluid.viscosity' = -0.1: must be >= 0"),
-        ({"flow__kind": "vortex-ring"}, r"'flow.kind' = 'vortex-ring': must be one of zero, jet, shear, extension, taylor-green"),
+        ({"flow__kind": "vortex-ring"},
+         r"'flow.kind' = 'vortex-ring': must be one of zero, jet, shear, extension, taylor-green"),
         ({"flow__kind": "jet"}, r"fluid.model = \"none\" carries no velocity"),
         ({"backend__name": "vof"}, r"'backend.name' = 'vof': must be one of phasefield, levelset, none"),
         ({"backend": None}, r"'\[backend\]' is missing"),
-        ({"shape__kind": "cube"}, r"'shape.kind' = 'cube': must be one of sphere, spheroid, torus, disc, two-spheres, file"),
+        ({"shape__kind": "cube"},
+         r"'shape.kind' = 'cube': must be one of sphere, spheroid, torus, disc, two-spheres, file"),
         ({"shape__radius": None}, r"'shape.radius' is missing"),
         ({"shape__radius": 3.5}, r"a sphere of extent 7 along axis x does not fit in the box"),
-        ({"shape__colour": "red"}, r"unknown scene key 'shape.colour' in \[shape\]; allowed here: center, kind, radius"),
-        ({"shape__kind": "torus", "shape__radius": None, "shape__major": 1.0, "shape__minor": 1.2}, r"'shape.minor' = 1.2: must be < shape.major"),
+        ({"shape__colour": "red"},
+         r"unknown scene key 'shape.colour' in \[shape\]; allowed here: center, kind, radius"),
+        ({"shape__kind": "torus", "shape__radius": None, "shape__major": 1.0, "shape__minor": 1.2},
+         r"'shape.minor' = 1.2: must be < shape.major"),
         ({"shape__kind": "two-spheres", "shape__separation": 2.0, "shape__radius": 1.2},
          r"'shape.separation' = 2.0: must exceed 2 x radius"),
-        ({"shape__kind": "disc", "shape__radius": None, "shape__area": 10.0, "shape__volume": 10.0}, r"reduced volume .* > 1: no surface"),
-        ({"membrane__area__constraint": "soft"}, r"'membrane.area.constraint' = 'soft': must be one of multipliers, penalty, off"),
-        ({"membrane__area__constraint": "penalty"}, r"'membrane.area.stiffness' is missing: a penalty constraint needs"),
-        ({"membrane__volume__stiffness": 10.0}, r"'membrane.volume.stiffness' is only used with constraint = \"penalty\""),
-        ({"phasefield__interface_width_cells": 0.5}, r"the interface is 0.5 grid spacings wide; it must be at least 1"),
-        ({"phasefield__epsilon": 0.2}, r"unknown scene key 'phasefield.epsilon' in \[phasefield\]; allowed here: .*interface_width"),
+        ({"shape__kind": "disc", "shape__radius": None, "shape__area": 10.0, "shape__volume": 10.0},
+         r"reduced volume .* > 1: no surface"),
+        ({"membrane__area__constraint": "soft"},
+         r"'membrane.area.constraint' = 'soft': must be one of multipliers, penalty, off"),
+        ({"membrane__area__constraint": "penalty"},
+         r"'membrane.area.stiffness' is missing: a penalty constraint needs"),
+        ({"membrane__volume__stiffness": 10.0},
+         r"'membrane.volume.stiffness' is only used with constraint = \"penalty\""),
+        ({"phasefield__interface_width_cells": 0.5},
+         r"the interface is 0.5 grid spacings wide; it must be at least 1"),
+        ({"phasefield__epsilon": 0.2},
+         r"unknown scene key 'phasefield.epsilon' in \[phasefield\]; allowed here: .*interface_width"),
         ({"numerics__fft": "cufft"}, r"'numerics.fft' = 'cufft': must be one of pyfftw, scipy"),
         ({"numerics__threads": 0}, r"'numerics.threads' = 0: must be >= 1"),
         ({"output__checkpoint_every": 0}, r"'output.checkpoint_every' = 0: must be >= 1"),
@@ -115,17 +133,20 @@ def test_the_default_scene_and_names():
     ],
 )
 def test_every_validation_error(changes, message):
+    """Each rule's message names the key, the value and what is allowed."""
     with pytest.raises(SceneError, match=message):
         parse_scene(base(**changes))
 
 
 def test_constraints_with_no_membrane_are_rejected():
+    """Constraints need a membrane."""
     doc = base(backend__name="none", membrane__area__constraint="multipliers")
     with pytest.raises(SceneError, match="holds constraints but backend.name = \"none\""):
         parse_scene(doc)
 
 
 def test_warnings_for_usable_but_doubtful_values():
+    """Usable but doubtful values load with a SceneWarning."""
     with pytest.warns(SceneWarning, match="only 1.5 grid spacings wide"):
         s = parse_scene(base(phasefield__interface_width_cells=1.5))
     assert any("under-resolved" in w for w in s.warnings)
@@ -134,7 +155,9 @@ def test_warnings_for_usable_but_doubtful_values():
 
 
 def test_overrides_and_backend_switch(tmp_path):
-    doc = apply_overrides(base(), ["grid.n=24", "phasefield.mobility=2e-3", 'backend.name="levelset"', "fluid.model=stokes"])
+    """``key.path=value`` overrides and the backend switch."""
+    doc = apply_overrides(base(), ["grid.n=24", "phasefield.mobility=2e-3", 'backend.name="levelset"',
+                                   "fluid.model=stokes"])
     assert doc["grid"]["n"] == 24 and doc["phasefield"]["mobility"] == 2e-3
     assert doc["backend"]["name"] == "levelset" and doc["fluid"]["model"] == "stokes"
     with pytest.raises(SceneError, match="must look like key.path=value"):
@@ -144,6 +167,7 @@ def test_overrides_and_backend_switch(tmp_path):
 
 
 def test_field_file_shape(tmp_path):
+    """A distance file loads by a path relative to the scene; bad files are named."""
     from eulerian_vesicle.grid import Grid
 
     grid = Grid.cube(16)
@@ -156,9 +180,10 @@ def test_field_file_shape(tmp_path):
     scene = tmp_path / "s.toml"
     for name, message in [("bad", r"'field' has shape \(8, 16, 16\), the grid is \(16, 16, 16\)"),
                           ("other", r"holds \['phi'\], not 'field'"), ("missing", "the file does not exist"),
-                          ("positive", "must be finite and change sign")]:
+                          ("positive", "must change sign")]:
         scene.write_text(f'[grid]\nn = 16\n[time]\nt_end = 0.1\ndt = 0.01\n[fluid]\nmodel = "none"\n'
-                         f'[shape]\nkind = "file"\npath = "{name}.npz"\n[backend]\nname = "phasefield"\n')
+                         f'[shape]\nkind = "file"\nfield = "distance"\npath = "{name}.npz"\n'
+                         '[backend]\nname = "phasefield"\n')
         with pytest.raises(SceneError, match=message):
             load_scene(scene)
     scene.write_text(scene.read_text().replace("positive.npz", "ok.npz"))
@@ -172,8 +197,12 @@ def test_field_file_shape(tmp_path):
 
 
 def test_paper_disc_reproduces_the_papers_functionals():
-    """The shipped disc, built on the scene's grid with the phase field's ε, has the
-    paper's S_ε = 45.99 and V(φ) = −202.21 (§3) — the numbers the penalties then hold."""
+    """The shipped disc, on the scene's grid with the phase field's ε, has the paper's functionals.
+
+    S_ε = 45.99 and V(φ) = ∫φ = −202.21 (§3, the paper's volume functional, the
+    backend's ``volume_functional = "bulk"``).  The default interface functional
+    ``∫(3φ − φ³)/2`` of the same φ encloses less (its curvature bias is 2.55× smaller).
+    """
     from eulerian_vesicle.backend import make_backend
     from eulerian_vesicle.fft import make_transform
     from eulerian_vesicle.grid import Grid
@@ -182,7 +211,14 @@ def test_paper_disc_reproduces_the_papers_functionals():
     s = load_scene("disc_in_jet")
     grid = Grid(s.grid.shape, s.grid.lengths)
     T = make_transform(grid.shape, planner_effort="FFTW_ESTIMATE")
-    backend = make_backend("phasefield", grid, T, s.membrane, s.backend.params)
+    params = {**s.backend.params, "volume_functional": "bulk"}
+    backend = make_backend("phasefield", grid, T, s.membrane, params)
     state = backend.initialize(initial_distance(s.shape.kind, s.shape.params, grid))
     assert state.terms.area == pytest.approx(45.99, abs=1e-6)
     assert state.terms.volume == pytest.approx(-202.21, abs=1e-6)
+    default = make_backend("phasefield", grid, T, s.membrane, s.backend.params)
+    v_interface = default.initialize(initial_distance(s.shape.kind, s.shape.params, grid)).terms.volume
+    # (V + |Ω|)/2 carries 4I_g ε²∫H dS: π²/6 (bulk) against π²/6 − 1 (interface), so the
+    # two V differ by 2ε²∫H dS, with ε²∫H dS = 2.54/(π²/6) from the bulk bias of the
+    # scene's comment (2.54 of enclosed volume)
+    assert -202.21 - v_interface == pytest.approx(2 * 2.54 / (math.pi**2 / 6), rel=0.01)
