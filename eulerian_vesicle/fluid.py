@@ -22,7 +22,8 @@ body force ``P = ∫ f·u``, so that a driver closes ``dEkin/dt = −Dν + P``.
 Notes
 -----
 FFT count of one Navier–Stokes step in 3D: 3 backward (ω from ω̂ = ik×û), 3 forward
-(``u×ω + f``), 3 backward (the new ``u`` from the new ``û``) = 9.  ``Dν`` uses
+(``u×ω + f``), 3 backward (the new ``u`` from the new ``û``) = 9 (the ETD2RK first
+step of an ``etd3`` or ``etd2`` run, :meth:`NavierStokes.step`, does this twice: 18).  ``Dν`` uses
 ``∫|∇u|² = ∫|ω|²`` (exact for periodic, divergence-free ``u``), so all three
 diagnostics are dot products of arrays the step holds anyway.
 """
@@ -152,6 +153,33 @@ class NavierStokes:
     a table over the box's shells (:func:`shells_of_box`) rather than from arrays of
     every mode: at 128³ the update reads 61 MB instead of 247 MB and writes 66 MB
     instead of 102 MB (the new ``û`` is written inside the box only).
+
+    Cold start.  A multistep scheme has no history at its first step.  ``etd3`` and
+    ``etd2`` start with one ETD2RK step (:mod:`.timestepping`, Cox & Matthews eq.
+    (22)) instead of exponential Euler, whose local error ``O(h²)`` would make an
+    ``etd3`` run second order::
+
+        â = E û⁰ + P(M h φ₁ N̂⁰),    û¹ = E û⁰ + P(M[(h φ₁ − h φ₂) N̂⁰ + h φ₂ N̂(a)]),
+
+    with ``N̂(a) = F[a×(∇×a) + f⁰]``: the force is held at its level-0 value in both
+    stages, because the coupling gives the fluid only ``f⁰``.  The local error is then
+    ``O(h³)`` and an unforced (or steadily forced) ``etd3`` run is third order globally;
+    with a time-dependent force the start is still limited by holding ``f`` over the
+    first step (local ``O(h² ḟ)``), the same limit the force's own extrapolation sets in
+    the coupling.  The step after it is the ordinary ``etd2`` from ``N̂⁰`` (the history
+    holds only that real level-0 term, with the step ``h``), then ``etd3``.  The start
+    costs one more explicit term and one more new ``u``: 18 FFTs instead of 9, once per
+    run (every later step keeps 9).  For Stokes ``N = f⁰`` does not depend on ``u``, so
+    ``N̂(a) = N̂⁰`` and the corrector adds nothing: the first step is exponential Euler,
+    which is then exactly ETD2RK, at 9 (6 unforced) FFTs.
+
+    An ``etd2`` run is second order from either start, but the exponential-Euler step's
+    error dominates it: on the 3D Taylor–Green vortex (64³, ν = 0.01, E(t = 1)) the
+    ETD2RK start makes it 5.5–5.8 times smaller at every Δt
+    (``benchmarks/bench_fluid_order.py``) for 9 more FFTs once per run, so ``etd2``
+    starts this way too; ``etd1`` is unchanged.  The history format
+    (:class:`FluidState`) is unchanged, so a checkpoint taken before the first step
+    restarts with the same ETD2RK step and any later one with the same history.
     """
 
     def __init__(
@@ -178,6 +206,9 @@ class NavierStokes:
         self._x_slot, self._y_slot, _ = box
         self._shell, k2_shells, k2_odd_shells = shells_of_box(grid, box)
         self.integrator = ExponentialIntegrator(-self.viscosity * k2_shells, scheme=scheme)
+        # The ETD2RK cold start (class notes) of the multistep schemes.  Private: a
+        # benchmark clears it to measure the former exponential-Euler start.
+        self._runge_kutta_start = self.integrator.history_length > 0
         self._inv_k2_shells = np.where(k2_odd_shells > 0, 1.0 / np.where(k2_odd_shells > 0, k2_odd_shells, 1.0), 0.0)
         self._table: tuple[object, np.ndarray] | None = None
         self._k1d = kernels.axis_wavenumbers(grid.k)
@@ -265,16 +296,23 @@ class NavierStokes:
             self._table = (c, table)
         return self._table[1]
 
-    def _update(self, u_hat: np.ndarray, n_hat: np.ndarray | None, history: tuple, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    def _update(self, u_hat: np.ndarray, n_hat: np.ndarray | None, history: tuple, dt: float,
+                coefficients=None) -> tuple[np.ndarray, np.ndarray]:
         """``û⁺ = E û + P(Σ_j C_j N̂⁻ʲ)`` in one fused pass; returns ``û⁺`` and ``û⁺/N``
-        (the latter in the work buffer, for the backward FFT to destroy)."""
+        (the latter in the work buffer, for the backward FFT to destroy).
+
+        ``coefficients`` (an :class:`~.timestepping.ETDCoefficients`) replaces the
+        integrator's multipliers for ``(dt, history steps)``; its ``C_j`` multiply
+        ``n_hat`` and the history's terms in order (the ETD2RK corrector)."""
         out = self._velocity_pool.take()
         if n_hat is None:
             c = self.integrator.coefficients(dt)
             n = ()
         else:
             history = history[: self.integrator.history_length]
-            c = self.integrator.coefficients(dt, *(h for _, h in history))
+            c = coefficients
+            if c is None:
+                c = self.integrator.coefficients(dt, *(h for _, h in history))
             n = (n_hat, *(nj for nj, _ in history))
         table = self._coefficient_table(c)
         # unused slots get any array of the right shape (the kernel reads only len(n))
@@ -287,16 +325,48 @@ class NavierStokes:
         """Advance ``dt``: returns the new state and the report at the old time level.
 
         ``force`` is ``f`` at the old time level, physical ``(3, *shape)`` or ``None``.
+        From a state without history (a cold start) Navier–Stokes takes the ETD2RK step
+        (class notes: 18 FFTs, ``f`` held at this level); every other step is one ETD
+        update (9 FFTs).
         """
         kernels.use_threads(self.transform.threads)
         n_hat, report = self._explicit(state, force)
-        u_hat, scaled = self._update(state.u_hat, n_hat, state.history, dt)
-        # the c2r transform may destroy `scaled` (a work buffer): no copy, and the
-        # 1/N was applied in the update's pass
-        u = self.transform.backward(scaled, out=self._real_pool.take(), overwrite_input=True, normalized=False)
+        if n_hat is not None and not state.history and self._runge_kutta_start and self.advection:
+            u_hat, u = self._etd2rk_start(state, n_hat, force, dt)
+        else:
+            u_hat, u = self._new_level(state.u_hat, n_hat, state.history, dt)
         history = () if n_hat is None else self.integrator.push(state.history, n_hat, dt, self.integrator.history_length)
         new = FluidState(t=state.t + dt, u_hat=u_hat, u=u, history=history, dt_prev=dt)
         return new, report
+
+    def _new_level(self, u_hat: np.ndarray, n_hat: np.ndarray | None, history: tuple, dt: float,
+                   coefficients=None) -> tuple[np.ndarray, np.ndarray]:
+        """Advance ``û`` by the ETD update (:meth:`_update`) and transform it back.
+
+        Returns ``(û⁺, u⁺)``; the backward transform costs 3 FFTs.
+        """
+        u_hat_new, scaled = self._update(u_hat, n_hat, history, dt, coefficients)
+        # the c2r transform may destroy `scaled` (a work buffer): no copy, and the
+        # 1/N was applied in the update's pass
+        u = self.transform.backward(scaled, out=self._real_pool.take(), overwrite_input=True, normalized=False)
+        return u_hat_new, u
+
+    def _etd2rk_start(self, state: FluidState, n_hat: np.ndarray, force: np.ndarray | None,
+                      dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """Take the first step of a cold start by ETD2RK (class notes): ``(û¹, u¹)``.
+
+        Predictor ``â = E û⁰ + P(M h φ₁ N̂⁰)`` (:meth:`_new_level` with no history, 3
+        FFTs), its explicit term ``N̂(a) = F[a×ω(a) + f⁰]`` (:meth:`_explicit`, 6 FFTs;
+        its report is discarded), corrector ``û¹ = E û⁰ + P(M[C₀ N̂⁰ + C₁ N̂(a)])`` with
+        ``C = (h φ₁ − h φ₂, h φ₂)`` (:meth:`.ExponentialIntegrator.etd2rk_corrector`, 3
+        FFTs) — the same fused update pass, with ``N̂(a)`` in the history slot.
+        """
+        a_hat, a = self._new_level(state.u_hat, n_hat, (), dt)
+        # the predicted level: only its explicit term is needed (f held at level 0)
+        n_a_hat, _ = self._explicit(FluidState(t=state.t + dt, u_hat=a_hat, u=a), force)
+        del a_hat, a  # back to their pools before the corrector takes its arrays
+        corrector = self.integrator.etd2rk_corrector(dt)
+        return self._new_level(state.u_hat, n_hat, ((n_a_hat, -dt),), dt, coefficients=corrector)
 
     def report(self, state: FluidState, force: np.ndarray | None) -> FluidReport:
         """The report at ``state``'s time level (costs the vorticity's 3 FFTs)."""

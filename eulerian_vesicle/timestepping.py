@@ -26,10 +26,27 @@ Schemes (a registry by literature name, as Dedalus does):
     Adams–Bashforth 3 for ``c = 0``.
 
 with ``φ₁(z) = (e^z − 1)/z``, ``φ₂(z) = (e^z − 1 − z)/z²``,
-``φ₃(z) = (e^z − 1 − z − z²/2)/z³`` (``φ_j(0) = 1/j!``).  A multistep scheme starts
-with the lower-order members (``etd3``: one ``etd1`` step, one ``etd2`` step); the
-exponential-Euler start has a local error ``O(h²)``, so from a cold start any multistep
-run is second order globally (``etd3`` with a smaller constant than ``etd2``).
+``φ₃(z) = (e^z − 1 − z − z²/2)/z³`` (``φ_j(0) = 1/j!``).  Given no history,
+:meth:`ExponentialIntegrator.advance` starts a multistep scheme with the lower-order
+members (``etd3``: one ``etd1`` step, one ``etd2`` step); the exponential-Euler start
+has a local error ``O(h²)``, so a run started that way is second order globally, and
+the start's error may dominate it (on the 3D Taylor–Green vortex such an ``etd3`` run is
+no more accurate than ``etd2``).
+
+Third order from a cold start: the one-step exponential Runge–Kutta scheme ETD2RK of
+Cox & Matthews (eq. (22)),
+
+    ``a = e^{ch} y + h φ₁ N(y)``,    ``y⁺ = a + h φ₂ (N(a) − N(y))``,
+
+has a local error ``O(h³)``; used as the first step (then ``etd2``, then ``etd3``) it
+keeps a whole ``etd3`` run third order, for one more evaluation of ``N``.  Its corrector
+is the variable-step ``etd2`` formula above with the predicted term ``N(a)`` as the
+"previous" level at a *negative* step ``h_p = −h``: ``(h²/h_p) φ₂ = −h φ₂``, so
+``y⁺ = e^{ch} y + (h φ₁ − h φ₂) N(y) + h φ₂ N(a)`` — linear interpolation of ``N``
+through ``t`` and ``t + h`` instead of extrapolation through ``t − h_p`` and ``t``
+(:meth:`ExponentialIntegrator.etd2rk_corrector`).  The fluid solver starts ``etd3`` and
+``etd2`` this way (:class:`eulerian_vesicle.fluid.NavierStokes`); :meth:`advance` without
+history is still the exponential-Euler start (the interface backends use it).
 
 Why the default is ``etd3``: explicit advection puts eigenvalues ``iθ`` on the
 imaginary axis, ``θ = |u| k_max Δt = π·CFL`` for spectral derivatives.  Adams–Bashforth 2
@@ -193,6 +210,27 @@ class ExponentialIntegrator:
             C = tuple(c * self._mask for c in C)
         self._cache = ETDCoefficients(key, E, C)
         return self._cache
+
+    def etd2rk_corrector(self, dt: float) -> ETDCoefficients:
+        """Multipliers of the corrector of ETD2RK (Cox & Matthews 2002, eq. (22)).
+
+        The start step is ``a = E y + h φ₁ N⁰`` (predictor: :meth:`coefficients` with no
+        previous step) and ``y⁺ = a + h φ₂ (N(a) − N⁰)`` (corrector), written as one
+        update from ``y``::
+
+            y⁺ = E y + (h φ₁ − h φ₂) N⁰ + h φ₂ N(a),
+
+        which is the variable-step ``etd2`` formula with ``N(a)`` in the place of the
+        previous explicit term and the previous step ``h_p = −h`` (module docstring):
+        ``C = (h φ₁ − h φ₂, h φ₂)``, ``C[0]`` multiplying ``N⁰``, ``C[1]`` ``N(a)``.
+        ``E`` is dimensionless; the ``C_j`` have the units of time (``N`` is a rate of
+        ``y``).  ``dt > 0`` is the step to take.  Needs a scheme with history
+        (``etd2``, ``etd3``): ``etd1`` has no slot for ``N(a)``.
+        """
+        if self.history_length < 1:
+            raise ValueError(f"ETD2RK needs a scheme with a history slot, not {self.scheme!r}")
+        # the etd2 branch of `coefficients`: interpolation through t and t + h
+        return self.coefficients(dt, -float(dt))
 
     def _spread(self, values: np.ndarray) -> np.ndarray:
         """From the symbol's distinct values back to its shape (a constant symbol, such

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from eulerian_vesicle import spectral as sp
-from eulerian_vesicle.fluid import FluidModel, NavierStokes, NoFlow, PrescribedFlow, make_fluid
+from eulerian_vesicle.fluid import FluidModel, FluidState, NavierStokes, NoFlow, PrescribedFlow, make_fluid
 from eulerian_vesicle.grid import Grid
 
 from .conftest import random_smooth
@@ -113,8 +113,9 @@ def test_divergence_stays_at_round_off(transform_factory, rng):
 def _budget_residual(dt, grid, T, nu, t_end=0.5):
     """max_n |(E^{n+1} − E^n)/Δt + (D^n + D^{n+1})/2 − (P^n + P^{n+1})/2| over a run.
 
-    The first step is the exponential-Euler start of ETD2 (local error O(Δt²), so its
-    residual is O(Δt)); it is reported separately and the rest must be O(Δt²).
+    The first step is the ETD2RK start with the force held at its level-0 value (for
+    this time-dependent force a local error O(Δt²), so its residual is O(Δt)); it is
+    reported separately and the rest must be O(Δt²).
     """
     ms = Manufactured(grid, T, nu)
     fluid = NavierStokes(grid, T, nu)
@@ -232,7 +233,7 @@ def test_cfl_bound(transform_factory):
 # --- the update pass against the textbook step ---------------------------------------
 
 from eulerian_vesicle.fluid import dealias_box, shells_of_box  # noqa: E402
-from eulerian_vesicle.timestepping import ExponentialIntegrator  # noqa: E402
+from eulerian_vesicle.timestepping import ExponentialIntegrator, phi_functions  # noqa: E402
 
 
 @pytest.mark.parametrize("shape", [(12, 10, 9), (16, 16, 16)], ids=["odd-mixed", "cube"])
@@ -253,7 +254,10 @@ def test_fused_update_equals_the_textbook_etd3_step(transform_factory, rng):
     """The compiled pass (shell table, box-only reads, zero writes outside) gives the
     step that full arrays give: ``û⁺ = E û + P(M Σ_j C_j N̂⁻ʲ)`` with the 2/3 mask
     ``M`` and the Leray projector ``P``, here over variable steps on a box with unequal
-    sides (so |k|² is not an integer lattice), through the scheme's start."""
+    sides (so |k|² is not an integer lattice), through the scheme's start: the first
+    step is ETD2RK in its textbook two-stage form (Cox & Matthews eq. (22)),
+    ``â = E û + P(M h φ₁ N̂⁰)``, ``û¹ = â + P(M h φ₂ (N̂(a) − N̂⁰))`` with the force held
+    at level 0, not the fused single pass with ``N̂(a)`` in the history slot."""
     grid = Grid((16, 12, 10), (2 * math.pi, 5.0, 4.0))
     T = transform_factory(grid.shape)
     nu = 0.05
@@ -261,15 +265,23 @@ def test_fused_update_equals_the_textbook_etd3_step(transform_factory, rng):
     ref = ExponentialIntegrator(-nu * grid.k2, scheme="etd3", explicit_mask=grid.dealias_mask)
     state = fluid.initial_state(random_smooth(grid, T, rng, kmax=5, batch=(3,)))
     u_hat, history = state.u_hat.copy(), ()
+
+    def explicit(v_hat, force):
+        """Form the textbook explicit term N̂ = F[u × ω + f] of the coefficients ``v_hat``."""
+        return T.forward(np.cross(T.backward(v_hat), T.backward(sp.curl(grid, v_hat)), axis=0) + force)
+
     for dt in (0.01, 0.013, 0.008, 0.011, 0.009):
         force = random_smooth(grid, T, rng, kmax=7, batch=(3,))  # has modes beyond the 2/3 box
-        # the textbook explicit term N̂ = F[u × ω + f] at this level, from the reference û
-        u = T.backward(u_hat)
-        w = T.backward(sp.curl(grid, u_hat))
-        n_hat = T.forward(np.cross(u, w, axis=0) + force)
-        c = ref.coefficients(dt, *(h for _, h in history))
-        v = sum(cj * nj for cj, nj in zip(c.C, (n_hat, *(nj for nj, _ in history))))
-        u_hat = c.E * u_hat + sp.leray_project(grid, v)
+        n_hat = explicit(u_hat, force)
+        if not history:
+            E, phi1, phi2 = phi_functions(-nu * grid.k2 * dt)
+            mask = grid.dealias_mask
+            a_hat = E * u_hat + sp.leray_project(grid, mask * dt * phi1 * n_hat)
+            u_hat = a_hat + sp.leray_project(grid, mask * dt * phi2 * (explicit(a_hat, force) - n_hat))
+        else:
+            c = ref.coefficients(dt, *(h for _, h in history))
+            v = sum(cj * nj for cj, nj in zip(c.C, (n_hat, *(nj for nj, _ in history))))
+            u_hat = c.E * u_hat + sp.leray_project(grid, v)
         history = ref.push(history, n_hat, dt, 2)
         state, _ = fluid.step(state, force, dt)
         scale = np.abs(u_hat).max()
@@ -299,17 +311,190 @@ class _CountingTransform:
         return self.inner.backward(a_hat, out=out, overwrite_input=overwrite_input, normalized=normalized)
 
 
-@pytest.mark.parametrize("advection, force, expected", [(True, True, 9), (True, False, 9), (False, True, 9), (False, False, 6)])
-def test_a_step_performs_the_documented_number_of_ffts(transform_factory, rng, advection, force, expected):
-    """The benchmark's floor is "9 FFTs per step" (3 for ω, 3 for u×ω + f, 3 for the new
+#: FFTs of the ETD2RK first step of Navier–Stokes: an ordinary step's 9 plus the
+#: predicted level's explicit term (3 + 3) and the corrected u (3).
+ETD2RK_START_FFTS = 18
+
+
+@pytest.mark.parametrize("advection, force, expected, first", [(True, True, 9, ETD2RK_START_FFTS),
+                                                               (True, False, 9, ETD2RK_START_FFTS),
+                                                               (False, True, 9, 9), (False, False, 6, 6)])
+def test_a_step_performs_the_documented_number_of_ffts(transform_factory, rng, advection, force, expected,
+                                                       first):
+    """Count the FFTs of the start and of ordinary steps.
+
+    The benchmark's floor is "9 FFTs per step" (3 for ω, 3 for u×ω + f, 3 for the new
     u): count them, with and without a force, for Navier–Stokes and Stokes (unforced
-    Stokes has no explicit term and skips its 3 forward transforms)."""
+    Stokes has no explicit term and skips its 3 forward transforms).  The first step of
+    Navier–Stokes is the ETD2RK start and costs 18, once; Stokes starts at its usual
+    count (its explicit term does not depend on u, so ETD2RK is exponential Euler).
+    """
     grid = Grid.cube(12)
     T = _CountingTransform(transform_factory(grid.shape))
     fluid = NavierStokes(grid, T, 0.01, advection=advection)
     state = fluid.initial_state(random_smooth(grid, T.inner, rng, kmax=3, batch=(3,)))
     f = random_smooth(grid, T.inner, rng, kmax=2, batch=(3,)) if force else None
-    for _ in range(3):  # the scheme's start (ETD1, ETD2) and a full ETD3 step
+    for i in range(4):  # the scheme's start (ETD2RK, ETD2) and full ETD3 steps
         T.count = 0
         state, _ = fluid.step(state, f, 1e-3)
-        assert T.count == expected
+        assert T.count == (first if i == 0 else expected), i
+
+
+# --- the cold start: third order on the 3D Taylor–Green vortex -------------------------
+
+#: Viscosity of the Taylor–Green checks (Re = 100 for U = L = 1).
+TG_VISCOSITY = 0.01
+#: Grid of the order checks: at t = 1 its E differs from the converged 64³ value
+#: 0.1174809339135 by 9e-12, far below the temporal errors measured, but the
+#: reference is computed on the same grid anyway, so only the time step is tested.
+TG_N = 32
+#: Steps of the RK4 reference to t = 1: its E changes by 1e-13 against 500 steps,
+#: 4000 times less than the smallest ETD3 error below.
+TG_REFERENCE_STEPS = 160
+
+
+def taylor_green_3d(grid):
+    """Sample the 3D Taylor–Green velocity ``(sin x cos y cos z, −cos x sin y cos z, 0)``."""
+    x, y, z = grid.coords
+    return _vec(np.sin(x) * np.cos(y) * np.cos(z), -np.cos(x) * np.sin(y) * np.cos(z), 0 * x * y * z)
+
+
+def _numpy_ns_rhs(grid, u_hat, nu):
+    """Evaluate the semi-discrete Navier–Stokes right-hand side with numpy alone.
+
+    ``dû/dt = −ν|k|² û + P M F[u × ω]`` (velocity/time units), with numpy's FFTs and
+    none of the solver's code (kernels, integrator, transform).
+    """
+    axes = (1, 2, 3)
+    k = [np.broadcast_to(ka, grid.spectral_shape) for ka in grid.k]
+    u = np.fft.irfftn(u_hat, s=grid.shape, axes=axes)
+    w_hat = 1j * np.stack([k[1] * u_hat[2] - k[2] * u_hat[1], k[2] * u_hat[0] - k[0] * u_hat[2],
+                           k[0] * u_hat[1] - k[1] * u_hat[0]])
+    w = np.fft.irfftn(w_hat, s=grid.shape, axes=axes)
+    n_hat = np.fft.rfftn(np.cross(u, w, axis=0), axes=axes) * grid.dealias_mask
+    k2 = grid.k2
+    inv_k2 = np.where(k2 > 0, 1.0 / np.where(k2 > 0, k2, 1.0), 0.0)
+    k_dot_n = (k[0] * n_hat[0] + k[1] * n_hat[1] + k[2] * n_hat[2]) * inv_k2
+    return n_hat - np.stack([ka * k_dot_n for ka in k]) - nu * k2 * u_hat
+
+
+def _numpy_rk4(grid, u_hat, nu, t, steps):
+    """Integrate :func:`_numpy_ns_rhs` by classical RK4 over ``t`` in ``steps`` steps.
+
+    The viscosity is explicit too: a method with nothing in common with the ETD
+    schemes under test.
+    """
+    h = t / steps
+    for _ in range(steps):
+        k1 = _numpy_ns_rhs(grid, u_hat, nu)
+        k2 = _numpy_ns_rhs(grid, u_hat + 0.5 * h * k1, nu)
+        k3 = _numpy_ns_rhs(grid, u_hat + 0.5 * h * k2, nu)
+        k4 = _numpy_ns_rhs(grid, u_hat + h * k3, nu)
+        u_hat = u_hat + (h / 6) * (k1 + 2 * k2 + 2 * k3 + k4)
+    return u_hat
+
+
+def _mean_energy(grid, u_hat):
+    """Box mean of ½|u|² (velocity² units) of numpy-normalized coefficients."""
+    u = np.fft.irfftn(u_hat, s=grid.shape, axes=(1, 2, 3))
+    return 0.5 * float(np.mean(np.sum(u * u, axis=0)))
+
+
+@pytest.fixture(scope="module")
+def taylor_green_reference():
+    """``(grid, u0, E(t = 1))`` of the 32³ semi-discrete Taylor–Green flow, by RK4."""
+    grid = Grid.cube(TG_N)
+    u0 = taylor_green_3d(grid)
+    u0_hat = np.fft.rfftn(u0, axes=(1, 2, 3)) * grid.dealias_mask  # TG is divergence-free
+    return grid, u0, _mean_energy(grid, _numpy_rk4(grid, u0_hat, TG_VISCOSITY, 1.0, TG_REFERENCE_STEPS))
+
+
+#: Observed-order bounds over Δt = 0.02, 0.01, 0.005 (measured 2.97, 2.99 and 1.96, 1.98).
+ORDER_BOUNDS = {"etd3": (2.8, 3.3), "etd2": (1.9, 2.1)}
+
+
+@pytest.mark.parametrize("scheme", list(ORDER_BOUNDS))
+def test_cold_start_keeps_the_design_order_on_taylor_green(scheme, transform_factory, taylor_green_reference):
+    """Check E(t = 1) of the 3D Taylor–Green vortex from a cold start (no history).
+
+    ETD3 is third order with the ETD2RK first step (it was second order with the
+    exponential-Euler start: errors 2.9e-6, 7.3e-7, 1.8e-7 at these Δt), ETD2 second.
+    """
+    grid, u0, e_ref = taylor_green_reference
+    T = transform_factory(grid.shape)
+    errs = []
+    for dt in (0.02, 0.01, 0.005):
+        fluid = NavierStokes(grid, T, TG_VISCOSITY, scheme=scheme)
+        state = fluid.initial_state(u0)
+        for _ in range(int(round(1.0 / dt))):
+            state, _ = fluid.step(state, None, dt)
+        errs.append(abs(fluid.report(state, None).kinetic_energy / grid.volume - e_ref))
+    rates = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
+    print(scheme, "E(1) errors", errs, "rates", rates)
+    low, high = ORDER_BOUNDS[scheme]
+    assert np.all((rates >= low) & (rates <= high)), (errs, rates)
+
+
+def test_first_step_is_locally_third_order(transform_factory, taylor_green_reference):
+    """Check one step from the Taylor–Green data against RK4 substeps.
+
+    The ETD2RK start's error scales like h³ (the exponential-Euler start it replaces,
+    like h²).
+    """
+    grid, u0, _ = taylor_green_reference
+    T = transform_factory(grid.shape)
+    u0_hat = np.fft.rfftn(u0, axes=(1, 2, 3)) * grid.dealias_mask
+    substeps = 8  # RK4 error ~ h⁵/8⁴: 1e-6 of the ETD2RK error at the largest h
+    errs = {True: [], False: []}
+    steps = (0.08, 0.04, 0.02, 0.01)
+    for h in steps:
+        exact_hat = _numpy_rk4(grid, u0_hat, TG_VISCOSITY, h, substeps)
+        exact = np.fft.irfftn(exact_hat, s=grid.shape, axes=(1, 2, 3))
+        for rk_start in (True, False):
+            fluid = NavierStokes(grid, T, TG_VISCOSITY)
+            fluid._runge_kutta_start = rk_start
+            state, _ = fluid.step(fluid.initial_state(u0), None, h)
+            errs[rk_start].append(np.abs(state.u - exact).max())
+    rates = {key: np.log2(np.array(e[:-1]) / np.array(e[1:])) for key, e in errs.items()}
+    print("one-step errors", errs, "rates", rates)
+    assert np.all(rates[True] > 2.9), (errs[True], rates[True])
+    assert np.all(np.abs(rates[False] - 2) < 0.1), (errs[False], rates[False])
+
+
+def test_cold_start_history_and_resume(transform_factory, rng):
+    """Check the history after the ETD2RK step, and resuming from checkpointed arrays.
+
+    After the ETD2RK step the history holds only the real level-0 term with its
+    step (so the next step is ordinary ETD2); a state rebuilt from the checkpointed
+    arrays (``û``, history, steps: as :mod:`.simulation` stores them) continues the
+    run as if uninterrupted, from before the first step and from later ones, also
+    when the steps vary (CFL control).
+    """
+    grid = Grid.cube(16)
+    T = transform_factory(grid.shape)
+    fluid = NavierStokes(grid, T, 0.02)
+    u0 = random_smooth(grid, T, rng, kmax=4, batch=(3,))
+    force = random_smooth(grid, T, rng, kmax=3, batch=(3,))
+    steps = (0.011, 0.007, 0.013, 0.009, 0.01)
+    state0 = fluid.initial_state(u0)
+    n0, _ = fluid._explicit(state0, force)
+    n0 = n0.copy()
+    states = [state0]
+    for dt in steps:
+        states.append(fluid.step(states[-1], force, dt)[0])
+    (n_hist, h_hist), = states[1].history
+    assert h_hist == steps[0] and np.array_equal(n_hist, n0)
+    assert [h for _, h in states[3].history] == [steps[2], steps[1]]
+
+    def rebuilt(s):
+        u_hat = s.u_hat.copy()
+        history = tuple((n.copy(), h) for n, h in s.history)
+        state = FluidState(t=s.t, u_hat=u_hat, u=T.backward(u_hat), history=history, dt_prev=s.dt_prev)
+        return NavierStokes(grid, T, 0.02), state
+
+    for start in (0, 1, 3):
+        other, s = rebuilt(states[start])
+        for dt in steps[start:]:
+            s, _ = other.step(s, force, dt)
+        scale = np.abs(states[-1].u_hat).max()
+        assert np.abs(s.u_hat - states[-1].u_hat).max() < 1e-13 * scale, start

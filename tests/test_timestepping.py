@@ -162,3 +162,70 @@ def test_coefficients_from_distinct_values_equal_per_entry(scheme):
         else:
             q = h * h * h1 * p2 + 2 * h**3 * p3[0]
             assert np.array_equal(c.C[2], q / (h2 * (h1 + h2)))
+
+
+@pytest.mark.parametrize("scheme", ["etd2", "etd3"])
+def test_etd2rk_corrector_is_the_etd2_formula_at_a_negative_step(scheme):
+    """Check the ETD2RK corrector against the textbook two-stage form.
+
+    ETD2RK (Cox & Matthews eq. (22)): ``a = E y + h φ₁ N(y)``,
+    ``y⁺ = a + h φ₂ (N(a) − N(y))``.  Its corrector is the variable-step ETD2 update with
+    ``N(a)`` as the previous term at ``h_p = −h``, ``C = (h φ₁ − h φ₂, h φ₂)``: the
+    multipliers, and one step of ``advance`` on a nonlinear ODE, against the textbook
+    two-stage form, across the φ-series switch.
+    """
+    c = -np.concatenate([[0.0], np.geomspace(1e-4, 1e3, 30)])
+    h = 0.013
+    integ = ExponentialIntegrator(c, scheme)
+    corr = integ.etd2rk_corrector(h)
+    E, p1, p2 = phi_functions(c * h)
+    assert len(corr.C) == 2
+    assert np.array_equal(corr.E, E)
+    np.testing.assert_allclose(corr.C[0], h * p1 - h * p2, rtol=1e-14, atol=0)
+    np.testing.assert_allclose(corr.C[1], h * p2, rtol=1e-14, atol=0)
+
+    def n(y):
+        return np.sin(3 * y) - y**2
+
+    y = np.linspace(-1.0, 2.0, c.size)
+    a = E * y + h * p1 * n(y)
+    textbook = a + h * p2 * (n(a) - n(y))
+    predictor = integ.advance(y, n(y), (), h)
+    assert np.array_equal(predictor, E * y + integ.coefficients(h).C[0] * n(y))
+    np.testing.assert_allclose(predictor, a, rtol=1e-14, atol=1e-15)
+    corrected = integ.advance(y, n(y), ((n(predictor), -h),), h)
+    np.testing.assert_allclose(corrected, textbook, rtol=1e-13, atol=1e-15)
+    with pytest.raises(ValueError, match="ETD2RK needs a scheme with a history slot"):
+        ExponentialIntegrator(c, "etd1").etd2rk_corrector(h)
+
+
+def test_etd2rk_start_makes_a_cold_etd3_run_third_order():
+    """Check the order of a cold ``etd3`` run started by ETD2RK on a nonlinear ODE.
+
+    ``y' = c y − y²`` (exact: ``y = c y₀ e^{ct}/(c − y₀ + y₀ e^{ct})``) from a cold
+    start: one ETD2RK step, one ETD2, then ETD3 is third order (the exponential-Euler
+    start gives second order, ``test_cold_start_caps_etd3_at_order_two``).
+    """
+    c = np.array([-50.0, -2.0, -0.3])
+    y0 = np.array([1.0, -0.5, 0.8])
+    t = 2.0
+    exact = c * y0 * np.exp(c * t) / (c - y0 + y0 * np.exp(c * t))
+
+    def n(y):
+        return -y * y
+
+    errs = []
+    for dt in (0.02, 0.01, 0.005):
+        integ = ExponentialIntegrator(c, "etd3")
+        ny = n(y0)
+        a = integ.advance(y0, ny, (), dt)
+        y = integ.advance(y0, ny, ((n(a), -dt),), dt)
+        hist = integ.push((), ny, dt, integ.history_length)
+        for _ in range(int(round(t / dt)) - 1):
+            f = n(y)
+            y = integ.advance(y, f, hist, dt)
+            hist = integ.push(hist, f, dt, integ.history_length)
+        errs.append(np.abs(y - exact).max())
+    rates = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
+    print("ETD2RK-started etd3 errors", errs, "rates", rates)
+    assert np.all(rates > 2.85), (errs, rates)
