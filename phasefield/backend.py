@@ -137,6 +137,7 @@ __all__ = [
     "PhaseFieldState",
     "PHASEFIELD_SCHEMES",
     "DEFAULT_SCHEME",
+    "MULTIPLIER_FEEDBACK_LIMIT_SAV",
     "DEFAULT_MOBILITY",
     "DEFAULT_STABILIZATION",
     "DEFAULT_INTERFACE_WIDTH_CELLS",
@@ -195,6 +196,14 @@ PENALTY_SAFETY = 0.5
 #: (``b = 23/12, −16/12, 5/12``), ``m^n = 2u^{n−1} − u^{n−2}``, has a root outside the unit
 #: disc for ``z > 0.2755`` (0.40 with ETD2's weights 3/2, −1/2).
 MULTIPLIER_FEEDBACK_LIMIT = 0.2755
+
+#: The same limit for the SAV scheme, whose multipliers solve the constraint for the
+#: step's own Adams–Bashforth-3 transport (no velocity extrapolation): the multiplier
+#: of level ``n`` sees ``m^n = (23u^{n−1} − 16u^{n−2} + 5u^{n−3})/12`` and the fluid's
+#: AB3 weights act on it; ``ζ⁴ − ζ³ + z (b∗b)(ζ)`` has a root outside the unit disc for
+#: ``z > 0.2543``.  Measured (32³ relaxed prolate, Stokes ν = 0.1, γ = 1e-4, Λ = 1604):
+#: bounded over 300 steps at 1.1× the limit, blown up at 1.15× (step 271) and 1.3× (141).
+MULTIPLIER_FEEDBACK_LIMIT_SAV = 0.2543
 
 #: Fraction of :data:`MULTIPLIER_FEEDBACK_LIMIT` that :meth:`PhaseFieldBackend.max_stable_dt`
 #: allows (the measured threshold sits on the predicted one).
@@ -845,9 +854,11 @@ class PhaseFieldBackend:
           area), and ETD2 steps of ``−γ`` times it are stable for
           ``Δt < 1/(γ M⟨X'²⟩)``; the bound keeps :data:`PENALTY_SAFETY` of that.
         * With a flow, an area multiplier reacts to it one (extrapolated) step late:
-          ``Δt ≤ 0.8 ·`` :data:`MULTIPLIER_FEEDBACK_LIMIT` ``/ Λ`` with
-          ``Λ = ‖P(S'∇φ)‖²/(γ(⟨S'²⟩ − ⟨S'⟩²/|Ω|))``; an area penalty oscillates with
-          ``ω² = M_A‖P(S'∇φ)‖²``: ``Δt ≤`` :data:`PENALTY_OSCILLATION_LIMIT` ``/ ω``.
+          ``Δt ≤ 0.8 ·`` :data:`MULTIPLIER_FEEDBACK_LIMIT` ``/ Λ`` (ETD2;
+          :data:`MULTIPLIER_FEEDBACK_LIMIT_SAV` for SAV) with
+          ``Λ = ‖P(S'∇φ)‖²/(γ(⟨S'²⟩ − ⟨V'S'⟩²/⟨V'²⟩))`` (the part of ``S'`` the volume
+          multiplier does not absorb; ``V' = 1`` gives ``⟨S'⟩²/|Ω|``); an area penalty
+          oscillates with ``ω² = M_A‖P(S'∇φ)‖²``: ``Δt ≤`` :data:`PENALTY_OSCILLATION_LIMIT` ``/ ω``.
           ``‖P(S'∇φ)‖²`` is refreshed every :data:`TENSION_REFRESH_CALLS` calls.
         """
         g = self.grid
@@ -874,9 +885,11 @@ class PhaseFieldBackend:
                 if self.physics.area.mode == "multipliers":
                     var = int_ss
                     if self.physics.volume.mode == "multipliers":
-                        var -= float(spectral.integral(g, sp_)) ** 2 / g.volume
+                        int_vv, int_vs, _ = self._volume_gram(state.terms.volume_variation, sp_, sp_)
+                        var -= int_vs**2 / int_vv
                     rate = coupling / (self.mobility * var)
-                    bound = min(bound, MULTIPLIER_FEEDBACK_SAFETY * MULTIPLIER_FEEDBACK_LIMIT / rate)
+                    limit = MULTIPLIER_FEEDBACK_LIMIT_SAV if self.scheme == "sav" else MULTIPLIER_FEEDBACK_LIMIT
+                    bound = min(bound, MULTIPLIER_FEEDBACK_SAFETY * limit / rate)
                 else:
                     omega = math.sqrt(self.physics.area.stiffness * coupling)
                     bound = min(bound, PENALTY_OSCILLATION_LIMIT / omega)

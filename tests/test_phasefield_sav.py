@@ -25,7 +25,7 @@ from eulerian_vesicle.fluid import make_fluid
 from eulerian_vesicle.geometry import measure_surface
 from eulerian_vesicle.grid import Grid
 from eulerian_vesicle.initial import velocity_field
-from phasefield.backend import PhaseFieldBackend
+from phasefield.backend import MULTIPLIER_FEEDBACK_LIMIT_SAV, PhaseFieldBackend
 
 #: Largest ``γΔt`` at which ETD2 (σ = 1) keeps ``G_ε`` non-increasing on the 32³ prolate
 #: relaxation (module docstring of ``phasefield/backend.py``).
@@ -192,3 +192,62 @@ def test_sav_checkpoint_round_trip_with_a_flow(grid32, transform_factory):
         branch, _ = c.step(branch, 0.004)
     assert np.abs(state.interface.phi - branch.interface.phi).max() < 1e-12
     assert state.interface.sav_r == pytest.approx(branch.interface.sav_r, rel=1e-13)
+
+
+def test_sav_multiplier_feedback_limit_is_the_root_of_its_recurrence():
+    """The quoted limit of the lagged tension–flow feedback for SAV.
+
+    The multiplier of level n solves the constraint for the step's AB3 transport,
+    ``m^n = Σ b_j u^{n−1−j}``, and the fluid's AB3 weights act on it:
+    ``u^{n+1} = u^n − z Σ_j b_j m^{n−j}`` is stable exactly for ``z < 0.2543``.
+    """
+    b = np.array([23 / 12, -16 / 12, 5 / 12])
+
+    def max_root(z):
+        return max(abs(np.roots(np.concatenate([[1.0, -1.0], z * np.convolve(b, b)]))))
+
+    assert max_root(0.995 * MULTIPLIER_FEEDBACK_LIMIT_SAV) < 1 + 1e-9
+    assert max_root(1.01 * MULTIPLIER_FEEDBACK_LIMIT_SAV) > 1 + 1e-5
+
+
+@pytest.mark.parametrize("factor, stable", [(0.8, True), (1.3, False)])
+def test_sav_multiplier_feedback_bound_is_where_the_run_goes_unstable(
+    factor, stable, grid32, transform_factory
+):
+    """A coupled run at 0.8× and 1.3× the predicted feedback limit.
+
+    Stokes (ν = 0.1), γ = 1e-4, both multipliers, the prolate relaxed for γt = 1; ``Λ``
+    measured on the state with the interface volume functional's ``V'``.  Bounded over
+    300 steps below the limit, unbounded above it (measured threshold between 1.1× and
+    1.15×); ``max_stable_dt`` reports 0.8× the limit.
+    """
+    from eulerian_vesicle import spectral as sp
+
+    T = transform_factory(grid32.shape)
+    pre = PhaseFieldBackend(grid32, T, _physics("multipliers"), mobility=1.0)
+    s = pre.initialize(_spheroid(grid32, 1.2, 1.8))
+    for _ in range(20):
+        s = pre.advance(s, None, 0.05)
+    gamma = 1e-4
+    b = PhaseFieldBackend(grid32, T, _physics("multipliers"), mobility=gamma)
+    s0 = b.from_phase_field(s.phi)
+    spv, vp = s0.terms.area_variation, s0.terms.volume_variation
+    var = sp.inner(grid32, spv, spv) - sp.inner(grid32, vp, spv) ** 2 / sp.inner(grid32, vp, vp)
+    rate = b.tension_coupling(s0) / (gamma * var)
+    dt = factor * MULTIPLIER_FEEDBACK_LIMIT_SAV / rate
+    fl = make_fluid("stokes", grid32, T, viscosity=0.1)
+    fs = fl.initial_state(velocity_field("extension", {"rate": 0.1}, grid32))
+    c = Coupling(fl, b)
+    s_init = b.from_phase_field(s.phi, velocity=fs.u)
+    expected = 0.8 * MULTIPLIER_FEEDBACK_LIMIT_SAV / rate
+    assert b.max_stable_dt(s_init, fs.u) == pytest.approx(expected, rel=1e-6)
+    state = c.initial_state(fs, s_init)
+    u0 = float(np.abs(fs.u).max())
+    bounded = True
+    with np.errstate(all="ignore"):
+        for _ in range(300):
+            state, _ = c.step(state, dt)
+            if not np.abs(state.fluid.u).max() < 100 * u0:
+                bounded = False
+                break
+    assert bounded is stable
