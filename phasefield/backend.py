@@ -888,7 +888,8 @@ class PhaseFieldBackend:
                         int_vv, int_vs, _ = self._volume_gram(state.terms.volume_variation, sp_, sp_)
                         var -= int_vs**2 / int_vv
                     rate = coupling / (self.mobility * var)
-                    limit = MULTIPLIER_FEEDBACK_LIMIT_SAV if self.scheme == "sav" else MULTIPLIER_FEEDBACK_LIMIT
+                    sav = self.scheme == "sav"
+                    limit = MULTIPLIER_FEEDBACK_LIMIT_SAV if sav else MULTIPLIER_FEEDBACK_LIMIT
                     bound = min(bound, MULTIPLIER_FEEDBACK_SAFETY * limit / rate)
                 else:
                     omega = math.sqrt(self.physics.area.stiffness * coupling)
