@@ -74,7 +74,7 @@ class MembranePhysics:
     Attributes
     ----------
     spontaneous_curvature : float
-        ``κ`` of ``E = ∫ ½ (H − κ)² dS`` (MODEL.md; bending modulus ``κ0 = 1``).
+        ``κ`` of ``E = ∫ ½ (H − κ)² dS`` (docs/conventions.md; bending modulus ``κ0 = 1``).
     area, volume : ConstraintSpec
         How the membrane area and the enclosed volume are held.
     """

@@ -1,6 +1,6 @@
 """The periodic box and its Fourier dual.
 
-Conventions (MODEL.md): the box is ``Ω = [-L/2, L/2)^d`` per axis, periodic, with
+Conventions (docs/conventions.md): the box is ``Ω = [-L/2, L/2)^d`` per axis, periodic, with
 ``N`` nodes per axis at ``x_j = -L/2 + j h``, ``h = L/N``.  ``d`` is 3 (the physics)
 or 2 (cheap tests of the operators).  Spectral arrays use the real-FFT layout: the
 last axis holds the non-negative wavenumbers ``0 … N/2`` only.
@@ -31,7 +31,7 @@ class Grid:
     shape : tuple of int
         Nodes per axis, ``(N_x, N_y, N_z)`` or ``(N_x, N_y)``; any ``N >= 4``.
     lengths : tuple of float
-        Box length per axis (same length as ``shape``); MODEL.md's default is ``2π``.
+        Box length per axis (same length as ``shape``); the package's default is ``2π``.
 
     Notes
     -----

@@ -3,7 +3,7 @@
 Every shape function takes broadcastable coordinate arrays ``x, y, z`` (for example
 ``grid.coords`` of a :class:`~eulerian_vesicle.grid.Grid`) and returns the **signed
 distance to the surface, positive inside** — the sign of the phase field
-(``φ ≈ +1`` inside) and of the level-set indicator (MODEL.md, "Conventions").
+(``φ ≈ +1`` inside) and of the level-set indicator (docs/conventions.md).
 :func:`tanh_profile` turns a distance into the equilibrium phase field
 ``φ = tanh(d / (√2 ε))``.
 
@@ -311,7 +311,7 @@ def periodic_image(x, y, z, lengths, fn, *args, center=(0.0, 0.0, 0.0), neighbou
 
 
 def tanh_profile(d, eps):
-    """Equilibrium phase-field profile ``φ = tanh(d / (√2 ε))`` (MODEL.md).
+    """Equilibrium phase-field profile ``φ = tanh(d / (√2 ε))`` (docs/conventions.md).
 
     Parameters
     ----------

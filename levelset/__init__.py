@@ -1,7 +1,7 @@
 """Level-set interface backend (paper §5): geometry, averaged Helfrich energy, force.
 
 The geometry of all level sets of ρ and the averaged Helfrich energy with its force on
-the fluid.  ρ is positive inside (MODEL.md).
+the fluid.  ρ is positive inside (docs/conventions.md).
 
 The backend (:class:`LevelSetBackend`) transports ρ spectrally and books its upkeep
 (reinitialization, :mod:`levelset.reinit`, imported on use).

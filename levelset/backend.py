@@ -9,7 +9,7 @@ State: the indicator ``ρ`` (positive inside, distance-like at the membrane
 
 with ``F = ∫ w(ρ)|∇ρ|_δ H²`` the localized (default) or the all-level (``w ≡ 1``,
 paper (5.2)) averaged Helfrich energy of :mod:`levelset.energy` (``2E`` per level in
-MODEL.md's ``E = ∫½H²``), and the level-set area and enclosed volume
+the package's ``E = ∫½H²``), and the level-set area and enclosed volume
 
     A(ρ) = ∫ w(ρ) |∇ρ|_δ dx,       V(ρ) = ∫ W(ρ) dx,       W' = w,
 

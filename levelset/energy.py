@@ -9,7 +9,7 @@ Paper (5.2), by the co-area formula and regularized (:mod:`levelset.geometry`)::
 with ``w ≡ 1`` (the paper: every level counts) or a localization window
 (:class:`~levelset.geometry.LocalizationWindow`, ``∫w = 1``).  By co-area
 ``F = ∫ w(c) (∫_{ρ=c} H² dS) dc``: each level contributes ``∫H² dS = 2E`` of that level
-in MODEL.md's ``E(Σ) = ∫_Σ ½H² dS`` (``4π`` for any sphere).  So ``F`` is **twice**
+in the package's ``E(Σ) = ∫_Σ ½H² dS`` (``4π`` for any sphere).  So ``F`` is **twice**
 the project's bending energy per level: with ``w ≡ 1`` it is ``2E`` summed over the
 range of ρ values (``F ≈ 4π (ρ_max − ρ_min)`` for nested spheres), and with a window of
 unit mass it is a weighted mean of ``2E`` over the levels ``|c| < a``, tending to

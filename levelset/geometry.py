@@ -1,6 +1,6 @@
 """Geometry of all level sets of ρ on the spectral grid: n, H, K and Δ_Σ.
 
-Conventions (MODEL.md, "Level-set backend"; paper §1 and §5)
+Conventions (docs/conventions.md, "Level set"; paper §1 and §5)
 ------------------------------------------------------------
 The indicator ρ is **positive inside**, so ``∇ρ`` points inward.  As in paper §5 the
 normal is ``n = ∇ρ/|∇ρ|`` (inward) and ``H = −½ ∇·n`` (1.3).  A sphere ``ρ = R − r``
@@ -11,7 +11,7 @@ here (``K``, ``Δ_Σ``, ``H²``) is even in ρ.
 * ``H = −½∇·n = −(Δρ − n·∇²ρ·n) / (2|∇ρ|)`` (expand the divergence; ``∇|∇ρ| = ∇²ρ n``).
 * ``K = ∇ρᵀ adj(∇²ρ) ∇ρ / |∇ρ|⁴``, the Gaussian curvature of the level sets
   (``1/R²`` on a sphere, ``0`` on a cylinder).
-* Surface Laplacian, MODEL.md's corrected form of the paper's §1 formula:
+* Surface Laplacian, the corrected form (docs/conventions.md) of the paper's §1 formula:
   ``Δ_Σ f = Δf − (∇·n)(n·∇f) − n·∇²f·n = Δf + 2H n·∇f − n·∇²f·n``
   (check: ``Δ_Σ r = 2/r − 2/r − 0 = 0`` on spheres).
 * Its divergence form ``|∇ρ| Δ_Σ f = ∇·(|∇ρ| P ∇f)``, ``P = I − n⊗n``.  Proof:
@@ -122,7 +122,7 @@ class LocalizationWindow:
     Notes
     -----
     By the co-area formula ``∫_Ω w(ρ)|∇ρ| H² = ∫ w(c) (∫_{ρ=c} H² dS) dc``, a weighted
-    mean over the levels ``|c| < a`` of ``∫ H² dS = 2E`` (MODEL.md's ``E = ∫½H²``); as
+    mean over the levels ``|c| < a`` of ``∫ H² dS = 2E`` (the package's ``E = ∫½H²``); as
     ``a → 0`` it tends to ``2E(Σ)`` of the zero level ``Σ = {ρ = 0}``.
     """
 
@@ -402,7 +402,7 @@ def surface_laplacian(
         ``f̂``.
     form : {'divergence', 'expanded'}
         ``'divergence'`` (default, 7 FFTs): :func:`weighted_surface_laplacian`
-        divided by ``|∇ρ|_δ``.  ``'expanded'`` (9 FFTs): MODEL.md's
+        divided by ``|∇ρ|_δ``.  ``'expanded'`` (9 FFTs): the
         ``Δf + 2H m·∇f − m·∇²f·m`` (with ``2H = −∇·m``), pointwise from the spectral
         gradient and Hessian of ``f``; equal to the divergence form in the continuum,
         not a symmetric discrete operator.

@@ -60,7 +60,7 @@ Asking ``dV/dt = 0`` and ``dS_ε/dt = 0`` along the (semi-discrete) transport,
     λ |Ω|   + μ ⟨S'⟩  = −⟨G'⟩     − γ⁻¹ ⟨u·∇φ⟩
     λ ⟨S'⟩  + μ ⟨S'²⟩ = −⟨G' S'⟩  − γ⁻¹ ⟨S' u·∇φ⟩
 
-(the scanned paper prints ``+γ⁻¹`` in the second row; MODEL.md asks to derive it).
+(the scanned paper prints ``+γ⁻¹`` in the second row; derived here, docs/conventions.md).
 ``⟨u·∇φ⟩`` vanishes for a band-limited divergence-free ``u`` (it is kept: a prescribed
 flow need not be band-limited).  The determinant ``|Ω|⟨S'²⟩ − ⟨S'⟩²`` is positive by
 Cauchy–Schwarz unless ``S'`` is constant.

@@ -72,7 +72,7 @@ SECOND_MOMENT = math.pi**2 / 6.0 - 1.0
 #: ``⟨s⁴⟩/ε⁴`` of the same weight: ``7π⁴/60 − π²``.
 FOURTH_MOMENT = 7.0 * math.pi**4 / 60.0 - math.pi**2
 
-#: The paper's resolution: ``ε = 2.5 h`` (``ε = 0.2454`` at ``64³``, MODEL.md §3).
+#: The paper's resolution: ``ε = 2.5 h`` (``ε = 0.2454`` at ``64³``, docs/conventions.md).
 PAPER_RATIO = 2.5
 
 SWEEP_N = (48, 64, 96, 128)

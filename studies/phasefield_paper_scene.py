@@ -52,7 +52,7 @@ from eulerian_vesicle.shapes import tanh_profile  # noqa: E402
 from phasefield import functional as pf  # noqa: E402
 from phasefield.backend import PhaseFieldBackend  # noqa: E402
 
-#: The paper's numbers (§3; MODEL.md).
+#: The paper's numbers (§3; docs/conventions.md).
 AREA_TARGET = 45.99
 VOLUME_TARGET = -202.21  # V(φ) = ∫φ; enclosed volume (V + 8π³)/2 = 22.92
 INTERFACE_WIDTH = 0.2454

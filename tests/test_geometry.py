@@ -73,7 +73,7 @@ SHAPES = {
     "torus": (lambda g: shapes.torus(*g.coords, 1.6, 0.7), shapes.torus_reference(1.6, 0.7)),
     "prolate": (lambda g: shapes.spheroid(*g.coords, 1.0, 2.0), shapes.spheroid_reference(1.0, 2.0)),
     "oblate": (lambda g: shapes.spheroid(*g.coords, 2.0, 1.0), shapes.spheroid_reference(2.0, 1.0)),
-    # The paper's section-3 vesicle (MODEL.md): rim curvature radius c²/a ≈ 0.37.
+    # The paper's section-3 vesicle (docs/conventions.md): rim curvature radius c²/a ≈ 0.37.
     "paper_oblate": (
         lambda g: shapes.spheroid(*g.coords, 2.403, 0.948),
         shapes.spheroid_reference(2.403, 0.948),

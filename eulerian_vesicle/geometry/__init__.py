@@ -2,7 +2,7 @@
 
 The zero level of a backend's indicator (positive inside: the phase field ``φ``, the
 level set ``ρ``) is meshed by periodic marching cubes and measured against the
-project's conventions (MODEL.md, "Diagnostics"): area, enclosed volume,
+project's conventions (docs/conventions.md, "The common ruler"): area, enclosed volume,
 ``∫ ½ H² dS``, ``∫ K dS = 2πχ``, Euler characteristic, genus, components.
 
 Public API

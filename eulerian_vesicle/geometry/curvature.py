@@ -1,13 +1,13 @@
 """Curvature from the field, integrated over curved triangles; and mesh-only baselines.
 
-Field curvature (conventions of MODEL.md)
+Field curvature (conventions of docs/conventions.md)
 -----------------------------------------
 The field ``f`` is positive inside, so ``∇f`` points **inward**.  With
 ``n = −∇f/|∇f|`` the outward unit normal,
 
 * mean curvature ``H = −½ ∇·(∇f/|∇f|) = ½ ∇·n
   = −(|∇f|² tr ∇²f − ∇fᵀ ∇²f ∇f) / (2 |∇f|³)`` — a sphere of radius ``R`` has
-  ``H = +1/R`` (the sign is that of MODEL.md's ``H = −½∇·n`` with its inward
+  ``H = +1/R`` (the sign is that of the package's ``H = −½∇·n`` with its inward
   ``n = ∇ρ/|∇ρ|``);
 * Gaussian curvature ``K = ∇fᵀ adj(∇²f) ∇f / |∇f|⁴`` (Goldman, "Curvature formulas for
   implicit curves and surfaces", CAGD 2005); ``K = 1/R²`` on a sphere, independent of

@@ -112,7 +112,7 @@ class SurfaceMeasures:
 
     @property
     def reduced_volume(self) -> float:
-        """``v = V / ((4π/3) R0³)``, ``R0 = √(A/4π)`` (MODEL.md); ``nan`` if empty."""
+        """``v = V / ((4π/3) R0³)``, ``R0 = √(A/4π)`` (docs/conventions.md); ``nan`` if empty."""
         if self.area <= 0:
             return math.nan
         r0 = math.sqrt(self.area / (4 * math.pi))
@@ -349,7 +349,7 @@ def compare_with_mesh(
     both converge to the mesh values as ``ε → 0`` (diffuse bias ``O(ε²)``).  For the
     level set pass ``F``, with no area: ``F = ∫_Ω |∇ρ| H²`` averages ``∫H²`` over every
     level set the box carries, so it differs from ``∫½H²`` of ``ρ = 0`` by design
-    (MODEL.md); the comparison states by how much.
+    (docs/conventions.md); the comparison states by how much.
 
     Parameters
     ----------
