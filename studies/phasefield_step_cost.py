@@ -46,9 +46,16 @@ RISE_TOLERANCE = 1e-9
 
 def _variant(shape: str, scheme: str, dt: float, n: int) -> Variant:
     a, c = SHAPES[shape]
-    ov = (f"grid.n={n}", f"phasefield.mobility={MOBILITY!r}", f'phasefield.scheme="{scheme}"',
-          f"time.t_end={T_END!r}", f"time.dt={dt!r}", f"time.output_interval={OUTPUT_INTERVAL!r}",
-          f"shape.equatorial={a!r}", f"shape.polar={c!r}")
+    ov = (
+        f"grid.n={n}",
+        f"phasefield.mobility={MOBILITY!r}",
+        f'phasefield.scheme="{scheme}"',
+        f"time.t_end={T_END!r}",
+        f"time.dt={dt!r}",
+        f"time.output_interval={OUTPUT_INTERVAL!r}",
+        f"shape.equatorial={a!r}",
+        f"shape.polar={c!r}",
+    )
     return Variant("ellipsoid_relaxation", ov, {"shape": shape, "scheme": scheme, "gamma_dt": dt, "N": n})
 
 
@@ -60,6 +67,7 @@ def _at(rows, key, t):
 
 
 def main() -> None:
+    """Run the sweep, tabulate it against the reference and write the summary."""
     args = parse_args(__doc__.splitlines()[0], "studies/results/phasefield_step_cost")
     n = 24 if args.quick else 32
     steps = QUICK_STEPS if args.quick else STEPS
@@ -69,7 +77,9 @@ def main() -> None:
     table = study.run(variants)
     rows = []
     for shape in shapes:
-        ref_row = next(r for r in table if r["shape"] == shape and r["scheme"] == "etd2" and r["gamma_dt"] == steps[0])
+        ref_row = next(
+            r for r in table if r["shape"] == shape and r["scheme"] == "etd2" and r["gamma_dt"] == steps[0]
+        )
         ref = Study.diagnostics(ref_row)
         e_mid_ref, e_end_ref = _at(ref, "mesh_bending_energy", T_MID), _at(ref, "mesh_bending_energy", T_END)
         for r in table:
@@ -81,14 +91,24 @@ def main() -> None:
             worst = max(rises) if rises else math.nan
             completed = r.get("status") == "completed" and len(energy) > 0 and math.isfinite(energy[-1])
             v0, v1 = (floats(d, "mesh_volume") or [math.nan])[0], (floats(d, "mesh_volume") or [math.nan])[-1]
-            rows.append({
-                "shape": shape, "scheme": r["scheme"], "gamma_dt": r["gamma_dt"], "status": r.get("status", "?"),
-                "energy_rises": bool(completed and worst > RISE_TOLERANCE * energy[0]),
-                "mid_error": (_at(d, "mesh_bending_energy", T_MID) / e_mid_ref - 1) if completed else math.nan,
-                "end_error": (_at(d, "mesh_bending_energy", T_END) / e_end_ref - 1) if completed else math.nan,
-                "mesh_volume_drift": (v1 / v0 - 1) if completed else math.nan,
-                "steps": r.get("steps", math.nan), "stepping_s": r.get("stepping_time_s", r.get("wall_time_s", math.nan)),
-            })
+            rows.append(
+                {
+                    "shape": shape,
+                    "scheme": r["scheme"],
+                    "gamma_dt": r["gamma_dt"],
+                    "status": r.get("status", "?"),
+                    "energy_rises": bool(completed and worst > RISE_TOLERANCE * energy[0]),
+                    "mid_error": (_at(d, "mesh_bending_energy", T_MID) / e_mid_ref - 1)
+                    if completed
+                    else math.nan,
+                    "end_error": (_at(d, "mesh_bending_energy", T_END) / e_end_ref - 1)
+                    if completed
+                    else math.nan,
+                    "mesh_volume_drift": (v1 / v0 - 1) if completed else math.nan,
+                    "steps": r.get("steps", math.nan),
+                    "stepping_s": r.get("stepping_time_s", r.get("wall_time_s", math.nan)),
+                }
+            )
     cols = list(rows[0])
     csv = ",".join(cols) + "\n" + "\n".join(",".join(str(r[c]) for c in cols) for r in rows) + "\n"
     from eulerian_vesicle.outputs import atomic_write_text
@@ -98,13 +118,22 @@ def main() -> None:
     fig, axes = figure(1, len(shapes), size=(4.6, 3.6))
     for ax, shape in zip(axes[0], shapes):
         for scheme, style in (("sav", "o-"), ("etd2", "s--")):
-            sub = [r for r in rows if r["shape"] == shape and r["scheme"] == scheme and r["gamma_dt"] != steps[0]]
+            sub = [
+                r for r in rows if r["shape"] == shape and r["scheme"] == scheme and r["gamma_dt"] != steps[0]
+            ]
             ok = [r for r in sub if math.isfinite(r["mid_error"])]
-            ax.loglog([r["gamma_dt"] for r in ok], [abs(r["mid_error"]) + 1e-16 for r in ok], style, label=scheme)
+            ax.loglog(
+                [r["gamma_dt"] for r in ok], [abs(r["mid_error"]) + 1e-16 for r in ok], style, label=scheme
+            )
             bad = [r for r in sub if not math.isfinite(r["mid_error"]) or r["energy_rises"]]
             if bad:
-                ax.plot([r["gamma_dt"] for r in bad], [1.0] * len(bad), "x", color="red",
-                        label=f"{scheme}: failed or energy rose")
+                ax.plot(
+                    [r["gamma_dt"] for r in bad],
+                    [1.0] * len(bad),
+                    "x",
+                    color="red",
+                    label=f"{scheme}: failed or energy rose",
+                )
         ax.set_title(f"{shape}, {n}³")
         ax.set_xlabel("γΔt")
         ax.set_ylabel(f"|error of mesh ∫½H² at γt = {T_MID:g}|")
@@ -116,21 +145,35 @@ def main() -> None:
     for shape in shapes:
         for scheme in ("sav", "etd2"):
             sub = [r for r in rows if r["shape"] == shape and r["scheme"] == scheme]
-            good = ", ".join(f"{r['gamma_dt']:g}" for r in sub
-                             if math.isfinite(r["mid_error"]) and not r["energy_rises"]) or "none"
+            good = (
+                ", ".join(
+                    f"{r['gamma_dt']:g}"
+                    for r in sub
+                    if math.isfinite(r["mid_error"]) and not r["energy_rises"]
+                )
+                or "none"
+            )
             tried = ", ".join(f"{r['gamma_dt']:g}" for r in sub)
-            findings.append(f"- **{shape}, {scheme}**: energy law kept and run completed at γΔt = {good} "
-                            f"(of {tried}).")
+            findings.append(
+                f"- **{shape}, {scheme}**: energy law kept and run completed at γΔt = {good} (of {tried})."
+            )
     sections = [
         "## Findings\n\n" + "\n".join(findings),
-        f"## Every run ({n}³, ε/h = 2.5, both multipliers, no fluid; reference: ETD2 at γΔt = {steps[0]:g})\n\n"
-        + markdown_table(rows, cols, {"mid_error": "+.2e", "end_error": "+.2e", "mesh_volume_drift": "+.2e",
-                                      "stepping_s": ".1f"}),
+        f"## Every run ({n}³, ε/h = 2.5, both multipliers, no fluid; "
+        f"reference: ETD2 at γΔt = {steps[0]:g})\n\n"
+        + markdown_table(
+            rows,
+            cols,
+            {"mid_error": "+.2e", "end_error": "+.2e", "mesh_volume_drift": "+.2e", "stepping_s": ".1f"},
+        ),
         "Figure: `step_cost.png`; data: `step_cost.csv`.",
     ]
-    write_summary(args.out, "Phase field: the accuracy cost of a large step (SAV against ETD2)",
-                  f"python studies/phasefield_step_cost.py --out {args.out}" + (" --quick" if args.quick else ""),
-                  sections)
+    write_summary(
+        args.out,
+        "Phase field: the accuracy cost of a large step (SAV against ETD2)",
+        f"python studies/phasefield_step_cost.py --out {args.out}" + (" --quick" if args.quick else ""),
+        sections,
+    )
 
 
 if __name__ == "__main__":
