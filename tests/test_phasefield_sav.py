@@ -251,3 +251,25 @@ def test_sav_multiplier_feedback_bound_is_where_the_run_goes_unstable(
                 bounded = False
                 break
     assert bounded is stable
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("n", [96, 128])
+def test_energy_never_increases_on_fine_grids(n, transform_factory):
+    """The oblate start at 96³ and 128³ (ε = 2.5h), γΔt = 0.02 and 2: ``G_ε`` falls at every step.
+
+    The step bound of ETD2 shrinks with ε (it loses this start at 64³ already at γΔt = 0.02
+    and keeps ``G_ε`` monotone only below ≈ 3e-5 there); SAV's does not exist.  8 steps.
+    """
+    grid = Grid.cube(n)
+    T = transform_factory(grid.shape)
+    b = PhaseFieldBackend(grid, T, _physics("multipliers"), mobility=1e-2)
+    d = _spheroid(grid, 2.4, 0.75)
+    for gamma_dt in (0.02, 2.0):
+        s = b.initialize(d)
+        energies = [sum(b.energy(s).values())]
+        for _ in range(8):
+            s = b.advance(s, None, gamma_dt / b.mobility)
+            energies.append(sum(b.energy(s).values()))
+        assert np.all(np.diff(energies) < 0), energies
+        assert abs(s.sav_gap) < 1e-9 * energies[0]
