@@ -31,6 +31,7 @@ __all__ = [
     "BACKENDS",
     "make_backend",
     "CONSTRAINT_MODES",
+    "BackendConfigError",
 ]
 
 S = TypeVar("S")
@@ -173,6 +174,10 @@ BACKENDS = {
 }
 
 
+class BackendConfigError(ValueError):
+    """A backend refused its numerical parameters (the message names the table and why)."""
+
+
 def make_backend(
     name: str,
     grid: Grid,
@@ -187,4 +192,9 @@ def make_backend(
         raise ValueError(f"backend {name!r} is not one of {', '.join(BACKENDS)}") from None
     module, cls = target.split(":")
     backend_cls = getattr(importlib.import_module(module), cls)
-    return backend_cls(grid, transform, physics, **dict(params or {}))
+    try:
+        return backend_cls(grid, transform, physics, **dict(params or {}))
+    except (ValueError, TypeError) as exc:
+        # a value the scene's type check let through but the backend's range check did
+        # not: reported as bad input, naming the table, before anything is written
+        raise BackendConfigError(f"scene table [{name}]: {exc}") from None

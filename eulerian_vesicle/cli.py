@@ -74,6 +74,7 @@ def _scenes(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
+    from .backend import BackendConfigError
     from .scene import SceneError, load_scene
     from .simulation import Run
 
@@ -92,7 +93,7 @@ def _run(args: argparse.Namespace) -> int:
             scene = load_scene(args.scene, overrides=args.set, backend=args.backend)
             out = Path(args.out) if args.out else Path("runs") / f"{scene.name}-{scene.backend.name}"
             run = Run(scene, out, quiet=args.quiet)
-    except (SceneError, FileNotFoundError) as exc:
+    except (SceneError, BackendConfigError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_INPUT
     result = run.execute()

@@ -239,3 +239,17 @@ def test_peak_memory_is_the_runs_own(tmp_path):
         pytest.skip("this system cannot reset the peak resident set")
     # a 16^3 run needs a few MB on top of what the process already holds
     assert 0 < summary["peak_memory_bytes"] < before + 0.5 * big_bytes
+
+
+@pytest.mark.parametrize("override, culprit", [
+    ('phasefield.scheme="rk4"', "scheme 'rk4' is not one of sav, etd2, etd1"),
+    ('phasefield.volume_functional="foo"', "volume_functional 'foo' is not one of interface, bulk"),
+    ("phasefield.sav_relaxation=2.0", "sav_relaxation must be in [0, 1], got 2.0"),
+])
+def test_backend_range_errors_are_bad_input(override, culprit, tmp_path, capsys):
+    """A value the backend refuses is exit 1 with a message naming it; nothing is written."""
+    out = tmp_path / "bad"
+    assert main(["run", "ellipsoid_relaxation", "--out", str(out), "--quiet", "--set", override]) == 1
+    err = capsys.readouterr().err
+    assert "[phasefield]" in err and culprit in err and "Traceback" not in err
+    assert not out.exists()
