@@ -41,7 +41,9 @@ def main() -> None:
         paper_fixed = ["output.ply=false"] + ([f"time.t_end={args.paper_t_end}"] if args.paper_t_end else [])
         relax_fixed = ["grid.n=32", "time.t_end=0.4", "time.output_interval=0.05"]
         dts = [0.01, 0.005, 0.0025, 0.00125]
-    relax_fixed += ['fluid.model="navier-stokes"', "fluid.viscosity=1.0", "numerics.planner=\"FFTW_ESTIMATE\""]
+    # the mobility the recorded results used (the shipped scene's own is set for its no-fluid relaxation)
+    relax_fixed += ['fluid.model="navier-stokes"', "fluid.viscosity=1.0", "numerics.planner=\"FFTW_ESTIMATE\"",
+                    "phasefield.mobility=0.01"]
     paper = study.run(variant_grid(args.scene, {"backend.name": backends}, fixed=paper_fixed))
     relax = study.run(variant_grid("ellipsoid_relaxation", {"backend.name": backends, "time.dt": dts}, fixed=relax_fixed))
     if "levelset" in backends:

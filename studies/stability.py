@@ -99,12 +99,15 @@ def main() -> None:
     study = Study(args.out, workers=args.workers)
     if args.quick:
         n, dts, widths = 16, [0.002, 0.008, 0.032, 0.128], [1.5, 2.5]
-        relax_fixed = ["grid.n=16", "time.t_end=0.256", "time.output_interval=0.128", "output.ply=false"]
+        relax_fixed = ["grid.n=16", "time.t_end=0.256", "time.output_interval=0.128", "output.ply=false",
+                       "phasefield.mobility=0.01"]
         nus, speeds = [1.0, 1e-3], [0.5, 2.0]
         paper_fixed = ["grid.n=24", "time.t_end=0.002", "time.output_interval=0.001", "output.ply=false", "output.mesh_every=0"]
     else:
         n, dts, widths = 32, [0.00125, 0.0025, 0.005, 0.01, 0.02, 0.04, 0.08], [1.5, 2.0, 2.5, 3.0, 4.0]
-        relax_fixed = ["grid.n=32", "time.t_end=0.64", "time.output_interval=0.16", "output.ply=false"]
+        # the mobility of the recorded map (the shipped scene's own is set for its no-fluid relaxation)
+        relax_fixed = ["grid.n=32", "time.t_end=0.64", "time.output_interval=0.16", "output.ply=false",
+                       "phasefield.mobility=0.01"]
         nus, speeds = [1.0, 0.1, 0.01, 1e-3, 1e-5], [0.25, 0.5, 1.0, 2.0, 4.0]
         paper_fixed = ["time.t_end=0.01", "time.output_interval=0.001", "output.ply=false", "output.mesh_every=0"]
         if args.paper_n:
