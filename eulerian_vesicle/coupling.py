@@ -1,10 +1,12 @@
 """One time step of fluid and membrane together — the one place they meet.
 
-The step is a Jacobi-coupled ETD2 step: both the fluid and the interface advance from
-time level ``n`` using only level-``n`` data of the other (the force ``f^n`` from the
-interface, the velocity ``u^n`` from the fluid).  Each extrapolates its explicit terms
-linearly in time (Adams–Bashforth), so the coupled step is second order, and the two
-advances could run in either order.
+The step is Jacobi-coupled: both the fluid and the interface advance from time level
+``n`` using only level-``n`` data of the other (the force ``f^n`` from the interface,
+the velocity ``u^n`` from the fluid), each with its own scheme (the fluid's ETD3; the
+phase field's SAV or ETD2, the level set's ETD), extrapolating its explicit terms in
+time (Adams–Bashforth), so the two advances could run in either order.  The coupled
+order is the lower of the two schemes' (the phase field's default SAV step is first
+order).
 
 Stages (named so a profile reads like this list):
 
