@@ -16,8 +16,12 @@ Discretely, over the step ``n → n+1`` of length ``Δt``,
 with ``U_n`` the energy that upkeep changed in that step (its own column) and ``P`` the
 power of a prescribed flow.  An outflow zone (:mod:`.outflow`) adds its power ``P_z``
 (``− ½(P_z^n + P_z^{n+1})``) and the energy ``Z_n`` its absorption changed (subtracted
-with ``U_n``), each in a column of its own.  The trapezoidal average makes ``r_n = O(Δt²)`` for a
-second-order scheme; the ETD2 start (one exponential-Euler step) has ``r_0 = O(Δt)``.
+with ``U_n``), each in a column of its own.  The trapezoidal average makes
+``r_n = O(Δt^p)`` for a scheme of order ``p``: ``O(Δt²)`` with the phase field's ETD2 or
+the level set, ``O(Δt)`` with the phase field's first-order SAV step (whose energy
+includes the ``sav_auxiliary`` term, so that the ledger checks the energy it decreases).
+The first step of a coupled run is ``O(Δt)`` too: the fluid's ETD2RK start holds the
+force at its level-0 value.
 """
 
 from __future__ import annotations
