@@ -273,3 +273,44 @@ def test_energy_never_increases_on_fine_grids(n, transform_factory):
             energies.append(sum(b.energy(s).values()))
         assert np.all(np.diff(energies) < 0), energies
         assert abs(s.sav_gap) < 1e-9 * energies[0]
+
+
+@pytest.mark.parametrize("fluid", ["none", "stokes"])
+def test_sav_ledger_residual_is_first_order(fluid, grid32, transform_factory):
+    """The energy ledger closes at the SAV scheme's order: max|residual| ∝ Δt.
+
+    The prolate relaxed for γt = 1, both multipliers, γ = 1e-2; with ``fluid = "stokes"``
+    in a weak planar strain (rate 1, ν = 0.1); t = 0.064, Δt = 4e-3, 2e-3, 1e-3.  The
+    residual is ``(E⁺ − E − U)/Δt + ½(D + D⁺)`` of the modified energy (``sav_auxiliary``
+    included), relative to the largest dissipation.  Measured: 1.7e-3, 8.7e-4, 4.4e-4
+    (no fluid; orders 1.00, 1.00) and 2.8e-2, 1.4e-2, 7.0e-3 (Stokes; 1.02, 1.01).
+    """
+    from eulerian_vesicle.energy import EnergyLedger
+
+    T = transform_factory(grid32.shape)
+    pre = PhaseFieldBackend(grid32, T, _physics("multipliers"), mobility=1.0)
+    s = pre.initialize(_spheroid(grid32, 1.2, 1.8))
+    for _ in range(20):
+        s = pre.advance(s, None, 0.05)
+    phi = s.phi.copy()
+    worst = []
+    for dt in (0.004, 0.002, 0.001):
+        b = PhaseFieldBackend(grid32, T, _physics("multipliers"), mobility=1e-2)
+        fl = make_fluid(fluid, grid32, T, viscosity=0.1)
+        fs = fl.initial_state(velocity_field("extension", {"rate": 1.0}, grid32) if fluid != "none" else None)
+        c = Coupling(fl, b)
+        state = c.initial_state(fs, b.from_phase_field(phi, velocity=fs.u))
+        ledger = EnergyLedger(fluid == "stokes", False)
+        rows = []
+        for i in range(int(round(0.064 / dt))):
+            state, rec = c.step(state, dt, t_new=(i + 1) * dt)
+            rows.append(ledger.add(rec))
+        rows.append(ledger.add(c.record(state)))
+        rows = [r for r in rows if r is not None]
+        scale = max(r.viscous_dissipation + r.interface_dissipation for r in rows)
+        worst.append(max(abs(r.ledger_residual) for r in rows) / scale)
+    worst = np.array(worst)
+    orders = np.log2(worst[:-1] / worst[1:])
+    print(fluid, "residual / dissipation", worst, "orders", orders)
+    assert np.all((orders > 0.8) & (orders < 1.5)), (worst, orders)
+    assert worst[-1] < 0.05
