@@ -3,20 +3,44 @@
 Two interchangeable interface models — the phase field of Du, Liu, Ryham & Wang
 (Physica D 238, 2009, §2) and the transported level set with the averaged Helfrich
 force (§5 of the same paper) — share one pseudo-spectral Navier–Stokes solver.
+
+The names below are imported on first use (PEP 562), so that importing a light module
+(``eulerian_vesicle.grid``, ``eulerian_vesicle.spectral``, the scene parser) does not
+load numba, scikit-image or trimesh.
 """
 
-from .fft import Transform, make_transform
-from .fluid import FluidModel, FluidReport, FluidState, make_fluid
-from .grid import Grid
+from __future__ import annotations
 
-__all__ = [
-    "Grid",
-    "Transform",
-    "make_transform",
-    "FluidModel",
-    "FluidReport",
-    "FluidState",
-    "make_fluid",
-]
+import importlib
+from typing import Any
 
 __version__ = "0.1.0"
+
+#: Public name → the module that defines it.
+_PUBLIC = {
+    "Grid": ".grid",
+    "Transform": ".fft",
+    "make_transform": ".fft",
+    "FluidModel": ".fluid",
+    "FluidReport": ".fluid",
+    "FluidState": ".fluid",
+    "make_fluid": ".fluid",
+    "load_scene": ".scene",
+    "Run": ".simulation",
+    "measure_surface": ".geometry",
+}
+
+__all__ = sorted(_PUBLIC)
+
+
+def __getattr__(name: str) -> Any:
+    """Import a public name's module on first access."""
+    if name in _PUBLIC:
+        value = getattr(importlib.import_module(_PUBLIC[name], __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted([*globals(), *_PUBLIC])
