@@ -21,6 +21,7 @@ Velocity fields are periodic and divergence-free on the box ``[-L/2, L/2)^3``:
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Any, Callable, Mapping
 
@@ -30,7 +31,14 @@ from scipy import optimize
 from . import shapes
 from .grid import Grid
 
-__all__ = ["velocity_field", "initial_distance", "disc_semi_axes", "oblate_area", "distance_from_phase"]
+__all__ = ["velocity_field", "initial_distance", "disc_semi_axes", "oblate_area", "distance_from_phase",
+           "helfrich_shape"]
+
+#: Symmetry-axis names of a ``helfrich`` shape → coordinate index.
+AXIS_INDEX = {"x": 0, "y": 1, "z": 2}
+#: Helfrich minima kept by :func:`helfrich_shape` (a study loads a few per grid; the
+#: scene check and the initial field then share one solve).
+HELFRICH_CACHE_SIZE = 32
 
 #: ``distance_from_phase`` clips ``φ`` to ``±(1 − PHASE_CLIP)`` before inverting the
 #: profile (``artanh(±1)`` is infinite, and a stored tanh rounds to ``±1`` a few widths
@@ -115,13 +123,36 @@ def distance_from_phase(phi: np.ndarray, width: float, clip: float = PHASE_CLIP)
     return math.sqrt(2.0) * float(width) * np.arctanh(np.clip(np.asarray(phi, dtype=float), -bound, bound))
 
 
+@functools.lru_cache(maxsize=HELFRICH_CACHE_SIZE)
+def helfrich_shape(branch: str, reduced_volume: float, area: float):
+    """Return the axisymmetric Helfrich minimum of a ``[shape] kind = "helfrich"`` (cached).
+
+    :func:`eulerian_vesicle.axisymmetric.solve_shape` at the default number of modes:
+    the minimum of ``E = ∫ ½ H² dA`` (``H = (k1 + k2)/2``) on ``branch`` at reduced volume
+    ``v = V/((4π/3) R0³)``, ``R0 = √(A/4π)``, scaled to area ``A`` (length²), volume
+    centroid at the origin, symmetry axis along the meridian's ``z``.  Cached because the
+    scene's fit-in-box check and the initial field both need it.
+
+    Raises
+    ------
+    RuntimeError
+        If the optimizer finds no minimum on that branch (e.g. a stomatocyte at
+        ``v ≳ 0.65``).
+    """
+    from .axisymmetric import solve_shape
+
+    return solve_shape(float(reduced_volume), branch, area=float(area))
+
+
 def initial_distance(kind: str, params: Mapping[str, Any], grid: Grid) -> np.ndarray:
     """Signed distance (positive inside) of a scene's ``[shape]`` on the periodic grid.
 
     Each shape is evaluated with minimum-image coordinates about its centre, so it may
     cross the box boundary.  A ``file`` holds the array ``field``: a signed distance
     (``params["field"] = "distance"``, the default) or a phase field (``"phase"``,
-    converted by :func:`distance_from_phase` with ``params["width"]``).
+    converted by :func:`distance_from_phase` with ``params["width"]``).  A ``helfrich``
+    shape is the signed distance of :func:`helfrich_shape`, its volume centroid at
+    ``center`` and its symmetry axis along ``params["axis"]`` (``"z"`` by default).
     """
     x, y, z = grid.coords
     L = grid.lengths
@@ -146,6 +177,10 @@ def initial_distance(kind: str, params: Mapping[str, Any], grid: Grid) -> np.nda
         c1 = np.asarray(c) + offset
         return shapes.union(periodic(shapes.sphere, params["radius"], center=c0),
                             periodic(shapes.sphere, params["radius"], center=c1))
+    if kind == "helfrich":
+        shape = helfrich_shape(params["branch"], params["reduced_volume"], params["area"])
+        axis = AXIS_INDEX[params.get("axis", "z")]
+        return periodic(lambda px, py, pz: shape.signed_distance(px, py, pz, axis=axis))
     if kind == "file":
         with np.load(params["path"], allow_pickle=False) as data:
             field = np.array(data["field"], dtype=float)

@@ -21,9 +21,9 @@ Schema (defaults in brackets)::
       [membrane.area], [membrane.volume]
                 constraint = multipliers | penalty | off [off]
                 target [initial value]          stiffness (penalty only)
-    [shape]     kind = sphere | spheroid | torus | disc | two-spheres | file (+ parameters)
-                (file: path, field = distance | phase, width (phase only): see
-                docs/scenes.md)
+    [shape]     kind = sphere | spheroid | torus | disc | two-spheres | file | helfrich
+                (+ parameters; file: path, field = distance | phase, width (phase only);
+                helfrich: branch, reduced_volume, area, axis [z]: see docs/scenes.md)
     [backend]   name = phasefield | levelset | none
     [phasefield], [levelset]   the backend's own parameters (its constructor's keywords)
     [outflow]   axis = x | y | z   width [0.6]   velocity_rate [5000]   interface_rate [2e4]
@@ -74,7 +74,9 @@ __all__ = [
 ]
 
 FLOW_KINDS = ("zero", "jet", "shear", "extension", "taylor-green")
-SHAPE_KINDS = ("sphere", "spheroid", "torus", "disc", "two-spheres", "file")
+SHAPE_KINDS = ("sphere", "spheroid", "torus", "disc", "two-spheres", "file", "helfrich")
+#: Axes a ``helfrich`` shape's symmetry axis may lie along.
+SHAPE_AXES = ("x", "y", "z")
 BACKEND_NAMES = (*BACKENDS, "none")
 FFT_BACKENDS = ("pyfftw", "scipy")
 PLANNERS = ("FFTW_ESTIMATE", "FFTW_MEASURE", "FFTW_PATIENT", "FFTW_EXHAUSTIVE")
@@ -355,6 +357,8 @@ _SHAPE_PARAMS = {
     "disc": {"area": _REQUIRED, "volume": _REQUIRED},
     "two-spheres": {"radius": _REQUIRED, "separation": _REQUIRED},
     "file": {},
+    # branch, reduced_volume and axis are read by _parse_shape (not positive numbers).
+    "helfrich": {"area": _REQUIRED},
 }
 
 
@@ -500,12 +504,44 @@ def _read_field_width(t: _Table, name: str) -> float | None:
                       "(length units), to recover the distance d")
 
 
+def _read_helfrich_branch(t: _Table, name: str) -> str:
+    from .axisymmetric import BRANCHES
+
+    return t.get(name, str, choices=BRANCHES,
+                 what="which axisymmetric Helfrich minimum (eulerian_vesicle.axisymmetric): "
+                      + ", ".join(BRANCHES))
+
+
+def _read_reduced_volume(t: _Table, name: str) -> float:
+    return t.get(name, float, check=lambda v: (
+        0 < v <= 1, "in (0, 1]: v = V/((4 pi/3) R0^3), R0 = sqrt(A/(4 pi)), is 1 for a sphere and below "
+                    "1 for every other closed surface"),
+        what="the reduced volume v = V/((4 pi/3) R0^3) of the minimum")
+
+
+def _helfrich_shape(p: Mapping[str, Any], path: str):
+    """Solve the scene's ``helfrich`` shape (cached), as a :class:`SceneError` if it cannot be."""
+    from .initial import helfrich_shape
+
+    try:
+        return helfrich_shape(p["branch"], p["reduced_volume"], p["area"])
+    except (RuntimeError, ValueError) as exc:
+        raise SceneError(
+            f"scene keys '{path}.branch' = {p['branch']!r}, "
+            f"'{path}.reduced_volume' = {p['reduced_volume']!r}: "
+            f"no {p['branch']} Helfrich minimum was found at this reduced volume ({exc})"
+        ) from None
+
+
 def _parse_shape(t: _Table, grid: GridConfig) -> ShapeConfig:
     center = lambda tt, name: _vector3(tt, name, default=0.0)  # noqa: E731
     extra = {k: {"center": center} for k in SHAPE_KINDS if k != "file"}
     extra["two-spheres"]["axis"] = lambda tt, name: tt.get(name, int, 1, choices=(0, 1, 2))
     extra["file"] = {"path": lambda tt, name: tt.get(name, str, what="the .npz holding the array 'field'"),
                      "field": _read_field_kind, "width": _read_field_width}
+    extra["helfrich"].update(branch=_read_helfrich_branch, reduced_volume=_read_reduced_volume,
+                             axis=lambda tt, name: tt.get(name, str, "z", choices=SHAPE_AXES,
+                                                          what="the symmetry axis"))
     kind, params = _parse_kind_table(t, _SHAPE_PARAMS, SHAPE_KINDS, extra)
     if kind == "file" and params["width"] is None:
         del params["width"]
@@ -532,6 +568,16 @@ def _shape_extent(kind: str, p: Mapping[str, Any]) -> tuple[float, float, float]
         ext = [2 * p["radius"]] * 3
         ext[p["axis"]] = 2 * p["radius"] + p["separation"]
         return tuple(ext)
+    if kind == "helfrich":
+        from .initial import helfrich_shape
+
+        shape = helfrich_shape(p["branch"], p["reduced_volume"], p["area"])
+        # The shape is placed by its volume centroid (z = 0 of the meridian) and wrapped
+        # about it (minimum image), so what must fit is twice its reach from the centroid;
+        # the stomatocyte is not symmetric about it.
+        ext = [2 * float(np.max(shape.r))] * 3
+        ext[SHAPE_AXES.index(p["axis"])] = 2 * float(np.max(np.abs(shape.z)))
+        return tuple(ext)
     return (0.0, 0.0, 0.0)
 
 
@@ -551,6 +597,8 @@ def _check_shape_fits(kind: str, p: Mapping[str, Any], grid: GridConfig, path: s
             disc_semi_axes(p["area"], p["volume"])
         except ValueError as exc:
             raise SceneError(f"scene keys '{path}.area', '{path}.volume': {exc}") from None
+    if kind == "helfrich":
+        _helfrich_shape(p, path)
     ext = _shape_extent(kind, p)
     for axis, (e, length, n) in enumerate(zip(ext, grid.lengths, grid.shape)):
         margin = SHAPE_MARGIN_CELLS * length / n
