@@ -76,21 +76,24 @@ def _scenes(args: argparse.Namespace) -> int:
 def _run(args: argparse.Namespace) -> int:
     from .backend import BackendConfigError
     from .scene import SceneError, load_scene
-    from .simulation import Run
 
     warnings.simplefilter("always")
     warnings.formatwarning = lambda msg, cat, *a, **k: f"warning: {msg}\n"
     try:
+        if not args.resume:
+            if not args.scene:
+                print("error: give a SCENE (a .toml file or a shipped name; see `eulerian-vesicle scenes`)", file=sys.stderr)
+                return EXIT_INPUT
+            # validated before the numerics are imported: bad input answers fast
+            scene = load_scene(args.scene, overrides=args.set, backend=args.backend)
+        from .simulation import Run
+
         if args.resume:
             if args.scene or args.backend or args.set:
                 print("error: --resume takes only the run directory", file=sys.stderr)
                 return EXIT_INPUT
             run = Run(None, args.resume, quiet=args.quiet, resume=True)
         else:
-            if not args.scene:
-                print("error: give a SCENE (a .toml file or a shipped name; see `eulerian-vesicle scenes`)", file=sys.stderr)
-                return EXIT_INPUT
-            scene = load_scene(args.scene, overrides=args.set, backend=args.backend)
             out = Path(args.out) if args.out else Path("runs") / f"{scene.name}-{scene.backend.name}"
             run = Run(scene, out, quiet=args.quiet)
     except (SceneError, BackendConfigError, FileNotFoundError) as exc:

@@ -30,7 +30,6 @@ diagnostics are dot products of arrays the step holds anyway.
 
 from __future__ import annotations
 
-import enum
 from dataclasses import dataclass, replace
 from typing import Callable, Protocol
 
@@ -40,6 +39,7 @@ from . import fluid_kernels as kernels
 from . import spectral
 from .buffers import RecyclingPool
 from .fft import Transform
+from .fluid_models import FluidModel
 from .grid import Grid
 from .timestepping import ExponentialIntegrator
 
@@ -60,15 +60,6 @@ __all__ = [
 #: ``û`` and ``N̂``) and 2 physical ones alive, so 8 covers a driver that keeps the
 #: previous level too.
 STATE_POOL_LIMIT = 8
-
-
-class FluidModel(str, enum.Enum):
-    """Which fluid a scene asks for."""
-
-    NAVIER_STOKES = "navier-stokes"
-    STOKES = "stokes"
-    PRESCRIBED = "prescribed"
-    NONE = "none"
 
 
 @dataclass(frozen=True)

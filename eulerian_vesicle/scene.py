@@ -55,7 +55,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from .backend import BACKENDS, CONSTRAINT_MODES, ConstraintSpec, MembranePhysics
-from .fluid import FluidModel
+from .fluid_models import FluidModel
 from .timestepping import SCHEMES
 
 __all__ = [
