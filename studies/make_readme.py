@@ -12,7 +12,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-ORDER = ["energy_law", "curvature", "topology", "speed_accuracy", "stability", "phasefield_epsilon_bias",
+ORDER = ["equilibria", "energy_law", "curvature", "topology", "speed_accuracy", "stability", "volume_leak",
+         "phasefield_step_cost", "phasefield_epsilon_bias",
          "phasefield_stability", "levelset_stability"]
 
 INTRO = """# Studies: the two backends on the same scenes, measured with the same ruler
@@ -22,6 +23,15 @@ one with `--quick`.  The sections below are the studies' own `summary.md` files,
 by the scripts from their results (tables and figures under `studies/results/`); this
 page is assembled by `python studies/make_readme.py`.  A study not yet run at full size
 says so.
+
+The phase field's defaults changed on 2026-12-16: the time scheme is now the relaxed SAV
+step (was ETD2) and the volume functional `∫(3φ − φ³)/2` (was `∫φ`); see
+`docs/phasefield.md`.  Summaries written before that date ran the phase field with ETD2
+and `∫φ` (their commands reproduce them with `--set phasefield.scheme="etd2"` and
+`phasefield.volume_functional="bulk"`); `equilibria`, `volume_leak` and
+`phasefield_step_cost` ran with the new defaults.  The paper's scene with every
+combination is compared in `docs/phasefield.md` (the hole opens in the same output
+interval).
 """
 
 
