@@ -27,8 +27,8 @@ says so.
 The phase field's defaults changed on 2026-12-16: the time scheme is now the relaxed SAV
 step (was ETD2) and the volume functional `∫(3φ − φ³)/2` (was `∫φ`); see
 `docs/phasefield.md`.  Summaries written before that date ran the phase field with ETD2
-and `∫φ` (their commands reproduce them with `--set phasefield.scheme="etd2"` and
-`phasefield.volume_functional="bulk"`); `equilibria`, `volume_leak` and
+and `∫φ` (reproducing them needs `phasefield.scheme = "etd2"` and
+`phasefield.volume_functional = "bulk"` in their phase-field variants); `equilibria`, `volume_leak` and
 `phasefield_step_cost` ran with the new defaults.  The paper's scene with every
 combination is compared in `docs/phasefield.md` (the hole opens in the same output
 interval).
