@@ -29,7 +29,7 @@ __all__ = [
     "read_csv",
 ]
 
-#: Columns of ``diagnostics.csv`` (issue 6): one row per output step.  Energies in
+#: Columns of ``diagnostics.csv`` : one row per output step.  Energies in
 #: energy units; ``viscous_dissipation``, ``interface_dissipation``, ``force_power``
 #: and ``ledger_residual`` are rates (energy per unit time); ``ledger_residual`` is
 #: the residual of the step that reached the row's level (``eulerian_vesicle.energy``);

@@ -197,7 +197,7 @@ class LevelSetParameters:
         ``p`` of the exponential filter (36, Hou–Li).
     localization : LocalizationWindow or None
         ``None`` (default): the paper's averaged energy (5.2) over **all** levels.
-        A window ``w``: the localized energy ``∫ w(ρ) |∇ρ|_δ H²`` (item 3 of issue 5).
+        A window ``w``: the localized energy ``∫ w(ρ) |∇ρ|_δ H²``.
     """
 
     gradient_regularization: float = 0.1

@@ -1,4 +1,4 @@
-"""The shared fluid against exact answers (issue 2, item 4)."""
+"""The shared fluid against exact answers."""
 
 import math
 

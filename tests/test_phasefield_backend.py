@@ -1,4 +1,4 @@
-"""The phase-field backend against numbers that come from physics (issue 3, items 3–6).
+"""The phase-field backend against numbers that come from physics .
 
 * Constraints: multipliers hold ``S_ε`` and ``V`` (to round-off with the projection;
   without it the drift is the scheme's truncation error, second order); a penalty's

@@ -1,4 +1,4 @@
-"""Phase-field energies G_ε, S_ε, V and their variations (issue 3, items 1–2).
+"""Phase-field energies G_ε, S_ε, V and their variations .
 
 Every expected value comes from a formula, never from the code under test:
 

@@ -1,4 +1,4 @@
-"""Runs end to end: the run directory, restarts, Ctrl-C and blow-ups (issue 6)."""
+"""Runs end to end: the run directory, restarts, Ctrl-C and blow-ups."""
 
 import csv
 import json

@@ -33,7 +33,7 @@ N = 16
 BOX = (2 * math.pi) ** 3
 
 
-def _rejects(doc, *fragments):
+def check_rejects(doc, *fragments):
     """Parse ``doc``; assert a SceneError whose message holds every fragment."""
     with pytest.raises(SceneError) as info:
         parse_scene(doc)
@@ -100,7 +100,7 @@ def test_file_shape_keys(shape, fragments):
             doc["shape"].pop(k, None)
         else:
             doc["shape"][k] = v
-    _rejects(doc, *fragments)
+    check_rejects(doc, *fragments)
 
 
 def _write_field_files(tmp_path):
@@ -306,7 +306,7 @@ def test_distance_from_phase_inverts_the_tanh_profile():
 )
 def test_membrane_targets(changes, fragments):
     """Targets are positive areas and volumes in each backend's own convention."""
-    _rejects(base(**changes), *fragments)
+    check_rejects(base(**changes), *fragments)
 
 
 def test_valid_targets_load():
@@ -391,7 +391,7 @@ def test_max_cfl_table_matches_the_schemes():
 )
 def test_cfl_and_scheme_bounds(changes, fragments):
     """CFL numbers above their scheme's bound, and unstable schemes with a flow, are errors."""
-    _rejects(base(**changes), *fragments)
+    check_rejects(base(**changes), *fragments)
 
 
 def test_cfl_at_the_bound_and_schemes_without_advection_load():
@@ -441,7 +441,7 @@ def test_phasefield_scheme_warnings():
 )
 def test_output_interval_must_be_a_multiple_of_a_fixed_step(changes, fragments):
     """An interval that is no whole number of fixed steps is an error with the nearest valid ones."""
-    _rejects(base(**changes), *fragments)
+    check_rejects(base(**changes), *fragments)
 
 
 def test_output_intervals_that_load():
@@ -531,12 +531,12 @@ def test_output_intervals_that_load():
 )
 def test_unknown_keys_are_named_first(changes, fragments):
     """Every table names its unknown keys first, with a suggestion where one is close."""
-    _rejects(base(**changes), *fragments)
+    check_rejects(base(**changes), *fragments)
 
 
 def test_unknown_key_messages_quote_what_is_allowed():
     """The message lists the allowed keys and does not stop at the missing one."""
-    message = _rejects(base(time__t_ned=1.0, time__t_end=None), "allowed here: cfl, dt, dt_max, dt_min,")
+    message = check_rejects(base(time__t_ned=1.0, time__t_end=None), "allowed here: cfl, dt, dt_max, dt_min,")
     assert "missing" not in message
     assert re.search(r"did you mean 'time\.t_end'\?", message)
 
@@ -569,4 +569,4 @@ def test_unknown_key_messages_quote_what_is_allowed():
 )
 def test_backend_values_are_typed_at_load(changes, fragments):
     """Backend values must have their keyword's type; exclusive keywords are not both given."""
-    _rejects(base(**changes), *fragments)
+    check_rejects(base(**changes), *fragments)
