@@ -190,7 +190,7 @@ def test_field_file_shape(tmp_path):
     s = load_scene(scene)
     assert s.shape.params["path"] == str(tmp_path / "ok.npz")
     with open(tmp_path / "pickled.npz", "wb") as fh:
-        np.save(fh, np.array([{"field": 1}], dtype=object), allow_pickle=True)
+        np.save(fh, np.array([{"field": 1}], dtype=object))  # np.save pickles object arrays by default
     scene.write_text(scene.read_text().replace("ok.npz", "pickled.npz"))
     with pytest.raises(SceneError, match="cannot read it as .npz without pickle"):
         load_scene(scene)
