@@ -314,3 +314,28 @@ def test_sav_ledger_residual_is_first_order(fluid, grid32, transform_factory):
     print(fluid, "residual / dissipation", worst, "orders", orders)
     assert np.all((orders > 0.8) & (orders < 1.5)), (worst, orders)
     assert worst[-1] < 0.05
+
+
+@pytest.mark.parametrize(
+    "with_flow, mode, expected", [(False, "penalty", 8), (True, "penalty", 12), (True, "multipliers", 18)]
+)
+def test_sav_fft_count_per_step(with_flow, mode, expected, transform_factory):
+    """The documented FFT counts of an SAV step (``docs/phasefield.md``).
+
+    ``Lφ`` 1, ``b`` 1, one per held constraint (2), ``φ⁺`` 1, the functional at the new
+    level 3 (8); with a flow the transport 1 and ``∇φ⁺`` 3 (12); the projection of
+    multiplier-held constraints 2 more (``Δφ`` before the correction, ``φ̂`` after it) and
+    4 per further Newton iteration (``φ̂`` and the functional): here two iterations reach
+    the 1e-13 tolerance (18).
+    """
+    from tests.test_phasefield_backend import _CountingTransform
+
+    grid = Grid.cube(16)
+    T = _CountingTransform(transform_factory(grid.shape))
+    b = PhaseFieldBackend(grid, T, _physics(mode, 1.0), mobility=1e-2)
+    u = velocity_field("extension", {"rate": 1.0}, grid) if with_flow else None
+    s = b.initialize(_spheroid(grid, 1.2, 1.8), velocity=u)
+    s = b.advance(s, u, 1e-3)
+    T.calls = 0
+    s = b.advance(s, u, 1e-3)
+    assert T.calls == expected
