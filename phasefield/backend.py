@@ -709,11 +709,13 @@ class PhaseFieldBackend:
         phi = tr.backward(phi_hat)
         quad_step = self._sav_quadratic(phi_hat)
         upkeep = 0.0
-        if self.constraint_projection and self._holds_with_multipliers:
+        projected = self.constraint_projection and self._holds_with_multipliers
+        if projected:
             phi, phi_hat, new_terms, upkeep = self._project(phi, phi_hat, a0, v0)
         else:
             new_terms = functional_terms(g, tr, phi, self.params, phi_hat)
-        quad_new = self._sav_quadratic(phi_hat) if upkeep else quad_step
+        # the projection moved φ (its energy change alone does not say whether it did)
+        quad_new = self._sav_quadratic(phi_hat) if projected else quad_step
         target_sq = new_terms.bending_energy - quad_new + offset
         # What the relaxation may give back: the numerical dissipation and η of the
         # physical one, less what the projection added to ½⟨φ,Lφ⟩.  It is spent first on

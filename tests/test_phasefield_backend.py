@@ -499,6 +499,17 @@ def test_checkpoint_round_trip_continues_identically(grid32, transform_factory, 
 # --- FFT counts and the multiplier–flow bound -----------------------------------------
 
 
+def stays_bounded(coupling, state, dt, steps=300, growth=100.0):
+    """Whether ``max|u|`` stays below ``growth`` times its initial value for ``steps`` steps."""
+    u0 = float(np.abs(state.fluid.u).max())
+    with np.errstate(all="ignore"):
+        for _ in range(steps):
+            state, _ = coupling.step(state, dt)
+            if not np.abs(state.fluid.u).max() < growth * u0:
+                return False
+    return True
+
+
 class _CountingTransform:
     def __init__(self, inner):
         self.inner, self.calls = inner, 0
@@ -585,14 +596,6 @@ def test_multiplier_feedback_threshold_is_where_the_run_goes_unstable(
     s_init = b.from_phase_field(relaxed_prolate, velocity=fs.u)
     # the backend's own bound is 0.8 of the same limit (the advective one is far larger)
     assert b.max_stable_dt(s_init, fs.u) == pytest.approx(0.8 * MULTIPLIER_FEEDBACK_LIMIT / rate, rel=1e-6)
-    state = c.initial_state(fs, s_init)
-    u0 = float(np.abs(fs.u).max())
-    bounded = True
-    with np.errstate(all="ignore"):
-        for _ in range(300):
-            state, _ = c.step(state, dt)
-            if not np.abs(state.fluid.u).max() < 100 * u0:
-                bounded = False
-                break
+    bounded = stays_bounded(c, c.initial_state(fs, s_init), dt)
     print("Lambda", rate, "dt", dt, "bounded", bounded)
     assert bounded is stable

@@ -241,16 +241,9 @@ def test_sav_multiplier_feedback_bound_is_where_the_run_goes_unstable(
     s_init = b.from_phase_field(s.phi, velocity=fs.u)
     expected = 0.8 * MULTIPLIER_FEEDBACK_LIMIT_SAV / rate
     assert b.max_stable_dt(s_init, fs.u) == pytest.approx(expected, rel=1e-6)
-    state = c.initial_state(fs, s_init)
-    u0 = float(np.abs(fs.u).max())
-    bounded = True
-    with np.errstate(all="ignore"):
-        for _ in range(300):
-            state, _ = c.step(state, dt)
-            if not np.abs(state.fluid.u).max() < 100 * u0:
-                bounded = False
-                break
-    assert bounded is stable
+    from tests.test_phasefield_backend import stays_bounded
+
+    assert stays_bounded(c, c.initial_state(fs, s_init), dt) is stable
 
 
 @pytest.mark.slow

@@ -25,7 +25,7 @@ from eulerian_vesicle.scene import (
     parse_scene,
 )
 from eulerian_vesicle.shapes import tanh_profile
-from eulerian_vesicle.timestepping import SCHEMES, ExponentialIntegrator
+from eulerian_vesicle.timestepping import SCHEMES
 
 from .test_scene import base
 
@@ -342,14 +342,10 @@ def test_max_cfl_table_matches_the_schemes():
     """
     assert set(MAX_CFL) == set(SCHEMES)
 
-    def growth(scheme, theta, steps=3000):
-        integ = ExponentialIntegrator(np.zeros(1), scheme)
-        y, hist = np.array([1.0 + 0j]), ()
-        for _ in range(steps):
-            n = 1j * theta * y
-            y = integ.advance(y, n, hist, 1.0)
-            hist = integ.push(hist, n, 1.0, integ.history_length)
-        return abs(y[0]) ** (1 / steps)
+    from tests.test_timestepping import imaginary_axis_growth
+
+    def growth(scheme, theta):
+        return imaginary_axis_growth(scheme, theta, steps=3000)
 
     theta = math.pi * MAX_CFL["etd3"]
     assert growth("etd3", theta) <= 1.0 < growth("etd3", 1.01 * theta)

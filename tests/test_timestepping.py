@@ -110,6 +110,17 @@ def test_cold_start_caps_etd3_at_order_two():
     assert e3[-1] < cold("etd2", 0.005)
 
 
+def imaginary_axis_growth(scheme, theta, steps=400):
+    """Per-step growth of ``y' = iθy/Δt`` under a zero-symbol scheme (Adams–Bashforth), Δt = 1."""
+    integ = ExponentialIntegrator(np.zeros(1), scheme)
+    y, hist = np.array([1.0 + 0j]), ()
+    for _ in range(steps):
+        n = 1j * theta * y
+        y = integ.advance(y, n, hist, 1.0)
+        hist = integ.push(hist, n, 1.0, integ.history_length)
+    return abs(y[0]) ** (1 / steps)
+
+
 def test_adams_bashforth_limits_and_imaginary_axis():
     """With c = 0 the schemes are Adams–Bashforth 1–3; on the imaginary axis (explicit
     advection) AB2 amplifies every mode while AB3 damps up to θ ≈ 0.72 — the reason
@@ -120,18 +131,9 @@ def test_adams_bashforth_limits_and_imaginary_axis():
     c2 = ExponentialIntegrator(np.zeros(1), "etd2").coefficients(0.1, 0.1)
     assert [float(x[0]) for x in c2.C] == pytest.approx([0.15, -0.05], rel=1e-13)
 
-    def growth(scheme, theta, steps=400):
-        integ = ExponentialIntegrator(np.zeros(1), scheme)
-        y, hist = np.array([1.0 + 0j]), ()
-        for _ in range(steps):
-            n = 1j * theta * y
-            y = integ.advance(y, n, hist, 1.0)
-            hist = integ.push(hist, n, 1.0, integ.history_length)
-        return abs(y[0]) ** (1 / steps)
-
-    assert growth("etd2", 0.5) > 1.02
-    assert growth("etd3", 0.5) < 1.0
-    assert growth("etd3", 0.7) < 1.0  # AB3 is stable on the imaginary axis for θ ≤ 0.7236
+    assert imaginary_axis_growth("etd2", 0.5) > 1.02
+    assert imaginary_axis_growth("etd3", 0.5) < 1.0
+    assert imaginary_axis_growth("etd3", 0.7) < 1.0  # AB3 is stable on the imaginary axis for θ ≤ 0.7236
 
 
 def test_unknown_scheme():
