@@ -61,9 +61,9 @@ def _current_rss() -> int:
 
 
 def measure(n: int, repeats: int, threads: int, effort: str) -> dict:
-    from eulerian_vesicle.fft import make_transform
-    from eulerian_vesicle.fluid import NavierStokes
-    from eulerian_vesicle.grid import Grid
+    from eulerian_vesicle.numerics.fft import make_transform
+    from eulerian_vesicle.model.fluid import NavierStokes
+    from eulerian_vesicle.numerics.grid import Grid
 
     grid = Grid.cube(n)
     T = make_transform(grid.shape, threads=threads, planner_effort=effort)
@@ -89,7 +89,7 @@ def measure(n: int, repeats: int, threads: int, effort: str) -> dict:
     del u0
     dt = 0.2 * fluid.max_stable_dt(state, 1.0)
     state, _ = fluid.step(state, force_field, dt)  # warm-up; builds coefficient cache
-    fft_count = 9  # see eulerian_vesicle.fluid: 3 (ω) + 3 (u×ω+f) + 3 (new u)
+    fft_count = 9  # see eulerian_vesicle.model.fluid: 3 (ω) + 3 (u×ω+f) + 3 (new u)
     steps_per_run = max(2, 256 // n)
     # peak memory of the step alone, before the FFT timings allocate their buffers
     for _ in range(steps_per_run):
@@ -205,7 +205,7 @@ def _fft_only_step(fluid, steps: int) -> float:
 
 def elementwise_bytes(grid) -> int:
     """Bytes that the three compiled passes of one ETD3 step read and write
-    (:mod:`eulerian_vesicle.fluid_kernels`), outside the FFTs.
+    (:mod:`eulerian_vesicle.model.fluid_kernels`), outside the FFTs.
 
     ``ik×û``: reads the 3 complex components of ``û`` inside the 2/3 box (``û`` is
     zero outside it), writes 3 whole ones (the backward FFT reads everything).
@@ -252,7 +252,7 @@ def main() -> None:
     p.add_argument("--effort", default="FFTW_MEASURE")
     p.add_argument("--one", type=int, help=argparse.SUPPRESS)
     args = p.parse_args()
-    from eulerian_vesicle.fft import default_threads
+    from eulerian_vesicle.numerics.fft import default_threads
 
     threads = args.threads  # None: default_threads(N³) per size
     if args.one:

@@ -1,4 +1,4 @@
-"""Time one full :func:`~eulerian_vesicle.geometry.measure_surface`, stage by stage.
+"""Time one full :func:`~eulerian_vesicle.analysis.measure_surface`, stage by stage.
 
 Usage::
 
@@ -15,7 +15,7 @@ Cases (all on ``[−π, π)³``):
   run loop measures the phase-field backend.
 
 For each case and ``N`` the script prints the median wall time of ``--repeats`` calls
-and the median time of each stage (:data:`~eulerian_vesicle.geometry.measure.STAGES`:
+and the median time of each stage (:data:`~eulerian_vesicle.analysis.measure.STAGES`:
 field transform, marching cubes, mesh combinatorics, cell polynomials, vertex
 projection, curved-triangle quadrature, sums), the number of faces, and the relative
 errors of area, volume and ``∫½H²`` against the exact values (so that a speed-up that
@@ -26,9 +26,9 @@ machine's load average is printed before and after: on a shared machine compare 
 measured in one run, not absolute seconds.
 
 ``--baseline DIR`` times another version of the ruler in the same run: ``DIR`` holds a
-copy of an ``eulerian_vesicle/geometry`` package (for example the previous commit's,
-``git archive <commit> eulerian_vesicle/geometry | tar -x -C /tmp/old``, then
-``--baseline /tmp/old/eulerian_vesicle/geometry``).  It is imported as a sibling
+copy of an ``eulerian_vesicle/analysis`` package (for example the previous commit's,
+``git archive <commit> eulerian_vesicle/analysis | tar -x -C /tmp/old``, then
+``--baseline /tmp/old/eulerian_vesicle/analysis``).  It is imported as a sibling
 subpackage of ``eulerian_vesicle`` and called alternately with the current one, and the
 script prints its median and the median of the per-call time ratios.
 """
@@ -44,8 +44,8 @@ import time
 
 import numpy as np
 
-from eulerian_vesicle import shapes
-from eulerian_vesicle.grid import Grid
+from eulerian_vesicle.model import shapes
+from eulerian_vesicle.numerics.grid import Grid
 
 CLIFFORD_MINOR = 1.1
 #: The paper scene's initial disc (``eulerian_vesicle/scenes/disc_in_jet_outflow.toml``).
@@ -78,6 +78,10 @@ def load_baseline(path):
     from pathlib import Path
 
     init = Path(path) / "__init__.py"
+    # a ruler from before the core was layered imports its file writer as ``..outputs``
+    import eulerian_vesicle.storage
+
+    sys.modules.setdefault("eulerian_vesicle.outputs", eulerian_vesicle.storage)
     spec = importlib.util.spec_from_file_location(
         "eulerian_vesicle._baseline_geometry", init, submodule_search_locations=[str(Path(path))]
     )
@@ -96,8 +100,8 @@ def bench(n: int, name: str, repeats: int, baseline=None) -> dict:
     """
     import warnings
 
-    from eulerian_vesicle.geometry import measure_surface
-    from eulerian_vesicle.geometry.measure import STAGES
+    from eulerian_vesicle.analysis import measure_surface
+    from eulerian_vesicle.analysis.measure import STAGES
 
     grid = Grid.cube(n)
     build, ref, profile = CASES[name]
@@ -176,8 +180,8 @@ def main(argv=None) -> None:
     start = time.perf_counter()
     import numba
 
-    from eulerian_vesicle.geometry import measure_surface
-    from eulerian_vesicle.geometry.measure import STAGES
+    from eulerian_vesicle.analysis import measure_surface
+    from eulerian_vesicle.analysis.measure import STAGES
 
     if args.threads:
         numba.set_num_threads(args.threads)

@@ -5,7 +5,7 @@
 * the paper's scene (``disc_in_jet_outflow``: the disc in the jet, penalties, the outflow
   zone, ν = 0.1) and a relaxation (``ellipsoid_relaxation`` with ``fluid.model =
   "navier-stokes"``, ν = 1, both multipliers), each run through
-  :class:`~eulerian_vesicle.coupling.Coupling` with the level set's defaults
+  :class:`~eulerian_vesicle.model.coupling.Coupling` with the level set's defaults
   (reinitialization on, so its cost is amortized over the steps timed) and with the
   phase field's, at half the coupled step bound;
 * per run: seconds per step (median of ``--repeats`` blocks), the FFTs a step does and
@@ -98,8 +98,8 @@ class TimingTransform:
 def _assemble(scene_name: str, backend: str, n: int, threads: int, effort: str, overrides=()):
     """Assemble a shipped scene at ``N = n`` with a timing transform; returns (assembly, transform)."""
     import eulerian_vesicle.run.assembly as assembly
-    from eulerian_vesicle.fft import make_transform
-    from eulerian_vesicle.scene import load_scene
+    from eulerian_vesicle.numerics.fft import make_transform
+    from eulerian_vesicle.run.scene import load_scene
 
     holder = {}
 
@@ -268,7 +268,7 @@ def main() -> None:
     p.add_argument("--free", action="store_true", help="--stability with the constraints off")
     p.add_argument("--one", type=int, help=argparse.SUPPRESS)
     args = p.parse_args()
-    from eulerian_vesicle.fft import default_threads
+    from eulerian_vesicle.numerics.fft import default_threads
 
     if args.one:
         threads = args.threads or default_threads(args.one**3)

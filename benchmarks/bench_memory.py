@@ -54,7 +54,7 @@ DEFAULT = ("tg", "pf-none", "pf-ns", "pf-jet-out", "ls-ns", "ls-jet-out")
 def measure(name: str, n: int, workdir: Path) -> dict:
     """Run configuration ``name`` at ``n³`` in a fresh process; return measured and estimated peaks."""
     from eulerian_vesicle.run.memory import estimate
-    from eulerian_vesicle.scene import load_scene
+    from eulerian_vesicle.run.scene import load_scene
 
     scene_name, overrides = CONFIGS[name]
     sets = sum((["--set", s] for s in overrides), [])

@@ -2,7 +2,7 @@
 
 Prints, for N = 32, 64, 128 (or ``--sizes``), for the two constraint modes (multipliers
 with the Newton projection, penalties): seconds per coupled step through
-:class:`~eulerian_vesicle.coupling.Coupling` (median of ``--repeats`` runs of several
+:class:`~eulerian_vesicle.model.coupling.Coupling` (median of ``--repeats`` runs of several
 steps), the fluid step and the interface advance timed alone, the FFT count per coupled
 step (the fluid's 9 plus the backend's, counted by a wrapping transform, not quoted),
 the time of one planned FFT of that size, and the ratio step ÷ (FFT count × FFT time).
@@ -56,12 +56,12 @@ class _Counting:
 
 
 def _setup(n, mode, transform):
-    from eulerian_vesicle import shapes
-    from eulerian_vesicle.backend import ConstraintSpec, MembranePhysics
-    from eulerian_vesicle.coupling import Coupling
-    from eulerian_vesicle.fluid import make_fluid
-    from eulerian_vesicle.grid import Grid
-    from eulerian_vesicle.initial import velocity_field
+    from eulerian_vesicle.model import shapes
+    from eulerian_vesicle.model.backend import ConstraintSpec, MembranePhysics
+    from eulerian_vesicle.model.coupling import Coupling
+    from eulerian_vesicle.model.fluid import make_fluid
+    from eulerian_vesicle.numerics.grid import Grid
+    from eulerian_vesicle.model.initial import velocity_field
     from phasefield.backend import PhaseFieldBackend
 
     grid = Grid.cube(n)
@@ -82,7 +82,7 @@ def _setup(n, mode, transform):
 
 def measure(n: int, repeats: int, threads: int | None, effort: str) -> dict:
     """Time both constraint modes at ``n³`` (in this process) and count their FFTs."""
-    from eulerian_vesicle.fft import make_transform
+    from eulerian_vesicle.numerics.fft import make_transform
 
     T = make_transform((n, n, n), threads=threads, planner_effort=effort)
     for batch in ((), (3,)):

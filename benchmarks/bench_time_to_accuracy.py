@@ -104,9 +104,9 @@ def time_to(level: float, points: list[tuple[float, float]]) -> float:
 
 
 def measure(n: int, repeats: int, threads: int | None, effort: str, dt_max: float) -> None:
-    from eulerian_vesicle.fft import default_threads, make_transform
-    from eulerian_vesicle.fluid import NavierStokes
-    from eulerian_vesicle.grid import Grid
+    from eulerian_vesicle.numerics.fft import default_threads, make_transform
+    from eulerian_vesicle.model.fluid import NavierStokes
+    from eulerian_vesicle.numerics.grid import Grid
 
     grid = Grid.cube(n)
     threads = threads or default_threads(n**3)

@@ -5,7 +5,7 @@ Two interchangeable interface models — the phase field of Du, Liu, Ryham & Wan
 force (§5 of the same paper) — share one pseudo-spectral Navier–Stokes solver.
 
 The names below are imported on first use (PEP 562), so that importing a light module
-(``eulerian_vesicle.grid``, ``eulerian_vesicle.spectral``, the scene parser) does not
+(``eulerian_vesicle.numerics.grid``, ``eulerian_vesicle.numerics.spectral``, the scene parser) does not
 load numba, scikit-image or trimesh.
 """
 
@@ -13,21 +13,22 @@ from __future__ import annotations
 
 from ._lazy import lazy_exports
 
-__version__ = "0.1.0"
+from ._version import __version__
 
 #: Public name → the module that defines it.
 _PUBLIC = {
-    "Grid": ".grid",
-    "Transform": ".fft",
-    "make_transform": ".fft",
-    "FluidModel": ".fluid",
-    "FluidReport": ".fluid",
-    "FluidState": ".fluid",
-    "make_fluid": ".fluid",
-    "load_scene": ".scene",
+    "Grid": ".numerics.grid",
+    "Transform": ".numerics.fft",
+    "make_transform": ".numerics.fft",
+    "FluidModel": ".model.fluid",
+    "FluidReport": ".model.fluid",
+    "FluidState": ".model.fluid",
+    "make_fluid": ".model.fluid",
+    "load_scene": ".run.scene",
     "Simulation": ".run.simulation",
     "RunResult": ".run.simulation",
-    "measure_surface": ".geometry",
+    "measure_surface": ".analysis",
+    "SceneError": ".errors",
 }
 
 __all__ = sorted(_PUBLIC)

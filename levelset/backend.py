@@ -108,11 +108,11 @@ from typing import Any, ClassVar, Mapping
 import numpy as np
 from scipy.special import erf
 
-from eulerian_vesicle import spectral
-from eulerian_vesicle.backend import InterfaceMeasures, MembranePhysics
-from eulerian_vesicle.fft import Transform
-from eulerian_vesicle.grid import Grid
-from eulerian_vesicle.timestepping import SCHEMES, ExponentialIntegrator
+from eulerian_vesicle.numerics import spectral
+from eulerian_vesicle.model.backend import InterfaceMeasures, MembranePhysics
+from eulerian_vesicle.numerics.fft import Transform
+from eulerian_vesicle.numerics.grid import Grid
+from eulerian_vesicle.numerics.timestepping import SCHEMES, ExponentialIntegrator
 
 from . import kernels
 from .geometry import LevelSetParameters, LocalizationWindow, filter_symbol
@@ -356,7 +356,7 @@ class _Projection:
 
 
 class LevelSetBackend:
-    """Paper §5 as an :class:`~eulerian_vesicle.backend.InterfaceBackend`.
+    """Paper §5 as an :class:`~eulerian_vesicle.model.backend.InterfaceBackend`.
 
     Parameters
     ----------
@@ -931,7 +931,7 @@ class LevelSetBackend:
         """Absorb: ``ρ ← ρ_ext + (ρ − ρ_ext)·retain``, the level rebuilt (an outflow zone).
 
         ``ρ_ext = −g(∞) = −λ√π/2`` is the erf profile's exterior value
-        (:mod:`eulerian_vesicle.outflow`).
+        (:mod:`eulerian_vesicle.model.outflow`).
 
         The absorption is a smooth source (``δ = O(Δt)``, the zone's rate times the
         step), so the multistep history, made on the absorbed levels, is kept as it is;

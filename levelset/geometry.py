@@ -46,7 +46,7 @@ energies of ``Sρ`` keep an exact discrete variation (:mod:`levelset.energy`).
 
 Notes
 -----
-Derivatives are spectral (:mod:`eulerian_vesicle.spectral`, odd wavenumbers with the
+Derivatives are spectral (:mod:`eulerian_vesicle.numerics.spectral`, odd wavenumbers with the
 Nyquist mode zeroed, second derivatives as compositions of first ones), products are
 pointwise in physical space and nothing is dealiased: the fields are non-polynomial
 in ρ (a 2/3 rule removes no aliasing exactly), and the discrete identities the energy
@@ -75,9 +75,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from eulerian_vesicle import spectral
-from eulerian_vesicle.fft import Transform
-from eulerian_vesicle.grid import Grid
+from eulerian_vesicle.numerics import spectral
+from eulerian_vesicle.numerics.fft import Transform
+from eulerian_vesicle.numerics.grid import Grid
 
 __all__ = [
     "LocalizationWindow",

@@ -5,7 +5,7 @@ each FFT produces or consumes.  Written with numpy, the geometry and the force o
 :mod:`levelset.energy` take about 150 array operations (each a pass over memory and a
 temporary); at 64³ they cost 2–3 times the step's FFTs.  Here every stage is one
 threaded pass (``numba.prange`` over the first axis) with no temporaries, as the
-fluid's kernels do (:mod:`eulerian_vesicle.fluid_kernels`, whose thread setting and
+fluid's kernels do (:mod:`eulerian_vesicle.model.fluid_kernels`, whose thread setting and
 passive OpenMP waiting this module shares by importing it):
 
 * :func:`spectral_derivatives`: from ``ρ̂`` the 13 inputs of the level's backward
@@ -34,7 +34,7 @@ import math
 import numba as nb
 import numpy as np
 
-from eulerian_vesicle import fluid_kernels  # noqa: F401  (sets OMP_WAIT_POLICY before numba's runtime starts)
+from eulerian_vesicle.model import fluid_kernels  # noqa: F401  (sets OMP_WAIT_POLICY before numba's runtime starts)
 
 __all__ = [
     "spectral_derivatives",

@@ -10,9 +10,9 @@ Method ``'closest-point'``: high-order closest points (Chopp, SIAM J. Sci. Compu
 -----------------------------------------------------------------------------------
 1. **Seeds on Σ.**  Every node next to a sign change of ρ (along any axis) is
    projected onto ``Σ`` by the orthogonal-projection iteration of
-   :func:`eulerian_vesicle.geometry.curvature.closest_points` on the local
+   :func:`eulerian_vesicle.analysis.curvature.closest_points` on the local
    degree-``p`` tensor Lagrange interpolant of ρ
-   (:class:`~eulerian_vesicle.geometry.interpolation.LocalInterpolator`, ``p = 5``:
+   (:class:`~eulerian_vesicle.analysis.interpolation.LocalInterpolator`, ``p = 5``:
    values ``O(h⁶)``, gradients ``O(h⁵)``).  The seeds are a cloud on ``Σ`` with spacing
    ``≲ h``.
 2. **Nearest seed.**  Each node's nearest seed (a periodic k-d tree,
@@ -46,10 +46,10 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from eulerian_vesicle.fft import Transform
-from eulerian_vesicle.geometry.curvature import closest_points
-from eulerian_vesicle.geometry.interpolation import LocalInterpolator
-from eulerian_vesicle.grid import Grid
+from eulerian_vesicle.numerics.fft import Transform
+from eulerian_vesicle.analysis.curvature import closest_points
+from eulerian_vesicle.analysis.interpolation import LocalInterpolator
+from eulerian_vesicle.numerics.grid import Grid
 
 from .backend import REINITIALIZATION_METHODS as METHODS
 from .backend import erf_profile

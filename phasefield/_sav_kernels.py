@@ -16,7 +16,7 @@ Notation of both kernels, per mode: ``s`` the symbol ``L(k)``, ``inv = 1/(1 + γ
 (the exchange transport of the energy-stable coupled step, if any).  Sums are
 ``Σ w Re(conj(a) b)`` with the half-spectrum multiplicity ``w`` (1 on the planes
 ``k_last = 0`` and ``N/2``, 2 elsewhere), unnormalized: the caller multiplies by
-``|Ω|/N²`` (``eulerian_vesicle.spectral.spectral_inner``).
+``|Ω|/N²`` (``eulerian_vesicle.numerics.spectral.spectral_inner``).
 """
 
 from __future__ import annotations

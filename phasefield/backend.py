@@ -8,7 +8,7 @@ with the volume functional ``V = ∫ g(φ)``, ``g = (3φ − φ³)/2`` by defaul
 variation vanishes in the bulk, so a multiplier cannot leak volume through the bulk
 phases; ``volume_functional = "bulk"`` is the paper's ``∫φ``), ``λ, μ`` Lagrange
 multipliers, penalty slopes ``M_V (V − V0)``, ``M_A (S_ε − A0)``,
-or zero, per constraint (:class:`~eulerian_vesicle.backend.ConstraintSpec`).  The
+or zero, per constraint (:class:`~eulerian_vesicle.model.backend.ConstraintSpec`).  The
 energy of the law (2.18) is ``G_ε`` plus, for penalties, ``(M_A/2)(S_ε − A0)²`` and
 ``(M_V/2)(V − V0)²``; its dissipation is ``γ∫ξ²``.
 
@@ -19,7 +19,7 @@ order; a modified energy decreases at every ``Δt``; derivation and measurements
 ``docs/phasefield.md``).  The alternative, ``scheme = "etd2"`` (second order, bounded
 step), is described in the rest of this section.
 
-Exponential time differencing (ETD2, :mod:`eulerian_vesicle.timestepping`) with the
+Exponential time differencing (ETD2, :mod:`eulerian_vesicle.numerics.timestepping`) with the
 stiff linear part ``c(k) = −γ σ (ε/c0)(|k|² + 2/ε²)²`` taken exactly and everything
 else explicit: ``N = −u·∇φ − γξ − cφ``.  ``(ε/c0)(Δ − 2/ε²)²`` is the Hessian of
 ``G_ε`` at the bulk phases ``φ = ±1`` (where ``3φ² − 1 = 2``).  With frozen
@@ -43,7 +43,7 @@ variable: ETD integrates the linear part exactly, so fixed points of the semi-di
 equation are fixed points of the scheme at any ``Δt`` (an equilibrium stays put),
 the stiff decay is not distorted (IMEX damps it as ``1/(1 + |c|Δt)``), and it is the
 fluid's family of schemes, so the coupled step is one consistent ETD step
-(:mod:`eulerian_vesicle.coupling`); SAV would give unconditional decay of a
+(:mod:`eulerian_vesicle.model.coupling`); SAV would give unconditional decay of a
 *modified* energy, not of ``G_ε`` itself, which is what the ledger checks (Cox &
 Matthews 2002; Kassam & Trefethen 2005).  Why ETD2 and not the fluid's ETD3: with the
 split above, ETD3's large-step limit ``ζ³ − 3ρζ² + 3ρζ − ρ`` has roots outside the
@@ -121,12 +121,12 @@ from typing import ClassVar, Mapping
 import numexpr as ne
 import numpy as np
 
-from eulerian_vesicle import spectral
-from eulerian_vesicle.backend import InterfaceMeasures, MembranePhysics
-from eulerian_vesicle.fft import Transform
-from eulerian_vesicle.grid import Grid
-from eulerian_vesicle.shapes import tanh_profile
-from eulerian_vesicle.timestepping import ExponentialIntegrator
+from eulerian_vesicle.numerics import spectral
+from eulerian_vesicle.model.backend import InterfaceMeasures, MembranePhysics
+from eulerian_vesicle.numerics.fft import Transform
+from eulerian_vesicle.numerics.grid import Grid
+from eulerian_vesicle.model.shapes import tanh_profile
+from eulerian_vesicle.numerics.timestepping import ExponentialIntegrator
 
 from . import functional as _functional
 from . import sav as _sav
@@ -293,7 +293,7 @@ class PhaseFieldState:
 
 
 class PhaseFieldBackend:
-    """Paper §2 as an :class:`~eulerian_vesicle.backend.InterfaceBackend`.
+    """Paper §2 as an :class:`~eulerian_vesicle.model.backend.InterfaceBackend`.
 
     Parameters
     ----------
@@ -826,7 +826,7 @@ class PhaseFieldBackend:
     def absorb(self, state: PhaseFieldState, retain: np.ndarray) -> PhaseFieldState:
         """``φ ← −1 + (φ + 1)·retain`` (the exterior is ``φ = −1``), the level rebuilt.
 
-        Operator-split after the ETD step (an outflow zone, :mod:`eulerian_vesicle.outflow`):
+        Operator-split after the ETD step (an outflow zone, :mod:`eulerian_vesicle.model.outflow`):
         the ETD history is kept; with multipliers they are recomputed for the absorbed
         level from ``u^n`` alone (first order in the zone only; the next projection
         restores the held functionals and books it as upkeep).

@@ -87,9 +87,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from eulerian_vesicle import spectral
-from eulerian_vesicle.fft import Transform
-from eulerian_vesicle.grid import Grid
+from eulerian_vesicle.numerics import spectral
+from eulerian_vesicle.numerics.fft import Transform
+from eulerian_vesicle.numerics.grid import Grid
 
 __all__ = [
     "BENDING_NORMALIZATION",

@@ -39,8 +39,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from eulerian_vesicle import spectral
-from eulerian_vesicle.grid import Grid
+from eulerian_vesicle.numerics import spectral
+from eulerian_vesicle.numerics.grid import Grid
 
 __all__ = ["SAVSolution", "ExchangeRow", "solve_step", "relaxed_auxiliary", "offset_for"]
 

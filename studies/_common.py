@@ -5,7 +5,7 @@ the two measurements several studies make (:func:`bisect`, :func:`fitted_exponen
 
 Every study takes ``--out DIR`` and ``--quick`` (tiny sizes, about a minute, still
 writing its CSV, PNG and summary) and ``--workers`` (parallel runs through
-:class:`eulerian_vesicle.harness.Study`, or :func:`run_snapshots` where a study needs
+:class:`eulerian_vesicle.run.harness.Study`, or :func:`run_snapshots` where a study needs
 the exact levels at given times).  Numbers in the summaries are computed, never typed in.
 
 The studies comparing the backends are the scripts in ``studies/``; the per-backend
@@ -28,7 +28,7 @@ import warnings
 from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
-from eulerian_vesicle.outputs import atomic_write_bytes, atomic_write_text
+from eulerian_vesicle.storage import atomic_write_bytes, atomic_write_text
 
 
 def parse_args(description: str, default_out: str | Callable[[argparse.Namespace], str], extra=(),
@@ -54,7 +54,7 @@ def parse_args(description: str, default_out: str | Callable[[argparse.Namespace
 
 def available_backends() -> list[str]:
     """Return the registered backends whose modules are importable."""
-    from eulerian_vesicle.backend import BACKENDS
+    from eulerian_vesicle.model.backend import BACKENDS
 
     return [name for name, target in BACKENDS.items() if importlib.util.find_spec(target.split(":")[0])]
 
@@ -128,12 +128,12 @@ def bisect(stable: Callable[[float], bool], start: float, factor: float = 2.0, r
     ``(None, start)`` when ``start`` is already unstable, ``(last scanned, None)`` when
     nothing up to ``stop`` is.  A ``stable`` that raises a floating-point error (a run
     that overflows: ``FloatingPointError``, ``ValueError``, ``LinAlgError``) counts as
-    unstable; its warnings are silenced.  A :class:`~eulerian_vesicle.scene.SceneError`
+    unstable; its warnings are silenced.  A :class:`~eulerian_vesicle.run.scene.SceneError`
     (a variant the scene format refuses) is no instability: it propagates.
     """
     import numpy as np
 
-    from eulerian_vesicle.scene import SceneError
+    from eulerian_vesicle.run.scene import SceneError
 
     def ok(x: float) -> bool:
         with np.errstate(all="ignore"):
@@ -180,7 +180,7 @@ def fitted_exponent(x, y) -> float:
 
 def load(scene: str, overrides: Sequence[str] = ()):
     """Load a scene with overrides, its warnings silenced (a study's variants are deliberate)."""
-    from eulerian_vesicle.scene import SceneWarning, load_scene
+    from eulerian_vesicle.run.scene import SceneWarning, load_scene
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", SceneWarning)
@@ -198,7 +198,7 @@ def scene_file(base: str, path: Path, overrides: Sequence[str] = (), drop: Seque
 
     import tomli_w
 
-    from eulerian_vesicle.scene import apply_overrides, resolve_scene_path
+    from eulerian_vesicle.run.scene import apply_overrides, resolve_scene_path
 
     src = resolve_scene_path(base)
     doc = apply_overrides(tomllib.loads(src.read_text()), list(overrides))
@@ -249,7 +249,7 @@ def read_vti(path: Path) -> tuple[dict, dict]:
 
 def snapshot_columns() -> tuple[str, ...]:
     """Return the columns of a run directory's ``snapshots.csv`` (:func:`run_snapshots`)."""
-    from eulerian_vesicle.energy_terms import ENERGY_COLUMNS
+    from eulerian_vesicle.model.energy_terms import ENERGY_COLUMNS
 
     return ("index", "t", "step", "kinetic_energy", "interface_energy", *ENERGY_COLUMNS, "area", "volume",
             "mesh_area", "mesh_volume", "mesh_bending_energy", "mesh_gauss_integral", "euler_characteristic",
@@ -265,7 +265,7 @@ def _snapshot_run(raw: Mapping[str, Any], run_dir: str, times: Sequence[float]) 
     A crash inside the run (a bug, not a blow-up: those the run reports itself) is
     recorded as status ``"failed"`` with the error in ``summary.json``, as the harness does.
     """
-    from eulerian_vesicle.scene import SceneWarning, parse_scene
+    from eulerian_vesicle.run.scene import SceneWarning, parse_scene
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", SceneWarning)
@@ -290,8 +290,8 @@ def _snapshot_run(raw: Mapping[str, Any], run_dir: str, times: Sequence[float]) 
 def _snapshots_of(scene, d: Path, times: Sequence[float]) -> dict:
     import time as _time
 
-    from eulerian_vesicle.energy_terms import term_columns
-    from eulerian_vesicle.outputs import CsvLog
+    from eulerian_vesicle.model.energy_terms import term_columns
+    from eulerian_vesicle.storage import CsvLog
     from eulerian_vesicle.run import BlowUp, Simulation
     from eulerian_vesicle.run.observers import Output, SurfaceObserver, field_arrays
     from eulerian_vesicle.run.vtk import PvdCollection, write_vti
@@ -354,7 +354,7 @@ def run_snapshots(jobs: Sequence[tuple[Mapping[str, Any], Any]], times: Sequence
     """
     from concurrent.futures import ProcessPoolExecutor
 
-    from eulerian_vesicle.harness import scene_hash
+    from eulerian_vesicle.run.harness import scene_hash
 
     todo, rows = [], []
     for label, scene in jobs:
@@ -388,7 +388,7 @@ def run_snapshots(jobs: Sequence[tuple[Mapping[str, Any], Any]], times: Sequence
 
 def run_csv(row: Mapping[str, Any], name: str = "diagnostics.csv") -> list[dict[str, str]]:
     """Return a CSV of a table row's run directory (``diagnostics.csv`` by default)."""
-    from eulerian_vesicle.outputs import read_csv
+    from eulerian_vesicle.storage import read_csv
 
     path = Path(row["run_dir"]) / name
     return read_csv(path) if path.exists() else []

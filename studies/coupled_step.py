@@ -24,7 +24,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import figure, floats, markdown_table, parse_args, save_figure, write_summary  # noqa: E402
 from topology import hole_opening  # noqa: E402
 
-from eulerian_vesicle.harness import Study, Variant, variant_grid  # noqa: E402
+from eulerian_vesicle.run.harness import Study, Variant, variant_grid  # noqa: E402
 
 #: The CFL numbers of each coupling (the Jacobi step's ETD3 is stable to 0.2303).
 CFLS = {"jacobi": (0.1, 0.2), "energy-stable": (0.05, 0.1, 0.2, 0.5, 1.0, 2.0, 4.0)}

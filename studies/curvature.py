@@ -7,7 +7,7 @@ exact signed distance and measured twice:
 * **field**: the backend's own energy — ``G_ε`` for the phase field; for the level
   set its ``bending`` term (the localized ``F``, which counts ``∫H² = 2E``, is halved
   to the project's ``E = ∫½H²``; see ``levelset.energy``);
-* **mesh**: the common ruler, :func:`eulerian_vesicle.geometry.measure_surface` of the
+* **mesh**: the common ruler, :func:`eulerian_vesicle.analysis.measure_surface` of the
   backend's indicator (marching cubes + field curvature on the curved surface).
 
 The question it answers: which backend's *surface* carries the better curvature at
@@ -27,12 +27,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _common import available_backends, figure, markdown_table, parse_args, save_figure, write_summary  # noqa: E402
 
-from eulerian_vesicle import shapes  # noqa: E402
-from eulerian_vesicle.backend import MembranePhysics, make_backend  # noqa: E402
-from eulerian_vesicle.fft import make_transform  # noqa: E402
-from eulerian_vesicle.geometry import measure_surface  # noqa: E402
-from eulerian_vesicle.grid import Grid  # noqa: E402
-from eulerian_vesicle.outputs import atomic_write_text  # noqa: E402
+from eulerian_vesicle.model import shapes  # noqa: E402
+from eulerian_vesicle.model.backend import MembranePhysics, make_backend  # noqa: E402
+from eulerian_vesicle.numerics.fft import make_transform  # noqa: E402
+from eulerian_vesicle.analysis import measure_surface  # noqa: E402
+from eulerian_vesicle.numerics.grid import Grid  # noqa: E402
+from eulerian_vesicle.storage import atomic_write_text  # noqa: E402
 
 SHAPES = {
     "sphere": (lambda x, y, z: shapes.sphere(x, y, z, 1.5), shapes.sphere_reference(1.5)),

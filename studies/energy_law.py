@@ -3,7 +3,7 @@
 * Energy components and the ledger residual over time on the paper's disc in a jet
   (``disc_in_jet_outflow`` by default, or ``--scene disc_in_jet``) for each backend —
   the residual is ``ΔE/Δt`` plus the dissipation over the step
-  (``eulerian_vesicle.energy``): the discrete energy law (2.18) / (5.4).
+  (``eulerian_vesicle.model.ledger``): the discrete energy law (2.18) / (5.4).
 * The residual's order in Δt on a relaxation in a viscous fluid (``ellipsoid_relaxation``
   with Navier–Stokes, ν = 1, fixed Δt halved three times): the largest |residual| after the
   start-up steps, against Δt.
@@ -22,7 +22,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import numpy as np  # noqa: E402
 from _common import available_backends, figure, floats, markdown_table, parse_args, save_figure, write_summary  # noqa: E402
 
-from eulerian_vesicle.harness import Study, variant_grid  # noqa: E402
+from eulerian_vesicle.run.harness import Study, variant_grid  # noqa: E402
 
 
 def main() -> None:

@@ -6,16 +6,16 @@ energy at any step (``docs/phasefield.md``), from one of two starts of the same 
 volume ``v = V/((4π/3)R0³)``, ``R0 = √(A/4π)``, and area ``A``:
 
 * **minimum**: the sharp-interface minimum itself (``[shape] kind = "helfrich"``,
-  :mod:`eulerian_vesicle.axisymmetric`), so that the run measures how far the diffuse
+  :mod:`eulerian_vesicle.model.axisymmetric`), so that the run measures how far the diffuse
   model's own equilibrium sits from it;
 * **spheroid**: the prolate or oblate spheroid of that ``v`` and ``A`` (not a minimum),
   which tests whether the relaxation finds the minimum, and which one.
 
-Everything is measured by the package's ruler (:func:`eulerian_vesicle.geometry.measure_surface`
+Everything is measured by the package's ruler (:func:`eulerian_vesicle.analysis.measure_surface`
 of ``φ``, the run's ``mesh_*`` diagnostics): the bending energy ``E = ∫½H² dS``,
 ``H = (k1 + k2)/2`` (``2π`` per sphere; reported as ``E/2π``), the area and the enclosed
 volume.  The reference is the sharp minimum at the run's *final mesh* ``v`` on every
-branch (:func:`eulerian_vesicle.axisymmetric.solve_shape`), so a small volume drift is
+branch (:func:`eulerian_vesicle.model.axisymmetric.solve_shape`), so a small volume drift is
 not counted as an energy error.  A run "ends on" the branch its final shape has:
 prolate or oblate from the principal moments of inertia of the enclosed volume
 (``I1 ≤ I2 ≤ I3``: prolate when ``I2 − I1 > I3 − I2``), stomatocyte (among the oblate
@@ -42,11 +42,11 @@ import numpy as np  # noqa: E402
 from _common import figure, floats, markdown_table, parse_args, save_figure, write_summary  # noqa: E402
 from scipy import optimize  # noqa: E402
 
-from eulerian_vesicle import axisymmetric  # noqa: E402
-from eulerian_vesicle.geometry import measure_surface  # noqa: E402
-from eulerian_vesicle.grid import Grid  # noqa: E402
-from eulerian_vesicle.harness import Study, Variant  # noqa: E402
-from eulerian_vesicle.initial import disc_semi_axes  # noqa: E402
+from eulerian_vesicle.model import axisymmetric  # noqa: E402
+from eulerian_vesicle.analysis import measure_surface  # noqa: E402
+from eulerian_vesicle.numerics.grid import Grid  # noqa: E402
+from eulerian_vesicle.run.harness import Study, Variant  # noqa: E402
+from eulerian_vesicle.model.initial import disc_semi_axes  # noqa: E402
 
 SCENE = "helfrich_relaxation"
 
@@ -107,7 +107,7 @@ def area_of(branch: str) -> float:
 def spheroid_semi_axes(v: float, area: float, branch: str) -> tuple[float, float]:
     """Semi-axes ``(equatorial a, polar c)`` of the spheroid with reduced volume ``v`` and area ``A``.
 
-    Oblate (``c < a``): :func:`eulerian_vesicle.initial.disc_semi_axes` with
+    Oblate (``c < a``): :func:`eulerian_vesicle.model.initial.disc_semi_axes` with
     ``V = v (4π/3) R0³``.  Prolate (``c > a``): the aspect ``c/a`` solves
     ``spheroid_reduced_volume(c/a) = v`` (Brent), and ``a`` follows from
     ``A = 2πa²(1 + (c/(a e)) arcsin e)``, ``e = √(1 − a²/c²)``, as ``a = √(A / A(1, c/a))``

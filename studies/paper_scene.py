@@ -48,8 +48,8 @@ from _common import (  # noqa: E402
     write_summary,
 )
 
-from eulerian_vesicle.energy_terms import ENERGY_TERMS  # noqa: E402
-from eulerian_vesicle.harness import Study  # noqa: E402
+from eulerian_vesicle.model.energy_terms import ENERGY_TERMS  # noqa: E402
+from eulerian_vesicle.run.harness import Study  # noqa: E402
 
 #: The paper's snapshot times (Fig. 3.1).
 SNAPSHOTS = (0.0, 0.0099, 0.0109, 0.0114, 0.0139, 0.0163, 0.0183, 0.0257)

@@ -32,8 +32,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import available_backends, figure, floats, markdown_table, parse_args, save_figure, write_summary  # noqa: E402
 from topology import hole_opening  # noqa: E402
 
-from eulerian_vesicle.harness import Study, Variant, variant_grid  # noqa: E402
-from eulerian_vesicle.scene import load_scene  # noqa: E402
+from eulerian_vesicle.run.harness import Study, Variant, variant_grid  # noqa: E402
+from eulerian_vesicle.run.scene import load_scene  # noqa: E402
 
 LEVELS = (0.01, 0.05, 0.10)
 #: Outputs of the short run that measures a variant's peak memory in a fresh process.

@@ -22,7 +22,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import numpy as np  # noqa: E402
 from _common import available_backends, figure, floats, markdown_table, parse_args, save_figure, write_summary  # noqa: E402
 
-from eulerian_vesicle.harness import Study, variant_grid  # noqa: E402
+from eulerian_vesicle.run.harness import Study, variant_grid  # noqa: E402
 
 #: Relative departure of the final interface energy from the finest-Δt run above which a
 #: completed run counts as inaccurate.
@@ -78,7 +78,7 @@ def draw(ax, grid, xs, ys, xlabel, ylabel, title):
 
 def jet_variants(backend: str, nus, speeds, fixed):
     """Map 2's variants: ν × jet speed on the paper's scene, each with its ``time.dt_min``."""
-    from eulerian_vesicle.scene import load_scene
+    from eulerian_vesicle.run.scene import load_scene
 
     base = load_scene("disc_in_jet", overrides=fixed)
     h = min(base.grid.lengths[a] / base.grid.shape[a] for a in range(3))

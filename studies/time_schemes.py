@@ -33,8 +33,8 @@ import numpy as np  # noqa: E402
 from _common import bisect, figure, floats, markdown_table, parse_args, save_figure, write_summary  # noqa: E402
 from topology import hole_opening  # noqa: E402
 
-from eulerian_vesicle.harness import Study, Variant  # noqa: E402
-from eulerian_vesicle.timestepping import MAX_CFL  # noqa: E402
+from eulerian_vesicle.run.harness import Study, Variant  # noqa: E402
+from eulerian_vesicle.numerics.timestepping import MAX_CFL  # noqa: E402
 
 #: The compositions of the coupled step compared on the paper's scene: label → overrides.
 COMPOSITIONS = {
@@ -66,8 +66,8 @@ def fixed_step_scene(name: str, out: Path) -> Path:
 
     import tomli_w
 
-    from eulerian_vesicle.outputs import atomic_write_text
-    from eulerian_vesicle.scene import resolve_scene_path
+    from eulerian_vesicle.storage import atomic_write_text
+    from eulerian_vesicle.run.scene import resolve_scene_path
 
     doc = tomllib.loads(resolve_scene_path(name).read_text())
     doc["time"].pop("cfl", None)
@@ -80,9 +80,9 @@ def fixed_step_scene(name: str, out: Path) -> Path:
 
 def taylor_green_limit(scheme: str, n: int, quick: bool) -> float:
     """Largest stable fixed step (CFL number) of the fluid alone on Taylor–Green."""
-    from eulerian_vesicle.fft import make_transform
-    from eulerian_vesicle.fluid import NavierStokes
-    from eulerian_vesicle.grid import Grid
+    from eulerian_vesicle.numerics.fft import make_transform
+    from eulerian_vesicle.model.fluid import NavierStokes
+    from eulerian_vesicle.numerics.grid import Grid
 
     grid = Grid.cube(n)
     T = make_transform(grid.shape, threads=1, planner_effort="FFTW_ESTIMATE")

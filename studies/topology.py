@@ -24,7 +24,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _common import available_backends, figure, floats, markdown_table, parse_args, save_figure, write_summary  # noqa: E402
 
-from eulerian_vesicle.harness import Study, variant_grid  # noqa: E402
+from eulerian_vesicle.run.harness import Study, variant_grid  # noqa: E402
 
 
 def hole_opening(row) -> tuple[float, float]:

@@ -43,8 +43,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _common import figure, fitted_exponent, markdown_table, parse_args, save_figure, write_summary  # noqa: E402
 
-from eulerian_vesicle.harness import Study, Variant  # noqa: E402
-from eulerian_vesicle.outputs import load_checkpoint  # noqa: E402
+from eulerian_vesicle.run.harness import Study, Variant  # noqa: E402
+from eulerian_vesicle.storage import load_checkpoint  # noqa: E402
 from phasefield.functional import BENDING_NORMALIZATION  # noqa: E402
 
 SCENE = "ellipsoid_relaxation"

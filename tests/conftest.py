@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from eulerian_vesicle.fft import make_transform
-from eulerian_vesicle.grid import Grid
+from eulerian_vesicle.numerics.fft import make_transform
+from eulerian_vesicle.numerics.grid import Grid
 
 
 @pytest.fixture(scope="session")

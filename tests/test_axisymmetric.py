@@ -1,4 +1,4 @@
-"""The sharp-interface axisymmetric reference (:mod:`eulerian_vesicle.axisymmetric`).
+"""The sharp-interface axisymmetric reference (:mod:`eulerian_vesicle.model.axisymmetric`).
 
 Checks: exact gradients; the sphere and the quasi-spherical limit (small-deformation
 theory); spectral convergence in the number of modes; area and volume recomputed
@@ -17,8 +17,8 @@ import pytest
 import trimesh
 from scipy import integrate
 
-from eulerian_vesicle import axisymmetric as ax
-from eulerian_vesicle.shapes import spheroid_reference
+from eulerian_vesicle.model import axisymmetric as ax
+from eulerian_vesicle.model.shapes import spheroid_reference
 
 #: Published crossings (SBL 1991, spontaneous-curvature model at c0 = 0):
 #: prolate = oblate at v = 0.652, oblate = stomatocyte at v = 0.591.
@@ -216,7 +216,7 @@ def test_energy_quadrature_on_an_exact_spheroid():
 
     Nodes in the polar angle θ (``r = a sin θ``, ``z = −c cos θ``) with closed-form
     ``ψ`` and ``k1``; reference: adaptive quadrature of ``½ H² dA`` here and the
-    package's :func:`~eulerian_vesicle.shapes.spheroid_reference`.
+    package's :func:`~eulerian_vesicle.model.shapes.spheroid_reference`.
     """
     a, c = 1.0, 2.0
     t, _, w = ax.clenshaw_curtis(160)

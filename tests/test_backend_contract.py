@@ -1,6 +1,6 @@
 """One contract, every registered backend: what the driver relies on, checked the same way.
 
-Parametrized over :data:`eulerian_vesicle.backend.BACKENDS`, so a new backend is tested by
+Parametrized over :data:`eulerian_vesicle.model.backend.BACKENDS`, so a new backend is tested by
 adding its registry line.
 """
 
@@ -10,12 +10,12 @@ import math
 import numpy as np
 import pytest
 
-from eulerian_vesicle import shapes
-from eulerian_vesicle.backend import BACKENDS, ConstraintSpec, InterfaceBackend, MembranePhysics, make_backend
-from eulerian_vesicle.coupling import Coupling
-from eulerian_vesicle.energy import EnergyLedger
-from eulerian_vesicle.fluid import make_fluid
-from eulerian_vesicle.grid import Grid
+from eulerian_vesicle.model import shapes
+from eulerian_vesicle.model.backend import BACKENDS, ConstraintSpec, InterfaceBackend, MembranePhysics, make_backend
+from eulerian_vesicle.model.coupling import Coupling
+from eulerian_vesicle.model.ledger import EnergyLedger
+from eulerian_vesicle.model.fluid import make_fluid
+from eulerian_vesicle.numerics.grid import Grid
 
 AVAILABLE = [name for name, target in BACKENDS.items() if importlib.util.find_spec(target.split(":")[0])]
 
@@ -48,7 +48,7 @@ def test_protocol_and_indicator_sign(setup):
 def test_sphere_measures(setup):
     """Area and volume by the backend's own functionals: within the diffuse bias of the
     sharp values (documented per backend), and the mesh of its indicator exactly."""
-    from eulerian_vesicle.geometry import measure_surface
+    from eulerian_vesicle.analysis import measure_surface
 
     name, grid, T, (x, y, z) = setup
     backend = make_backend(name, grid, T, MembranePhysics())

@@ -1,6 +1,6 @@
 """Bad input of every kind: one message naming the culprit, a documented exit code, no traceback.
 
-Each case runs the command line (``eulerian_vesicle.cli.main``, in process) on one bad
+Each case runs the command line (``eulerian_vesicle.run.cli.main``, in process) on one bad
 input and checks four things: the exit code (``cli.EXIT_CODES``), that the message on
 stderr names the culprit (the key, value, file, variable or flag), that no traceback
 is printed, and that no file that existed before changed (nor was a new one left).
@@ -27,8 +27,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from eulerian_vesicle import cli, outputs
-from eulerian_vesicle.cli import main
+from eulerian_vesicle.run import cli
+from eulerian_vesicle import storage as outputs
+from eulerian_vesicle.run.cli import main
 
 #: A small valid scene: a phase-field sphere relaxing without a fluid, 16³, 2 steps.
 BASE = """\
@@ -594,7 +595,7 @@ def test_out_of_memory_during_start_up(tmp_path, capsys, monkeypatch):
 def test_quick_answers_import_no_numerics(argv):
     """--help, scenes, info and bad input answer without numba, pyFFTW, scikit-image, trimesh or
     matplotlib (their imports are what costs seconds): measured in a fresh process."""
-    code = ("import sys, contextlib, io\nfrom eulerian_vesicle.cli import main\n"
+    code = ("import sys, contextlib, io\nfrom eulerian_vesicle.run.cli import main\n"
             "with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):\n"
             f"    rc = main({argv!r})\n"
             "heavy = [m for m in ('numba', 'pyfftw', 'skimage', 'trimesh', 'matplotlib') if m in sys.modules]\n"

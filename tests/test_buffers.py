@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from eulerian_vesicle.buffers import RecyclingPool
-from eulerian_vesicle.fft import make_transform
-from eulerian_vesicle.fluid import NavierStokes
-from eulerian_vesicle.grid import Grid
+from eulerian_vesicle.numerics.buffers import RecyclingPool
+from eulerian_vesicle.numerics.fft import make_transform
+from eulerian_vesicle.model.fluid import NavierStokes
+from eulerian_vesicle.numerics.grid import Grid
 
 
 def _allocators():

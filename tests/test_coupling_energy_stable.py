@@ -16,13 +16,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from eulerian_vesicle import shapes
-from eulerian_vesicle.backend import BackendConfigError, ConstraintSpec, MembranePhysics
-from eulerian_vesicle.coupling import Coupling
-from eulerian_vesicle.fluid import FluidModel, make_fluid
-from eulerian_vesicle.grid import Grid
-from eulerian_vesicle.initial import initial_distance, velocity_field
-from eulerian_vesicle.scene import SceneError, load_scene, parse_scene
+from eulerian_vesicle.model import shapes
+from eulerian_vesicle.model.backend import BackendConfigError, ConstraintSpec, MembranePhysics
+from eulerian_vesicle.model.coupling import Coupling
+from eulerian_vesicle.model.fluid import FluidModel, make_fluid
+from eulerian_vesicle.numerics.grid import Grid
+from eulerian_vesicle.model.initial import initial_distance, velocity_field
+from eulerian_vesicle.run.scene import SceneError, load_scene, parse_scene
 from phasefield.backend import PhaseFieldBackend
 
 #: Largest ``γΔt`` (γ = 1, ν = 0.1) at which the Jacobi coupling keeps the total energy

@@ -15,12 +15,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from eulerian_vesicle import shapes
-from eulerian_vesicle.backend import ConstraintSpec, MembranePhysics
-from eulerian_vesicle.coupling import Coupling
-from eulerian_vesicle.fluid import FluidModel, make_fluid
-from eulerian_vesicle.grid import Grid
-from eulerian_vesicle.initial import velocity_field
+from eulerian_vesicle.model import shapes
+from eulerian_vesicle.model.backend import ConstraintSpec, MembranePhysics
+from eulerian_vesicle.model.coupling import Coupling
+from eulerian_vesicle.model.fluid import FluidModel, make_fluid
+from eulerian_vesicle.numerics.grid import Grid
+from eulerian_vesicle.model.initial import velocity_field
 from phasefield.backend import PhaseFieldBackend
 
 T_END = 0.4
@@ -96,9 +96,9 @@ def test_cfl_limit_of_the_composition_is_enforced():
     """``time.scheme = "etdrk4"`` lifts the CFL cap to RK4's 0.9003 only where the membrane
     is advected by the same stages; with the phase field's SAV step (its own
     Adams–Bashforth-3 transport) a CFL above 0.2303 is refused at assembly, naming the key."""
-    from eulerian_vesicle.backend import BackendConfigError
+    from eulerian_vesicle.model.backend import BackendConfigError
     from eulerian_vesicle.run.assembly import assemble
-    from eulerian_vesicle.scene import load_scene
+    from eulerian_vesicle.run.scene import load_scene
 
     base = ["grid.n=24", 'time.scheme="etdrk4"', "time.cfl=0.8"]
     with pytest.raises(BackendConfigError, match="time.cfl"):
@@ -115,7 +115,7 @@ def test_ledger_closes_at_the_scheme_order(transform_factory):
     levels, which the ledger uses for one-stage steps, gives 0.19, 0.075, 0.024 here."""
     import dataclasses
 
-    from eulerian_vesicle.energy import EnergyLedger
+    from eulerian_vesicle.model.ledger import EnergyLedger
 
     T = transform_factory((32, 32, 32))
     worst = {"stages": [], "trapezoid": []}

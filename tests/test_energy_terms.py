@@ -11,10 +11,10 @@ from pathlib import Path
 
 import pytest
 
-from eulerian_vesicle import energy_terms as et
-from eulerian_vesicle.outputs import DIAGNOSTIC_COLUMNS
+from eulerian_vesicle.model import energy_terms as et
+from eulerian_vesicle.run.columns import DIAGNOSTIC_COLUMNS
 from eulerian_vesicle.run import Simulation
-from eulerian_vesicle.scene import SceneWarning, load_scene
+from eulerian_vesicle.run.scene import SceneWarning, load_scene
 
 DOCS = Path(__file__).resolve().parent.parent / "docs" / "run_directory.md"
 
@@ -52,7 +52,7 @@ def _level0_terms(name, overrides):
 def test_docs_table_is_the_registry():
     """``docs/run_directory.md`` holds the registry's rendering, verbatim."""
     text = DOCS.read_text()
-    assert et.docs_block() in text, "run `python -m eulerian_vesicle.energy_terms` to regenerate the table"
+    assert et.docs_block() in text, "run `python -m eulerian_vesicle.model.energy_terms` to regenerate the table"
     assert text.count(et.DOCS_BEGIN) == 1 and text.count(et.DOCS_END) == 1
     for t in et.ENERGY_TERMS:
         assert f"| `{t.column}` | `{t.name}` |" in text
@@ -132,8 +132,8 @@ def test_diagnostics_rows_hold_the_terms(backend, tmp_path):
 
 def test_registry_is_light_to_import():
     """Importing the registry loads neither numpy nor the rest of the package."""
-    code = ("import sys, eulerian_vesicle.energy_terms; "
-            "heavy = [m for m in ('numpy', 'eulerian_vesicle.outputs', 'eulerian_vesicle.scene') "
+    code = ("import sys, eulerian_vesicle.model.energy_terms; "
+            "heavy = [m for m in ('numpy', 'eulerian_vesicle.storage', 'eulerian_vesicle.run.scene') "
             "if m in sys.modules]; "
             "print(heavy); sys.exit(1 if heavy else 0)")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)

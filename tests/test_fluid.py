@@ -5,9 +5,9 @@ import math
 import numpy as np
 import pytest
 
-from eulerian_vesicle import spectral as sp
-from eulerian_vesicle.fluid import FluidModel, FluidState, NavierStokes, NoFlow, PrescribedFlow, make_fluid
-from eulerian_vesicle.grid import Grid
+from eulerian_vesicle.numerics import spectral as sp
+from eulerian_vesicle.model.fluid import FluidModel, FluidState, NavierStokes, NoFlow, PrescribedFlow, make_fluid
+from eulerian_vesicle.numerics.grid import Grid
 
 from .conftest import random_smooth
 
@@ -232,8 +232,8 @@ def test_cfl_bound(transform_factory):
 
 # --- the update pass against the textbook step ---------------------------------------
 
-from eulerian_vesicle.fluid import dealias_box, shells_of_box  # noqa: E402
-from eulerian_vesicle.timestepping import ExponentialIntegrator, phi_functions  # noqa: E402
+from eulerian_vesicle.model.fluid import dealias_box, shells_of_box  # noqa: E402
+from eulerian_vesicle.numerics.timestepping import ExponentialIntegrator, phi_functions  # noqa: E402
 
 
 @pytest.mark.parametrize("shape", [(12, 10, 9), (16, 16, 16)], ids=["odd-mixed", "cube"])
@@ -548,7 +548,7 @@ def test_etdrk4_advection_is_stable_to_its_cfl_bound(transform_factory):
     """Explicit advection at the bound: a uniform flow U carrying a single mode at the
     highest kept wavenumber (a pure imaginary eigenvalue, θ = U k Δt, no viscosity).
     The mode's amplitude (1e-10: linear) must not grow over 60 steps at θ = 2√2 and must grow at
-    1.05 × 2√2 (the RK4 interval, :data:`eulerian_vesicle.timestepping.MAX_CFL`)."""
+    1.05 × 2√2 (the RK4 interval, :data:`eulerian_vesicle.numerics.timestepping.MAX_CFL`)."""
     grid = Grid.cube(16)
     T = transform_factory(grid.shape)
     x, y, z = grid.coords

@@ -11,7 +11,7 @@ reach its target marked as an expected failure with the measured error
 (:data:`MISSED_32`), and every case held to its measured level
 (:data:`REGRESSION_32`).  The references are closed forms (sphere, torus, spheroid
 volume) or adaptive quadrature of the closed-form spheroid curvatures
-(:func:`eulerian_vesicle.shapes.spheroid_reference`), never the ruler.  Run with ``-s``
+(:func:`eulerian_vesicle.model.shapes.spheroid_reference`), never the ruler.  Run with ``-s``
 to see the tables.
 """
 
@@ -26,8 +26,8 @@ import warnings
 import numpy as np
 import pytest
 
-from eulerian_vesicle import shapes
-from eulerian_vesicle.geometry import (
+from eulerian_vesicle.model import shapes
+from eulerian_vesicle.analysis import (
     PROFILES,
     SurfaceMeasures,
     TopologyEvent,
@@ -39,8 +39,8 @@ from eulerian_vesicle.geometry import (
     interpolation,
     measure_surface,
 )
-from eulerian_vesicle.geometry.mesh import extract_periodic_mesh
-from eulerian_vesicle.grid import Grid
+from eulerian_vesicle.analysis.mesh import extract_periodic_mesh
+from eulerian_vesicle.numerics.grid import Grid
 
 AREA_VOLUME_TOL = 1e-4
 ENERGY_TOL = 1e-3
@@ -621,7 +621,7 @@ def test_export_ply_is_atomic_and_round_trips(tmp_path):
 
 
 def test_public_names_have_docstrings():
-    import eulerian_vesicle.geometry as geometry
+    import eulerian_vesicle.analysis as geometry
 
     for module in (geometry, shapes):
         for name in module.__all__:
@@ -676,7 +676,7 @@ def test_cell_polynomials_equal_the_local_interpolator():
     )
     # The generic kernel (any odd order) agrees with the unrolled degree-5 one.
     generic = interpolation.CellPolynomials(f, grid.spacing, grid.origin, keys, order=5)
-    from eulerian_vesicle.geometry import _kernels
+    from eulerian_vesicle.analysis import _kernels
 
     _kernels.cell_coefficients(
         np.ascontiguousarray(f), generic.cells, interpolation._lagrange_coefficients(5), 2, generic.coef
@@ -717,7 +717,7 @@ def _full_box_mesh(field, level=0.0):
     """
     from skimage import measure
 
-    from eulerian_vesicle.geometry.mesh import _protect_level
+    from eulerian_vesicle.analysis.mesh import _protect_level
 
     protected = _protect_level(np.asarray(field, float), level)
     padded = np.pad(protected, [(0, 1)] * 3, mode="wrap")
@@ -841,7 +841,7 @@ def test_cubes_resolved_with_an_interior_vertex_weld_into_a_closed_mesh():
     level-set field of the paper's scene at 24³ once failed here with "degenerate face".)"""
     from skimage import measure as skm
 
-    from eulerian_vesicle.geometry.mesh import extract_periodic_mesh
+    from eulerian_vesicle.analysis.mesh import extract_periodic_mesh
 
     rng = np.random.default_rng(7)
     for _ in range(5):

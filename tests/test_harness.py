@@ -2,7 +2,7 @@
 
 import time
 
-from eulerian_vesicle.harness import Study, scene_hash, variant_grid
+from eulerian_vesicle.run.harness import Study, scene_hash, variant_grid
 
 FIXED = ["grid.n=16", "time.t_end=0.04", "time.output_interval=0.02", "numerics.planner=FFTW_ESTIMATE",
          "output.ply=false"]

@@ -1,6 +1,6 @@
 """The ``[shape] kind = "helfrich"`` scene shape: the sharp axisymmetric Helfrich minima.
 
-The shape is :func:`eulerian_vesicle.axisymmetric.solve_shape` placed by its volume
+The shape is :func:`eulerian_vesicle.model.axisymmetric.solve_shape` placed by its volume
 centroid, its signed distance evaluated with minimum-image coordinates.  Checked here:
 it loads, its bad values are ``SceneError`` naming the key, and its zero level, measured
 by the package's ruler (``measure_surface``) at 64³, has the requested area and reduced
@@ -12,10 +12,10 @@ import math
 
 import pytest
 
-from eulerian_vesicle.geometry import measure_surface
-from eulerian_vesicle.grid import Grid
-from eulerian_vesicle.initial import helfrich_shape, initial_distance
-from eulerian_vesicle.scene import SceneError, load_scene, parse_scene
+from eulerian_vesicle.analysis import measure_surface
+from eulerian_vesicle.numerics.grid import Grid
+from eulerian_vesicle.model.initial import helfrich_shape, initial_distance
+from eulerian_vesicle.run.scene import SceneError, load_scene, parse_scene
 
 #: Area of R0 = 1.2 (the study's prolate): fits the 2π box with room to its copy.
 AREA = 4 * math.pi * 1.2**2

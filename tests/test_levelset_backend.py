@@ -16,13 +16,13 @@ import math
 import numpy as np
 import pytest
 
-from eulerian_vesicle import shapes
-from eulerian_vesicle.backend import ConstraintSpec, MembranePhysics
-from eulerian_vesicle.coupling import Coupling
-from eulerian_vesicle.energy import EnergyLedger
-from eulerian_vesicle.fluid import make_fluid
-from eulerian_vesicle.grid import Grid
-from eulerian_vesicle.initial import velocity_field
+from eulerian_vesicle.model import shapes
+from eulerian_vesicle.model.backend import ConstraintSpec, MembranePhysics
+from eulerian_vesicle.model.coupling import Coupling
+from eulerian_vesicle.model.ledger import EnergyLedger
+from eulerian_vesicle.model.fluid import make_fluid
+from eulerian_vesicle.numerics.grid import Grid
+from eulerian_vesicle.model.initial import velocity_field
 from levelset.backend import LevelSetBackend, window_heaviside
 from levelset.geometry import LocalizationWindow
 
@@ -174,7 +174,7 @@ def test_reinitialization_books_its_energy_change_exactly(transform_factory):
     step is the same to round-off, and the reinitialization moved the zero level by
     the interpolation error only (mesh volume change < 1e-4 relative).
     """
-    from eulerian_vesicle.geometry import measure_surface
+    from eulerian_vesicle.analysis import measure_surface
 
     grid, T, plain = _setup(24, transform_factory, reinitialize_every=0)
     _, _, reinit = _setup(24, transform_factory, reinitialize_every=3)
@@ -340,7 +340,7 @@ def test_paper_scene_runs_with_only_the_backend_switched(tmp_path):
     import csv
 
     from eulerian_vesicle.run import Simulation
-    from eulerian_vesicle.scene import load_scene
+    from eulerian_vesicle.run.scene import load_scene
 
     scene = load_scene(
         "disc_in_jet",

@@ -18,13 +18,13 @@ import math
 import numpy as np
 import pytest
 
-from eulerian_vesicle import shapes
-from eulerian_vesicle import spectral as sp
-from eulerian_vesicle.backend import ConstraintSpec, MembranePhysics
-from eulerian_vesicle.coupling import Coupling
-from eulerian_vesicle.fluid import make_fluid
-from eulerian_vesicle.grid import Grid
-from eulerian_vesicle.initial import velocity_field
+from eulerian_vesicle.model import shapes
+from eulerian_vesicle.numerics import spectral as sp
+from eulerian_vesicle.model.backend import ConstraintSpec, MembranePhysics
+from eulerian_vesicle.model.coupling import Coupling
+from eulerian_vesicle.model.fluid import make_fluid
+from eulerian_vesicle.numerics.grid import Grid
+from eulerian_vesicle.model.initial import velocity_field
 from levelset.backend import LevelSetBackend
 from levelset.energy import bending_force
 
@@ -166,7 +166,7 @@ def test_fft_count_of_a_coupled_step_and_of_a_reinitialization(transform_factory
 
 def _relaxation_residuals(dts, t_end, upkeep):
     from eulerian_vesicle.run.assembly import assemble
-    from eulerian_vesicle.scene import load_scene
+    from eulerian_vesicle.run.scene import load_scene
 
     fixed = [
         "grid.n=24",

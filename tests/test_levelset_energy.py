@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 from scipy.special import erf
 
-from eulerian_vesicle import shapes
-from eulerian_vesicle import spectral as sp
-from eulerian_vesicle.grid import Grid
+from eulerian_vesicle.model import shapes
+from eulerian_vesicle.numerics import spectral as sp
+from eulerian_vesicle.numerics.grid import Grid
 from levelset.energy import averaged_bending_energy, bending_force, helfrich_potential
 from levelset.geometry import LevelSetParameters, LocalizationWindow
 

@@ -4,7 +4,7 @@ H and K of spheres, cylinders and tori, the regularized curvatures, Δ_Σ of sph
 harmonics, and Prop. 5.1.
 
 Test indicators are smooth periodic functions whose level sets are the shapes: an erf
-profile of an exact signed distance (:mod:`eulerian_vesicle.shapes`), flat to round-off
+profile of an exact signed distance (:mod:`eulerian_vesicle.model.shapes`), flat to round-off
 at the distance's kinks (centre, core circle, axis, box faces), so the geometry
 converges spectrally.  Errors are measured in a band around the zero level, against
 the exact curvature of the level through each node.
@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 from scipy.special import erf
 
-from eulerian_vesicle import shapes
-from eulerian_vesicle.grid import Grid
+from eulerian_vesicle.model import shapes
+from eulerian_vesicle.numerics.grid import Grid
 from levelset.geometry import (
     LevelSetParameters,
     LocalizationWindow,

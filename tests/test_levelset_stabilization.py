@@ -15,12 +15,12 @@ import math
 import numpy as np
 import pytest
 
-from eulerian_vesicle import shapes
-from eulerian_vesicle import spectral as sp
-from eulerian_vesicle.backend import MembranePhysics
-from eulerian_vesicle.coupling import Coupling
-from eulerian_vesicle.fluid import make_fluid
-from eulerian_vesicle.grid import Grid
+from eulerian_vesicle.model import shapes
+from eulerian_vesicle.numerics import spectral as sp
+from eulerian_vesicle.model.backend import MembranePhysics
+from eulerian_vesicle.model.coupling import Coupling
+from eulerian_vesicle.model.fluid import make_fluid
+from eulerian_vesicle.numerics.grid import Grid
 from levelset.backend import BENDING_STABILITY_CONSTANT, LevelSetBackend
 from levelset.energy import averaged_bending_energy
 
@@ -125,7 +125,7 @@ def test_stabilized_bound_holds_with_projected_constraints(transform_factory):
     """With both constraints projected the stabilized bound is capped at
     ``SMEREKA_PROJECTED_GAIN`` × the unstabilized one (uncapped it was 0.061 at 24³,
     above the measured limit 0.0275): the relaxation is stable at the reported bound."""
-    from eulerian_vesicle.backend import ConstraintSpec
+    from eulerian_vesicle.model.backend import ConstraintSpec
     from levelset.backend import SMEREKA_PROJECTED_GAIN
 
     held = MembranePhysics(area=ConstraintSpec("multipliers"), volume=ConstraintSpec("multipliers"))

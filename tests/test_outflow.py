@@ -7,15 +7,15 @@ import math
 import numpy as np
 import pytest
 
-from eulerian_vesicle import shapes
-from eulerian_vesicle.backend import BACKENDS, MembranePhysics, make_backend
-from eulerian_vesicle.coupling import Coupling
-from eulerian_vesicle.energy import EnergyLedger
-from eulerian_vesicle.fluid import make_fluid
-from eulerian_vesicle.grid import Grid
-from eulerian_vesicle.initial import velocity_field
-from eulerian_vesicle.outflow import OutflowZone, seam_window, smooth_step
-from eulerian_vesicle.scene import SceneError, load_scene
+from eulerian_vesicle.model import shapes
+from eulerian_vesicle.model.backend import BACKENDS, MembranePhysics, make_backend
+from eulerian_vesicle.model.coupling import Coupling
+from eulerian_vesicle.model.ledger import EnergyLedger
+from eulerian_vesicle.model.fluid import make_fluid
+from eulerian_vesicle.numerics.grid import Grid
+from eulerian_vesicle.model.initial import velocity_field
+from eulerian_vesicle.model.outflow import OutflowZone, seam_window, smooth_step
+from eulerian_vesicle.run.scene import SceneError, load_scene
 
 AVAILABLE = [name for name, target in BACKENDS.items() if importlib.util.find_spec(target.split(":")[0])]
 

@@ -19,14 +19,14 @@ import functools
 import numpy as np
 import pytest
 
-from eulerian_vesicle import shapes
-from eulerian_vesicle import spectral as sp
-from eulerian_vesicle.backend import ConstraintSpec, MembranePhysics
-from eulerian_vesicle.coupling import Coupling
-from eulerian_vesicle.energy import EnergyLedger
-from eulerian_vesicle.fluid import make_fluid
-from eulerian_vesicle.grid import Grid
-from eulerian_vesicle.initial import velocity_field
+from eulerian_vesicle.model import shapes
+from eulerian_vesicle.numerics import spectral as sp
+from eulerian_vesicle.model.backend import ConstraintSpec, MembranePhysics
+from eulerian_vesicle.model.coupling import Coupling
+from eulerian_vesicle.model.ledger import EnergyLedger
+from eulerian_vesicle.model.fluid import make_fluid
+from eulerian_vesicle.numerics.grid import Grid
+from eulerian_vesicle.model.initial import velocity_field
 from phasefield import functional as pf
 from phasefield.backend import MULTIPLIER_FEEDBACK_LIMIT, PhaseFieldBackend
 

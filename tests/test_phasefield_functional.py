@@ -21,10 +21,10 @@ import numpy as np
 import pytest
 from scipy.integrate import quad
 
-from eulerian_vesicle import shapes
-from eulerian_vesicle import spectral as sp
-from eulerian_vesicle.fft import make_transform
-from eulerian_vesicle.grid import Grid
+from eulerian_vesicle.model import shapes
+from eulerian_vesicle.numerics import spectral as sp
+from eulerian_vesicle.numerics.fft import make_transform
+from eulerian_vesicle.numerics.grid import Grid
 from phasefield import functional as pf
 from studies.calibration import phasefield_epsilon_bias as bias
 

@@ -18,13 +18,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from eulerian_vesicle import shapes
-from eulerian_vesicle.backend import ConstraintSpec, MembranePhysics
-from eulerian_vesicle.coupling import Coupling
-from eulerian_vesicle.fluid import make_fluid
-from eulerian_vesicle.geometry import measure_surface
-from eulerian_vesicle.grid import Grid
-from eulerian_vesicle.initial import velocity_field
+from eulerian_vesicle.model import shapes
+from eulerian_vesicle.model.backend import ConstraintSpec, MembranePhysics
+from eulerian_vesicle.model.coupling import Coupling
+from eulerian_vesicle.model.fluid import make_fluid
+from eulerian_vesicle.analysis import measure_surface
+from eulerian_vesicle.numerics.grid import Grid
+from eulerian_vesicle.model.initial import velocity_field
 from phasefield.backend import MULTIPLIER_FEEDBACK_LIMIT_SAV, PhaseFieldBackend
 
 #: Largest ``γΔt`` at which ETD2 (σ = 1) keeps ``G_ε`` non-increasing on the 32³ prolate
@@ -221,7 +221,7 @@ def test_sav_multiplier_feedback_bound_is_where_the_run_goes_unstable(
     300 steps below the limit, unbounded above it (measured threshold between 1.1× and
     1.15×); ``max_stable_dt`` reports 0.8× the limit.
     """
-    from eulerian_vesicle import spectral as sp
+    from eulerian_vesicle.numerics import spectral as sp
 
     T = transform_factory(grid32.shape)
     pre = PhaseFieldBackend(grid32, T, _physics("multipliers"), mobility=1.0)
@@ -278,7 +278,7 @@ def test_sav_ledger_residual_is_first_order(fluid, grid32, transform_factory):
     included), relative to the largest dissipation.  Measured: 1.7e-3, 8.7e-4, 4.4e-4
     (no fluid; orders 1.00, 1.00) and 2.8e-2, 1.4e-2, 7.0e-3 (Stokes; 1.02, 1.01).
     """
-    from eulerian_vesicle.energy import EnergyLedger
+    from eulerian_vesicle.model.ledger import EnergyLedger
 
     T = transform_factory(grid32.shape)
     pre = PhaseFieldBackend(grid32, T, _physics("multipliers"), mobility=1.0)

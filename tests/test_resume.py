@@ -17,11 +17,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from eulerian_vesicle import coupling
-from eulerian_vesicle.cli import main
-from eulerian_vesicle.outputs import load_checkpoint
+from eulerian_vesicle.model import coupling
+from eulerian_vesicle.run.cli import main
+from eulerian_vesicle.storage import load_checkpoint
 from eulerian_vesicle.run import Simulation
-from eulerian_vesicle.scene import load_scene
+from eulerian_vesicle.run.scene import load_scene
 
 FAST = ["numerics.planner=FFTW_ESTIMATE", "output.checkpoint_every=2"]
 

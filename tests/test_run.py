@@ -12,10 +12,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from eulerian_vesicle.cli import main
-from eulerian_vesicle.outputs import DIAGNOSTIC_COLUMNS, load_checkpoint
+from eulerian_vesicle.run.cli import main
+from eulerian_vesicle.run.columns import DIAGNOSTIC_COLUMNS
+from eulerian_vesicle.storage import load_checkpoint
 from eulerian_vesicle.run import Simulation
-from eulerian_vesicle.scene import load_scene
+from eulerian_vesicle.run.scene import load_scene
 
 SMALL = ["grid.n=16", "numerics.planner=FFTW_ESTIMATE"]
 
@@ -87,7 +88,7 @@ def test_resume_equals_uninterrupted(tmp_path, monkeypatch, scene_name, extra):
     assert full.status == "completed"
 
     # Interrupt (Ctrl-C) in the middle of step 13: KeyboardInterrupt from inside the step.
-    from eulerian_vesicle import coupling
+    from eulerian_vesicle.model import coupling
 
     original = coupling.Coupling.step
 
@@ -115,7 +116,7 @@ def test_resume_from_an_output_checkpoint_after_a_crash(tmp_path, monkeypatch):
     scene = load_scene("ellipsoid_relaxation", overrides=SMALL + ["time.t_end=0.2", "time.output_interval=0.04",
                                                                     "output.checkpoint_every=2"])
     full = Simulation(scene, tmp_path / "full", quiet=True).run()
-    from eulerian_vesicle import coupling
+    from eulerian_vesicle.model import coupling
 
     original = coupling.Coupling.step
 
@@ -222,7 +223,7 @@ def test_step_collapse_stops_names_the_bound_and_checkpoints(tmp_path, capsys):
     (["time.cfl=0.2", "time.dt_min=-1.0"], "'time.dt_min' = -1.0"),
 ])
 def test_dt_min_is_validated(overrides, message):
-    from eulerian_vesicle.scene import SceneError
+    from eulerian_vesicle.run.scene import SceneError
 
     with pytest.raises(SceneError, match=message.replace("[", r"\[").replace("(", r"\(").replace(")", r"\)")):
         load_scene("ellipsoid_relaxation", overrides=[*SMALL, *overrides])
@@ -267,7 +268,7 @@ def test_backend_range_errors_are_bad_input(override, culprit, tmp_path, capsys)
 
 def test_help_lists_the_exit_codes_and_version_exists(capsys):
     from eulerian_vesicle import __version__
-    from eulerian_vesicle.cli import EXIT_CODES
+    from eulerian_vesicle.run.cli import EXIT_CODES
 
     assert main(["--version"]) == 0
     assert capsys.readouterr().out.strip() == f"eulerian-vesicle {__version__}"

@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from eulerian_vesicle.scene import (
+from eulerian_vesicle.run.scene import (
     SceneError,
     SceneWarning,
     apply_overrides,
@@ -73,7 +73,7 @@ def test_paper_scene_numbers():
 
 def test_the_default_scene_and_names():
     """The CLI's default scene is shipped; unknown names and files are named."""
-    from eulerian_vesicle.cli import DEFAULT_SCENE
+    from eulerian_vesicle.run.cli import DEFAULT_SCENE
 
     assert DEFAULT_SCENE in shipped_scenes()
     with pytest.raises(SceneError, match="neither a file nor a shipped scene; shipped: .*disc_in_jet"):
@@ -168,7 +168,7 @@ def test_overrides_and_backend_switch(tmp_path):
 
 def test_field_file_shape(tmp_path):
     """A distance file loads by a path relative to the scene; bad files are named."""
-    from eulerian_vesicle.grid import Grid
+    from eulerian_vesicle.numerics.grid import Grid
 
     grid = Grid.cube(16)
     x, y, z = grid.coords
@@ -203,10 +203,10 @@ def test_paper_disc_reproduces_the_papers_functionals():
     backend's ``volume_functional = "bulk"``).  The default interface functional
     ``∫(3φ − φ³)/2`` of the same φ encloses less (its curvature bias is 2.55× smaller).
     """
-    from eulerian_vesicle.backend import make_backend
-    from eulerian_vesicle.fft import make_transform
-    from eulerian_vesicle.grid import Grid
-    from eulerian_vesicle.initial import initial_distance
+    from eulerian_vesicle.model.backend import make_backend
+    from eulerian_vesicle.numerics.fft import make_transform
+    from eulerian_vesicle.numerics.grid import Grid
+    from eulerian_vesicle.model.initial import initial_distance
 
     s = load_scene("disc_in_jet")
     grid = Grid(s.grid.shape, s.grid.lengths)

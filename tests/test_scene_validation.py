@@ -14,9 +14,9 @@ import warnings
 import numpy as np
 import pytest
 
-from eulerian_vesicle.grid import Grid
-from eulerian_vesicle.initial import PHASE_CLIP, distance_from_phase, initial_distance
-from eulerian_vesicle.scene import (
+from eulerian_vesicle.numerics.grid import Grid
+from eulerian_vesicle.model.initial import PHASE_CLIP, distance_from_phase, initial_distance
+from eulerian_vesicle.run.scene import (
     MAX_CFL,
     PHASE_RANGE_TOLERANCE,
     SceneError,
@@ -24,8 +24,8 @@ from eulerian_vesicle.scene import (
     load_scene,
     parse_scene,
 )
-from eulerian_vesicle.shapes import tanh_profile
-from eulerian_vesicle.timestepping import RUNGE_KUTTA_SCHEMES, SCHEMES, etdrk4_coefficients
+from eulerian_vesicle.model.shapes import tanh_profile
+from eulerian_vesicle.numerics.timestepping import RUNGE_KUTTA_SCHEMES, SCHEMES, etdrk4_coefficients
 
 from .test_scene import base
 
@@ -596,8 +596,8 @@ def test_backend_defaults_are_read_without_importing_the_backend():
     import importlib
     import inspect
 
-    from eulerian_vesicle.backend import BACKENDS
-    from eulerian_vesicle.scene import _static_defaults
+    from eulerian_vesicle.model.backend import BACKENDS
+    from eulerian_vesicle.run.scene import _static_defaults
 
     for name, target in BACKENDS.items():
         module, cls = target.split(":")
@@ -632,7 +632,7 @@ RANGE_CASES = [
 @pytest.mark.parametrize("backend, key, bad, good", RANGE_CASES, ids=[f"{c[0]}.{c[1]}" for c in RANGE_CASES])
 def test_backend_ranges_at_load_agree_with_the_backends(backend, key, bad, good, transform_factory):
     """Each load-time rule (scene.BACKEND_RANGES) refuses what the backend refuses and accepts its edge."""
-    from eulerian_vesicle.backend import BackendConfigError, make_backend
+    from eulerian_vesicle.model.backend import BackendConfigError, make_backend
 
     doc = base(backend__name=backend, **{f"{backend}__{key}": bad})
     check_rejects(doc, f"'{backend}.{key}' = {bad!r}")

@@ -15,8 +15,8 @@ import pytest
 from scipy import integrate, optimize
 from scipy.spatial import cKDTree
 
-from eulerian_vesicle import shapes
-from eulerian_vesicle.grid import Grid
+from eulerian_vesicle.model import shapes
+from eulerian_vesicle.numerics.grid import Grid
 
 RNG_SEED = 20090601
 

@@ -27,10 +27,10 @@ from pathlib import Path
 
 import pytest
 
-from eulerian_vesicle.cli import main
-from eulerian_vesicle.outputs import load_checkpoint
+from eulerian_vesicle.run.cli import main
+from eulerian_vesicle.storage import load_checkpoint
 from eulerian_vesicle.run import Simulation
-from eulerian_vesicle.scene import load_scene
+from eulerian_vesicle.run.scene import load_scene
 
 from .test_resume import assert_same_run
 
@@ -50,7 +50,7 @@ if "slow-startup" in hooks:
         return real_assemble(scene)
     simulation.assemble = assemble
 if "slow-steps" in hooks:
-    from eulerian_vesicle import coupling
+    from eulerian_vesicle.model import coupling
     real_step = coupling.Coupling.step
     def step(self, state, dt, t_new=None):
         out = real_step(self, state, dt, t_new)
@@ -67,7 +67,7 @@ if "slow-checkpoint" in hooks:
         real_save(path, header, arrays)
         say(f"checkpoint-end {header['step']}")
     checkpoint.save_checkpoint = save
-from eulerian_vesicle.cli import main
+from eulerian_vesicle.run.cli import main
 sys.exit(main(sys.argv[1:]))
 '''
 

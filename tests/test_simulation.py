@@ -8,14 +8,15 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pytest
 
-from eulerian_vesicle.cli import main
-from eulerian_vesicle.energy import EnergyLedger
-from eulerian_vesicle.geometry import TopologyState, TopologyTracker
-from eulerian_vesicle.outputs import DIAGNOSTIC_COLUMNS, CheckpointError, load_checkpoint, save_checkpoint
+from eulerian_vesicle.run.cli import main
+from eulerian_vesicle.model.ledger import EnergyLedger
+from eulerian_vesicle.analysis import TopologyState, TopologyTracker
+from eulerian_vesicle.run.columns import DIAGNOSTIC_COLUMNS
+from eulerian_vesicle.storage import CheckpointError, load_checkpoint, save_checkpoint
 from eulerian_vesicle.run import Simulation, default_observers
 from eulerian_vesicle.run.checkpoint import RunCounters, read_checkpoint
 from eulerian_vesicle.run.observers import Observer
-from eulerian_vesicle.scene import load_scene
+from eulerian_vesicle.run.scene import load_scene
 
 #: A coupled scene (Navier–Stokes, phase field) on 16³: 20 steps, an output every 2
 #: (11 outputs), a checkpoint every 3 outputs, fields every 2, meshes at every output.
@@ -68,7 +69,9 @@ def _raise_on_call(monkeypatch, owner, name, n):
 
 def _stage(name):
     """``(owner, attribute, n)``: where Ctrl-C strikes, at its ``n``-th call."""
-    from eulerian_vesicle import coupling, geometry, outputs
+    from eulerian_vesicle.model import coupling
+    from eulerian_vesicle import analysis as geometry
+    from eulerian_vesicle import storage as outputs
     from eulerian_vesicle.run import checkpoint, guards, vtk
 
     return {
@@ -129,7 +132,7 @@ def test_an_interrupted_step_rolls_back(reference, tmp_path, monkeypatch):
     stepping on gives the same run.
     """
     sim = Simulation(_scene(), tmp_path / "run", quiet=True)
-    from eulerian_vesicle import geometry
+    from eulerian_vesicle import analysis as geometry
 
     _raise_on_call(monkeypatch, geometry, "measure_surface", 4)  # the output at step 6
     with pytest.raises(KeyboardInterrupt):
@@ -252,7 +255,7 @@ def test_observers_have_their_own_cadence_and_switch_off(tmp_path):
 
 def test_ledger_state_round_trip():
     """The ledger's public state continues the ledger exactly."""
-    from eulerian_vesicle.coupling import LevelRecord
+    from eulerian_vesicle.model.coupling import LevelRecord
 
     def rec(n):
         return LevelRecord(step=n, t=0.1 * n, kinetic_energy=1.0 / (n + 1), viscous_dissipation=0.3,
@@ -309,7 +312,7 @@ def test_every_field_of_a_level_is_checkpointed(tmp_path):
     """
     from dataclasses import fields, replace
 
-    from eulerian_vesicle.coupling import SimState
+    from eulerian_vesicle.model.coupling import SimState
     from eulerian_vesicle.run.checkpoint import FluidStateCodec, SimStateCodec
 
     sim = Simulation(_scene())

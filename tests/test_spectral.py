@@ -6,9 +6,9 @@ import math
 import numpy as np
 import pytest
 
-from eulerian_vesicle import spectral as sp
-from eulerian_vesicle.fft import FFTWTransform, Transform, make_transform
-from eulerian_vesicle.grid import Grid
+from eulerian_vesicle.numerics import spectral as sp
+from eulerian_vesicle.numerics.fft import FFTWTransform, Transform, make_transform
+from eulerian_vesicle.numerics.grid import Grid
 
 from .conftest import random_smooth
 
@@ -223,6 +223,6 @@ def test_fftw_wisdom_is_cached_between_transforms(tmp_path, monkeypatch):
     T2 = FFTWTransform(a.shape, threads=1, planner_effort="FFTW_MEASURE")
     assert np.abs(T2.forward(a) - r1).max() < 1e-12 * np.abs(r1).max()
     monkeypatch.setenv("EULERIAN_VESICLE_FFTW_WISDOM", "")
-    from eulerian_vesicle.fft import wisdom_path
+    from eulerian_vesicle.numerics.fft import wisdom_path
 
     assert wisdom_path() is None

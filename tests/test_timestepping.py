@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from eulerian_vesicle.timestepping import PHI_SERIES_THRESHOLD, ExponentialIntegrator, phi_functions
+from eulerian_vesicle.numerics.timestepping import PHI_SERIES_THRESHOLD, ExponentialIntegrator, phi_functions
 
 
 def test_phi_functions_accurate_on_both_sides_of_the_series_switch():
@@ -89,7 +89,7 @@ def test_variable_step_keeps_the_order(scheme, order):
 def test_cold_start_caps_etd3_at_order_two():
     """From a cold start (etd1, then etd2, then etd3) the start's local O(h²) error
     makes etd3 second order globally, with a smaller constant than etd2 (documented in
-    :mod:`eulerian_vesicle.timestepping`)."""
+    :mod:`eulerian_vesicle.numerics.timestepping`)."""
     c = np.array([-50.0, -2.0])
     y0 = np.array([1.0, -1.0])
     t = 2.0

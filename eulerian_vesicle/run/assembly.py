@@ -10,15 +10,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..backend import BackendConfigError, InterfaceBackend, make_backend
-from ..coupling import Coupling, SimState
-from ..energy import EnergyLedger
-from ..fft import Transform, make_transform
-from ..fluid import FluidModel, FluidSolver, make_fluid
-from ..grid import Grid
-from ..initial import initial_distance, velocity_field
-from ..outflow import OutflowZone
-from ..scene import Scene
+from ..model.backend import BackendConfigError, InterfaceBackend, make_backend
+from ..model.coupling import Coupling, SimState
+from ..model.ledger import EnergyLedger
+from ..numerics.fft import Transform, make_transform
+from ..model.fluid import FluidModel, FluidSolver, make_fluid
+from ..numerics.grid import Grid
+from ..model.initial import initial_distance, velocity_field
+from ..model.outflow import OutflowZone
+from .scene import Scene
 
 __all__ = ["Assembly", "assemble"]
 

@@ -18,7 +18,7 @@ A checkpoint holds one :class:`Snapshot`: a level *between* steps, whose bookkee
 is complete (the ledger has booked, and the observers have seen, every level before
 it, and the level itself only once a run has finished), so that a resumed run books
 each level exactly once.  The file is the pickle-free, atomic ``checkpoint.npz`` of
-:func:`eulerian_vesicle.outputs.save_checkpoint`: the arrays of part ``p`` under
+:func:`eulerian_vesicle.storage.save_checkpoint`: the arrays of part ``p`` under
 ``p/<name>``, and a JSON header with the format, the clock, the grid, the backend and
 the resolved scene (TOML text).
 """
@@ -31,11 +31,11 @@ from typing import Any, Mapping, Protocol, TypeVar
 
 import numpy as np
 
-from ..backend import InterfaceBackend
-from ..coupling import SimState
-from ..fft import Transform
-from ..fluid import FluidSolver, FluidState
-from ..outputs import CheckpointError, array_to_names, load_checkpoint, names_to_array, save_checkpoint
+from ..model.backend import InterfaceBackend
+from ..model.coupling import SimState
+from ..numerics.fft import Transform
+from ..model.fluid import FluidSolver, FluidState
+from ..storage import CheckpointError, array_to_names, load_checkpoint, names_to_array, save_checkpoint
 
 __all__ = [
     "ArrayCodec",
@@ -120,10 +120,10 @@ class FluidStateCodec:
 class SimStateCodec:
     """The codec of a whole level: its clock (``level``), ``fluid`` and ``interface``.
 
-    Every field of :class:`~eulerian_vesicle.coupling.SimState` other than the fluid
+    Every field of :class:`~eulerian_vesicle.model.coupling.SimState` other than the fluid
     and the interface is a scalar of the clock (step, time, the zone's and the
     exchange's bookkeeping): stored by name, ``None`` as a listed absence (names
-    are stored as numbers, :func:`~eulerian_vesicle.outputs.names_to_array`).
+    are stored as numbers, :func:`~eulerian_vesicle.storage.names_to_array`).
 
     Parameters
     ----------

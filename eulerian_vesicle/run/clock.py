@@ -11,8 +11,8 @@ from __future__ import annotations
 import math
 import warnings
 
-from ..coupling import Coupling, SimState
-from ..scene import SceneWarning, TimeConfig
+from ..model.coupling import Coupling, SimState
+from .scene import SceneWarning, TimeConfig
 from .guards import StepCollapse
 
 __all__ = ["TimeController", "TIME_TOLERANCE"]

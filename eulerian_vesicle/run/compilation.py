@@ -40,8 +40,8 @@ __all__ = ["KERNEL_MODULES", "COMPILE_SECONDS", "modules_of", "pending", "mark_c
 
 #: Kernel modules, by the part of a run that uses them: (package, file in it).
 KERNEL_MODULES = {
-    "fluid": ("eulerian_vesicle", "fluid_kernels.py"),
-    "geometry": ("eulerian_vesicle", "geometry/_kernels.py"),
+    "fluid": ("eulerian_vesicle", "model/fluid_kernels.py"),
+    "geometry": ("eulerian_vesicle", "analysis/_kernels.py"),
     "phasefield.sav": ("phasefield", "_sav_kernels.py"),
     "phasefield.functional": ("phasefield", "_functional_kernels.py"),
     "levelset": ("levelset", "kernels.py"),

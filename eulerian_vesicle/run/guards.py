@@ -14,10 +14,10 @@ import math
 
 import numpy as np
 
-from ..backend import InterfaceBackend
-from ..coupling import LevelRecord, SimState
-from ..energy import EnergyLedger
-from ..grid import Grid
+from ..model.backend import InterfaceBackend
+from ..model.coupling import LevelRecord, SimState
+from ..model.ledger import EnergyLedger
+from ..numerics.grid import Grid
 
 __all__ = ["BlowUp", "StepCollapse", "Guards"]
 

@@ -18,7 +18,7 @@ progress        every step               a progress bar on a terminal (not with 
 =============== ======================== ==========================================
 
 The surface of an output is measured once (marching cubes and the field's
-curvature, :func:`eulerian_vesicle.geometry.measure_surface`), by the first observer
+curvature, :func:`eulerian_vesicle.analysis.measure_surface`), by the first observer
 that asks for it.
 """
 
@@ -31,11 +31,12 @@ from typing import Any, ClassVar, Iterable, Mapping, Protocol, runtime_checkable
 
 import numpy as np
 
-from ..coupling import LevelRecord, SimState
-from ..energy import LedgerRow
-from ..fluid import FluidState
-from ..outputs import EVENT_COLUMNS, CsvLog
-from ..scene import Scene
+from ..model.coupling import LevelRecord, SimState
+from ..model.ledger import LedgerRow
+from ..model.fluid import FluidState
+from ..storage import CsvLog
+from .columns import EVENT_COLUMNS
+from .scene import Scene
 from .assembly import Assembly
 
 __all__ = [
@@ -94,9 +95,9 @@ class Output:
         self._surface = None
 
     def surface(self):
-        """Return the :class:`~eulerian_vesicle.geometry.SurfaceMeasures` of the level (measured once)."""
+        """Return the :class:`~eulerian_vesicle.analysis.SurfaceMeasures` of the level (measured once)."""
         if self._surface is None:
-            from .. import geometry
+            from .. import analysis as geometry
 
             b, g = self.assembly.backend, self.assembly.grid
             self._surface = geometry.measure_surface(b.indicator(self.state.interface), g.spacing, g.origin,
@@ -222,7 +223,7 @@ class PlyObserver(Observer):
 
     def observe(self, out: Output) -> Mapping[str, Any]:
         """Export the output's mesh."""
-        from .. import geometry
+        from .. import analysis as geometry
 
         m = out.surface()
         if not m.empty:

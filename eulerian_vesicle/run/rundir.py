@@ -24,7 +24,7 @@ import os
 import shutil
 from pathlib import Path
 
-from ..outputs import TEMP_PREFIX, TEMP_SUFFIX, remove_stale_temporaries
+from ..storage import TEMP_PREFIX, TEMP_SUFFIX, remove_stale_temporaries
 
 __all__ = ["RunDirectoryError", "RUN_ENTRIES", "prepare_run_dir", "check_out_path", "run_entries_in"]
 

@@ -2,7 +2,7 @@
 
 A step flows one way: the clock chooses ``Δt`` (:mod:`.clock`), the coupling advances
 fluid and interface and returns the record of the level it left
-(:class:`~eulerian_vesicle.coupling.Coupling`), the guards check that record
+(:class:`~eulerian_vesicle.model.coupling.Coupling`), the guards check that record
 (:mod:`.guards`), the ledger books it, and at an output the observers see the level
 (:mod:`.observers`); only then is the new level committed.  A step interrupted
 anywhere (Ctrl-C, a blow-up, a crash) leaves the simulation at its last committed
@@ -12,7 +12,7 @@ a resumed run books every level exactly once.
 :meth:`Simulation.run` runs to ``time.t_end`` into a run directory::
 
     scene.toml          the resolved scene (overrides and backend switch applied)
-    diagnostics.csv     one row per output (columns: outputs.DIAGNOSTIC_COLUMNS)
+    diagnostics.csv     one row per output (columns: run.columns.DIAGNOSTIC_COLUMNS)
     events.csv          topology changes seen between outputs
     meshes/*.ply        the membrane at output steps (marching cubes, measured)
     fields.pvd, fields/*.vti   the fields at output steps (output.fields_every; off by default)
@@ -32,11 +32,12 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Callable, Sequence
 
-from ..coupling import LevelRecord, SimState
-from ..energy import EnergyLedger, LedgerRow
-from ..energy_terms import UnregisteredEnergyTerm, term_columns, unregistered
-from ..outputs import DIAGNOSTIC_COLUMNS, EVENT_COLUMNS, CsvLog, RunFileError, atomic_write_text, read_csv
-from ..scene import Scene, SceneWarning, parse_scene
+from ..model.coupling import LevelRecord, SimState
+from ..model.ledger import EnergyLedger, LedgerRow
+from ..model.energy_terms import UnregisteredEnergyTerm, term_columns, unregistered
+from ..storage import CsvLog, RunFileError, atomic_write_text, read_csv
+from .columns import DIAGNOSTIC_COLUMNS, EVENT_COLUMNS
+from .scene import Scene, SceneWarning, parse_scene
 from .assembly import Assembly, assemble
 from .checkpoint import (
     CheckpointError,
@@ -306,14 +307,14 @@ class Simulation:
         Set at every step, not once: another simulation in the process (a study's
         worker) may have changed it, and a resumed run must sum as the first leg did.
         """
-        from ..fluid_kernels import use_threads
+        from ..model.fluid_kernels import use_threads
 
         use_threads(self.assembly.transform.threads)
 
     def _new_tracker(self):
         if self.assembly.backend is None:
             return None
-        from ..geometry import TopologyTracker
+        from ..analysis import TopologyTracker
 
         return TopologyTracker()
 
@@ -329,7 +330,7 @@ class Simulation:
         self.ledger = EnergyLedger.from_arrays(snapshot.ledger)
         self.tracker = None
         if self.assembly.backend is not None:
-            from ..geometry import TopologyTracker
+            from ..analysis import TopologyTracker
 
             topology = snapshot.topology
             self.tracker = TopologyTracker.from_arrays(topology) if topology else TopologyTracker()
@@ -476,7 +477,7 @@ class Simulation:
                        upkeep_energy_change=rec.upkeep_energy_change)
             row.update(term_columns(rec.interface_energy))  # one column per declared term
             for name in unregistered(rec.interface_energy):  # shown once per name (warnings' registry)
-                warnings.warn(f"energy term {name!r} is not declared in eulerian_vesicle.energy_terms: "
+                warnings.warn(f"energy term {name!r} is not declared in eulerian_vesicle.model.energy_terms: "
                               "it counts in interface_energy but has no column of its own",
                               UnregisteredEnergyTerm, stacklevel=2)
         if self.assembly.zone is not None:

@@ -18,7 +18,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from ..outputs import RunFileError, atomic_write_bytes, atomic_write_text
+from ..storage import RunFileError, atomic_write_bytes, atomic_write_text
 
 __all__ = ["write_vti", "PvdCollection"]
 

@@ -18,7 +18,7 @@
    (``νk² ≪ ω``); an overdamped one relaxes at ``κk³/(4ν)``, ``p = 3``.  The constant
    ``C_b = Δt_max ω(k_max)`` calibrates :data:`levelset.backend.BENDING_STABILITY_CONSTANT`.
 
-Both run scenes through the harness (:class:`eulerian_vesicle.harness.Study`), one run
+Both run scenes through the harness (:class:`eulerian_vesicle.run.harness.Study`), one run
 directory per step tried: the noisy sphere is a ``shape.kind = "file"`` signed distance
 (the sphere's plus seeded noise, :data:`NOISE`) that the study writes; the uniform flow
 is the prescribed ``jet`` with a vanishing ``sharpness`` (``u = (0, 0, 1)`` to 1e-8),
@@ -60,12 +60,12 @@ from _common import (  # noqa: E402
     write_summary,
 )
 
-from eulerian_vesicle import shapes  # noqa: E402
-from eulerian_vesicle.grid import Grid  # noqa: E402
-from eulerian_vesicle.harness import Study, Variant  # noqa: E402
-from eulerian_vesicle.outputs import atomic_write_text  # noqa: E402
+from eulerian_vesicle.model import shapes  # noqa: E402
+from eulerian_vesicle.numerics.grid import Grid  # noqa: E402
+from eulerian_vesicle.run.harness import Study, Variant  # noqa: E402
+from eulerian_vesicle.storage import atomic_write_text  # noqa: E402
 from eulerian_vesicle.run import Simulation  # noqa: E402
-from eulerian_vesicle.scene import SceneWarning  # noqa: E402
+from eulerian_vesicle.run.scene import SceneWarning  # noqa: E402
 
 #: AB3's reach on the imaginary axis: the root of ``|g(iθ)| = 1`` (Hairer–Wanner).
 AB3_IMAGINARY_LIMIT = 0.7236

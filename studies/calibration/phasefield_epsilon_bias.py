@@ -64,9 +64,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # studies/: _commo
 
 from _common import fitted_exponent  # noqa: E402  (the shared fit: log|error| against log ε)
 
-from eulerian_vesicle import shapes
-from eulerian_vesicle.fft import make_transform
-from eulerian_vesicle.grid import Grid
+from eulerian_vesicle.model import shapes
+from eulerian_vesicle.numerics.fft import make_transform
+from eulerian_vesicle.numerics.grid import Grid
 from phasefield.functional import PhaseFieldParameters, functional_terms
 
 #: ``⟨s²⟩/ε²`` of the weight ``w_ε ∝ φ'(s)²`` of the tanh profile: ``π²/6 − 1``.
@@ -449,7 +449,7 @@ def main(argv: list[str] | None = None) -> int:
     ]
     import platform
 
-    from eulerian_vesicle.outputs import atomic_write_text
+    from eulerian_vesicle.storage import atomic_write_text
 
     command = (f"python studies/calibration/phasefield_epsilon_bias.py --out {args.out}"
                + (" --quick" if args.quick else ""))

@@ -1,6 +1,6 @@
 """How large a step the phase-field backend takes: alone (energy decay) and on the paper's scene.
 
-Both parts run scenes through the harness (:class:`eulerian_vesicle.harness.Study`), one
+Both parts run scenes through the harness (:class:`eulerian_vesicle.run.harness.Study`), one
 run directory per step tried, and read each run's ``diagnostics.csv`` (a row at every
 step: the interface energy and its terms, the kinetic energy, the area functional).
 
@@ -59,9 +59,9 @@ from _common import (  # noqa: E402
     write_summary,
 )
 
-from eulerian_vesicle.harness import Study, Variant  # noqa: E402
+from eulerian_vesicle.run.harness import Study, Variant  # noqa: E402
 from eulerian_vesicle.run import Simulation  # noqa: E402
-from eulerian_vesicle.scene import SceneWarning  # noqa: E402
+from eulerian_vesicle.run.scene import SceneWarning  # noqa: E402
 
 #: Steps of each no-fluid run (γt up to 80 γΔt: the relaxation's knee is at γt ≈ 2).
 STEPS = 80

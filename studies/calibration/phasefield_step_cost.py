@@ -24,7 +24,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # studies/: _co
 
 from _common import figure, floats, markdown_table, parse_args, save_figure, write_summary  # noqa: E402
 
-from eulerian_vesicle.harness import Study, Variant  # noqa: E402
+from eulerian_vesicle.run.harness import Study, Variant  # noqa: E402
 
 #: Mobility of the sweep: with no fluid the dynamics depend on ``γt`` alone, so ``γ = 1``
 #: makes the steps values of ``γΔt``.
@@ -112,7 +112,7 @@ def main() -> None:
             )
     cols = list(rows[0])
     csv = ",".join(cols) + "\n" + "\n".join(",".join(str(r[c]) for c in cols) for r in rows) + "\n"
-    from eulerian_vesicle.outputs import atomic_write_text
+    from eulerian_vesicle.storage import atomic_write_text
 
     atomic_write_text(args.out / "step_cost.csv", csv)
 

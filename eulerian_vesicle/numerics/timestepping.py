@@ -45,7 +45,7 @@ is the variable-step ``etd2`` formula above with the predicted term ``N(a)`` as 
 ``y⁺ = e^{ch} y + (h φ₁ − h φ₂) N(y) + h φ₂ N(a)`` — linear interpolation of ``N``
 through ``t`` and ``t + h`` instead of extrapolation through ``t − h_p`` and ``t``
 (:meth:`ExponentialIntegrator.etd2rk_corrector`).  The fluid solver starts ``etd3`` and
-``etd2`` this way (:class:`eulerian_vesicle.fluid.NavierStokes`); :meth:`advance` without
+``etd2`` this way (:class:`eulerian_vesicle.model.fluid.NavierStokes`); :meth:`advance` without
 history is still the exponential-Euler start (the interface backends use it).
 
 Why the default is ``etd3``: explicit advection puts eigenvalues ``iθ`` on the

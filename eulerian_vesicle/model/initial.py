@@ -29,7 +29,7 @@ import numpy as np
 from scipy import optimize
 
 from . import shapes
-from .grid import Grid
+from ..numerics.grid import Grid
 
 __all__ = ["velocity_field", "initial_distance", "read_field_file", "disc_semi_axes", "oblate_area", "distance_from_phase",
            "helfrich_shape"]
@@ -44,7 +44,7 @@ HELFRICH_CACHE_SIZE = 32
 #: profile (``artanh(±1)`` is infinite, and a stored tanh rounds to ``±1`` a few widths
 #: out): the recovered distance saturates at ``±√2 ε artanh(1 − PHASE_CLIP)`` (≈ 10.3 ε),
 #: far beyond the profiles both backends rebuild from it.  The scene module documents
-#: the same value (``eulerian_vesicle.scene.PHASE_CLIP``).
+#: the same value (``eulerian_vesicle.run.scene.PHASE_CLIP``).
 PHASE_CLIP = 1e-6
 
 
@@ -112,7 +112,7 @@ def disc_semi_axes(area: float, volume: float) -> tuple[float, float]:
 def distance_from_phase(phi: np.ndarray, width: float, clip: float = PHASE_CLIP) -> np.ndarray:
     """Invert the phase-field profile: ``d = √2 ε artanh(φ)``, ``ε = width``.
 
-    ``φ = tanh(d/(√2 ε))`` is :func:`eulerian_vesicle.shapes.tanh_profile` (positive
+    ``φ = tanh(d/(√2 ε))`` is :func:`eulerian_vesicle.model.shapes.tanh_profile` (positive
     inside).  ``φ`` is clipped to ``±(1 − clip)`` first, so
     ``|d| ≤ √2 ε artanh(1 − clip)``; inside that band the inversion is exact up to
     round-off, ``δd ≈ √2 ε δφ/(1 − φ²)``.
@@ -127,7 +127,7 @@ def distance_from_phase(phi: np.ndarray, width: float, clip: float = PHASE_CLIP)
 def helfrich_shape(branch: str, reduced_volume: float, area: float):
     """Return the axisymmetric Helfrich minimum of a ``[shape] kind = "helfrich"`` (cached).
 
-    :func:`eulerian_vesicle.axisymmetric.solve_shape` at the default number of modes:
+    :func:`eulerian_vesicle.model.axisymmetric.solve_shape` at the default number of modes:
     the minimum of ``E = ∫ ½ H² dA`` (``H = (k1 + k2)/2``) on ``branch`` at reduced volume
     ``v = V/((4π/3) R0³)``, ``R0 = √(A/4π)``, scaled to area ``A`` (length²), volume
     centroid at the origin, symmetry axis along the meridian's ``z``.  Cached because the
@@ -159,7 +159,7 @@ def read_field_file(path, shape: tuple[int, ...]) -> np.ndarray:
     import zipfile
     import zlib
 
-    from .scene import SceneError
+    from ..errors import SceneError
 
     where = f"scene key 'shape.path' = {str(path)!r}"
     try:

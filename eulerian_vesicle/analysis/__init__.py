@@ -1,4 +1,14 @@
-"""Surface diagnostics shared by both backends: mesh, measure, track topology.
+"""Analysis shared by both backends: the surface ruler (mesh, measure, topology) and plots.
+
+Modules
+-------
+mesh, interpolation, curvature, measure, topology, export, _kernels
+    The ruler: the zero level meshed, measured and exported (below).
+plotting
+    The figures of a run directory (``eulerian-vesicle plot``).
+
+The ruler
+---------
 
 The zero level of a backend's indicator (positive inside: the phase field ``φ``, the
 level set ``ρ``) is meshed by periodic marching cubes and measured against the
@@ -38,21 +48,29 @@ its parameters and the measured accuracy and speed).
 Phase fields: pass ``profile="tanh"``.  On φ itself the curvature error does not fall
 with h at fixed ``ε/h`` (``∫½H²`` stalls near −3e-3); see :func:`measure_surface`.
 
-scikit-image and trimesh are imported only inside this subpackage.
+scikit-image and trimesh are imported only inside this subpackage, and only when a
+name below is first used (PEP 562).
 """
 
-from .export import export_ply
-from .measure import PROFILES, MeshComparison, SurfaceMeasures, compare_with_mesh, measure_surface
-from .topology import TopologyEvent, TopologyState, TopologyTracker
+from __future__ import annotations
 
-__all__ = [
-    "measure_surface",
-    "SurfaceMeasures",
-    "PROFILES",
-    "compare_with_mesh",
-    "MeshComparison",
-    "export_ply",
-    "TopologyTracker",
-    "TopologyEvent",
-    "TopologyState",
-]
+from .._lazy import lazy_exports
+
+#: Public name → the submodule that defines it.
+_PUBLIC = {
+    "measure_surface": ".measure",
+    "SurfaceMeasures": ".measure",
+    "PROFILES": ".measure",
+    "compare_with_mesh": ".measure",
+    "MeshComparison": ".measure",
+    "export_ply": ".export",
+    "TopologyTracker": ".topology",
+    "TopologyEvent": ".topology",
+    "TopologyState": ".topology",
+    "plot_run": ".plotting",
+}
+
+__all__ = sorted(_PUBLIC)
+
+
+__getattr__, __dir__ = lazy_exports(__name__, _PUBLIC, globals())

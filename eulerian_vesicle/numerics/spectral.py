@@ -1,4 +1,4 @@
-"""Pure spectral operators on a :class:`~eulerian_vesicle.grid.Grid`.
+"""Pure spectral operators on a :class:`~eulerian_vesicle.numerics.grid.Grid`.
 
 Every function takes Fourier coefficients (arrays ending in ``_hat``, real-FFT layout,
 ``numpy.fft.rfftn`` normalization) and returns new ones; none of them transforms.

@@ -29,11 +29,11 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from . import spectral
+from ..numerics import spectral
 from .backend import BackendConfigError, InterfaceBackend
 from .fluid import FluidModel, FluidReport, FluidSolver, FluidState
 from .outflow import OutflowZone
-from .timestepping import COUPLING_SCHEMES, MAX_CFL, RUNGE_KUTTA_SCHEMES
+from ..numerics.timestepping import COUPLING_SCHEMES, MAX_CFL, RUNGE_KUTTA_SCHEMES
 
 __all__ = ["SimState", "LevelRecord", "Coupling", "COUPLING_SCHEMES"]
 

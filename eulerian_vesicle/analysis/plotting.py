@@ -5,7 +5,7 @@ into ``DIR/figures``::
 
     energies.png        kinetic, interface and total energy; the interface energy's
                         named terms (one curve per ``energy_<term>`` column with data,
-                        labelled from :mod:`eulerian_vesicle.energy_terms`); |ledger
+                        labelled from :mod:`eulerian_vesicle.model.energy_terms`); |ledger
                         residual| and the dissipation rates on a log scale
     drift.png           relative drift (X - X0)/X0 of area and volume, backend
                         functionals and marching-cubes mesh
@@ -33,8 +33,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .energy_terms import ENERGY_TERMS
-from .outputs import atomic_write_bytes, read_csv
+from ..model.energy_terms import ENERGY_TERMS
+from ..storage import atomic_write_bytes, read_csv
 
 __all__ = ["plot_run", "DEFAULT_SURFACE_COUNT"]
 

@@ -36,12 +36,12 @@ from typing import Callable, Protocol
 import numpy as np
 
 from . import fluid_kernels as kernels
-from . import spectral
-from .buffers import RecyclingPool
-from .fft import Transform
+from ..numerics import spectral
+from ..numerics.buffers import RecyclingPool
+from ..numerics.fft import Transform
 from .fluid_models import FluidModel
-from .grid import Grid
-from .timestepping import (
+from ..numerics.grid import Grid
+from ..numerics.timestepping import (
     RUNGE_KUTTA_SCHEMES,
     SCHEMES,
     ETDCoefficients,

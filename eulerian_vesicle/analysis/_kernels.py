@@ -13,7 +13,7 @@ Reductions over faces are left to numpy (``np.sum``, pairwise summation), so tha
 totals do not depend on the number of threads.
 
 Importing this module sets ``OMP_WAIT_POLICY=PASSIVE`` unless it is set (as
-:mod:`eulerian_vesicle.fluid_kernels` does): with spinning OpenMP threads the
+:mod:`eulerian_vesicle.model.fluid_kernels` does): with spinning OpenMP threads the
 scikit-image and numpy stages that follow each parallel kernel ran 2–8× slower on two
 cores (a 64³ Clifford torus measurement 0.14 s → 0.047 s).
 """

@@ -21,11 +21,9 @@ from typing import Any, Iterable, Mapping
 
 import numpy as np
 
-from .energy_terms import ENERGY_COLUMNS
+from .errors import CheckpointError, RunFileError
 
 __all__ = [
-    "DIAGNOSTIC_COLUMNS",
-    "EVENT_COLUMNS",
     "atomic_write",
     "atomic_write_bytes",
     "atomic_write_text",
@@ -39,24 +37,6 @@ __all__ = [
     "array_to_names",
     "read_csv",
 ]
-
-#: Columns of ``diagnostics.csv`` : one row per output step (``docs/run_directory.md``
-#: has each column's meaning and unit).  Energies in energy units; ``viscous_dissipation``, ``interface_dissipation``, ``force_power``
-#: and ``ledger_residual`` are rates (energy per unit time); ``ledger_residual`` is
-#: the residual of the step that reached the row's level (``eulerian_vesicle.energy``);
-#: ``zone_power`` (a rate) and ``zone_energy_change`` are the outflow zone's columns
-#: (empty without one).  ``interface_energy`` is the total of the named terms whose
-#: columns follow it (:data:`eulerian_vesicle.energy_terms.ENERGY_COLUMNS`, declared
-#: there once; a term the run does not have is an empty cell).
-DIAGNOSTIC_COLUMNS = (
-    "step", "t", "dt", "kinetic_energy", "interface_energy", *ENERGY_COLUMNS, "viscous_dissipation",
-    "interface_dissipation", "force_power", "upkeep_energy_change", "zone_power", "zone_energy_change",
-    "ledger_residual", "area", "volume", "mesh_area", "mesh_volume", "mesh_bending_energy", "mesh_gauss_integral",
-    "euler_characteristic", "genus", "components", "wall_time",
-)
-EVENT_COLUMNS = ("t", "step", "previous_t", "chi_before", "genus_before", "components_before",
-                 "chi_after", "genus_after", "components_after")
-
 
 #: Prefix and suffix of the temporary files of :func:`atomic_write` (``.<name>.<random>.tmp``
 #: in the target's folder): a run removes those a killed writer left (:func:`remove_stale_temporaries`).
@@ -199,10 +179,6 @@ def _fmt(v: Any) -> str:
     return str(v)
 
 
-class RunFileError(ValueError):
-    """A file of a run directory that cannot be read back (damaged, or not what it should be)."""
-
-
 class CsvLog:
     """A CSV file with fixed columns, rewritten atomically on every :meth:`append`.
 
@@ -265,10 +241,6 @@ def array_to_names(array: np.ndarray) -> list[str]:
     """Decode :func:`names_to_array`."""
     text = np.asarray(array, dtype=np.uint8).tobytes().decode()
     return text.split("\n") if text else []
-
-
-class CheckpointError(ValueError):
-    """A file that is not a checkpoint this version can resume from, or not of this scene."""
 
 
 def save_checkpoint(path: Path, header: Mapping[str, Any], arrays: Mapping[str, np.ndarray]) -> None:

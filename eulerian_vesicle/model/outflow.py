@@ -33,7 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .grid import Grid
+from ..numerics.grid import Grid
 
 __all__ = ["OutflowZone", "smooth_step", "seam_window", "VELOCITY_RATE_STEP_LIMIT", "AXES"]
 

@@ -175,7 +175,7 @@ class TopologyTracker:
     Notes
     -----
     ``measures`` is anything with ``euler_characteristic``, ``genus`` and
-    ``components`` attributes (a :class:`~eulerian_vesicle.geometry.SurfaceMeasures`,
+    ``components`` attributes (a :class:`~eulerian_vesicle.analysis.SurfaceMeasures`,
     a :class:`TopologyState`).  Times must increase.  A change is dated by the output
     at which it is first seen; its true time lies between that output and the
     previous one, so the output cadence is the resolution of the event times.

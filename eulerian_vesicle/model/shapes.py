@@ -1,7 +1,7 @@
 """Exact signed distances of test shapes, and their exact surface measures.
 
 Every shape function takes broadcastable coordinate arrays ``x, y, z`` (for example
-``grid.coords`` of a :class:`~eulerian_vesicle.grid.Grid`) and returns the **signed
+``grid.coords`` of a :class:`~eulerian_vesicle.numerics.grid.Grid`) and returns the **signed
 distance to the surface, positive inside** — the sign of the phase field
 (``φ ≈ +1`` inside) and of the level-set indicator (docs/conventions.md).
 :func:`tanh_profile` turns a distance into the equilibrium phase field

@@ -112,8 +112,8 @@ def _info(args: argparse.Namespace, guard) -> int:
     import importlib.metadata as md
     import platform
 
-    from . import __version__
-    from .fft import SMALL_TRANSFORM_NODES, default_threads, wisdom_path
+    from .._version import __version__
+    from ..numerics.fft import SMALL_TRANSFORM_NODES, default_threads, wisdom_path
 
     def version(pkg: str) -> str:
         try:
@@ -146,7 +146,7 @@ def _info(args: argparse.Namespace, guard) -> int:
         print(f"FFTW plan cache: {path} ({path.stat().st_size} bytes of wisdom)")
     else:
         print(f"FFTW plan cache: {path} (empty; filled by the first measured plan)")
-    from .run.memory import available_bytes, format_bytes
+    from .memory import available_bytes, format_bytes
 
     avail = available_bytes()
     print(f"memory available to a run: {format_bytes(avail) if avail is not None else 'unknown'}")
@@ -165,8 +165,8 @@ def _scenes(args: argparse.Namespace, guard) -> int:
 
 
 def _plot(args: argparse.Namespace, guard) -> int:
-    from .outputs import RunFileError
-    from .plotting import plot_run
+    from ..storage import RunFileError
+    from ..analysis.plotting import plot_run
 
     try:
         written = plot_run(Path(args.run_dir), times=args.times)
@@ -182,7 +182,7 @@ def _plot(args: argparse.Namespace, guard) -> int:
 
 # -- run -----------------------------------------------------------------------------------------
 def _memory_check(scene, args, compiling: bool, refuse: bool = True):
-    from .run.memory import available_bytes, estimate, format_bytes
+    from .memory import available_bytes, estimate, format_bytes
 
     est = estimate(scene, compiling=compiling)
     avail = available_bytes()
@@ -197,7 +197,7 @@ def _memory_check(scene, args, compiling: bool, refuse: bool = True):
 
 
 def _compile_notice(scene):
-    from .run import compilation
+    from . import compilation
 
     modules = compilation.modules_of(scene)
     try:
@@ -248,7 +248,7 @@ def _step_plan(scene, sim=None) -> list[str]:
 def _dry_run(scene, est, avail, notice) -> int:
     import tomli_w
 
-    from .run.memory import format_bytes
+    from .memory import format_bytes
 
     print(f"# the resolved scene ({scene.name}, backend {scene.backend.name})")
     print(tomli_w.dumps(dict(scene.raw)).rstrip())
@@ -261,7 +261,7 @@ def _dry_run(scene, est, avail, notice) -> int:
     if avail is None or est.total_bytes <= avail:
         from dataclasses import replace
 
-        from .run.simulation import Simulation
+        from .simulation import Simulation
 
         cheap = replace(scene, numerics=replace(scene.numerics, planner="FFTW_ESTIMATE"))
         sim = Simulation(cheap)  # built in memory only: no run directory, nothing written
@@ -274,7 +274,7 @@ def _dry_run(scene, est, avail, notice) -> int:
 
 def _resume_scene(args, file: Path, header: dict):
     """The scene a resume continues with: the run's own, with the allowed changes applied."""
-    from .run.simulation import RESUMABLE_CHANGES, ResumeError, _resumable, checkpoint_scene, read_scene_file
+    from .simulation import RESUMABLE_CHANGES, ResumeError, _resumable, checkpoint_scene, read_scene_file
     from .scene import apply_overrides, parse_scene
 
     own = checkpoint_scene(header, file)
@@ -315,7 +315,7 @@ def _run(args: argparse.Namespace, guard) -> int:
     # validated before the numerics are imported: bad input answers fast
     scene = load_scene(args.scene, overrides=overrides, backend=args.backend)
     out = Path(args.out) if args.out else Path("runs") / f"{scene.name}-{scene.backend.name}"
-    from .run.rundir import prepare_run_dir
+    from .rundir import prepare_run_dir
 
     if not args.dry_run:
         prepare_run_dir(out, "overwrite" if args.overwrite else "new", clear=False)
@@ -324,7 +324,7 @@ def _run(args: argparse.Namespace, guard) -> int:
     est, avail = _memory_check(scene, args, compiling=bool(pending), refuse=not args.dry_run)
     if args.dry_run:
         return _dry_run(scene, est, avail, notice)
-    from .run.simulation import Simulation
+    from .simulation import Simulation
 
     if notice:
         print(notice, file=sys.stderr, flush=True)
@@ -345,9 +345,9 @@ def _resume(args: argparse.Namespace, guard) -> int:
     if not file.is_file():
         raise CliError(EXIT_INPUT, f"--resume {d}: holds no checkpoint.npz to resume from (was the run started "
                                    "there?)")
-    from .outputs import CheckpointError
-    from .run.checkpoint import read_checkpoint
-    from .run.clock import TIME_TOLERANCE
+    from ..storage import CheckpointError
+    from .checkpoint import read_checkpoint
+    from .clock import TIME_TOLERANCE
 
     header, parts = read_checkpoint(file)
     scene = _resume_scene(args, file, header)
@@ -360,7 +360,7 @@ def _resume(args: argparse.Namespace, guard) -> int:
         return EXIT_OK
     modules, pending, notice = _compile_notice(scene)
     _memory_check(scene, args, compiling=bool(pending))
-    from .run.simulation import Simulation
+    from .simulation import Simulation
 
     if notice:
         print(notice, file=sys.stderr, flush=True)
@@ -381,7 +381,7 @@ def _check_writable(out: Path) -> None:
 
 
 def _finish_run(sim, args, guard, modules) -> int:
-    from .run import compilation
+    from . import compilation
 
     state = {"first": True}
 
@@ -409,7 +409,7 @@ def _finish_run(sim, args, guard, modules) -> int:
         print(f"the run directory {result.run_dir} keeps {kept}", file=sys.stderr)
         return EXIT_UNSTABLE
     if result.status == "interrupted":
-        from .run.signals import exit_code, signal_name
+        from .signals import exit_code, signal_name
 
         signum = result.signal if result.signal is not None else 2
         print(f"stopped by {signal_name(signum)} at step {result.steps} (t = {result.t:.6g}); checkpoint written. "
@@ -481,7 +481,7 @@ def _float(text: str) -> float:
 
 
 def _parser() -> argparse.ArgumentParser:
-    from . import __version__
+    from .._version import __version__
 
     parser = _Parser(prog="eulerian-vesicle", description=__doc__.splitlines()[0], epilog=_EPILOG,
                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -521,7 +521,7 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``eulerian-vesicle`` console script; returns the exit code."""
-    from .run.signals import Interrupted, SignalGuard, exit_code, signal_name
+    from .signals import Interrupted, SignalGuard, exit_code, signal_name
 
     args = None
     with SignalGuard() as guard:
@@ -559,9 +559,9 @@ def main(argv: list[str] | None = None) -> int:
 
 def _classify(exc: BaseException) -> tuple[int, str]:
     """Return ``(exit code, message)`` of an exception that left a command."""
-    from .backend import BackendConfigError
-    from .outputs import CheckpointError, RunFileError
-    from .run.rundir import RunDirectoryError
+    from ..model.backend import BackendConfigError
+    from ..storage import CheckpointError, RunFileError
+    from .rundir import RunDirectoryError
     from .scene import SceneError
 
     if isinstance(exc, MemoryError):

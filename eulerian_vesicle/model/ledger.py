@@ -32,7 +32,7 @@ from typing import Mapping
 import numpy as np
 
 from .coupling import LevelRecord
-from .outputs import array_to_names, names_to_array
+from ..storage import array_to_names, names_to_array
 
 __all__ = ["LedgerRow", "EnergyLedger"]
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..outputs import atomic_write_bytes
+from ..storage import atomic_write_bytes
 
 __all__ = ["export_ply"]
 
@@ -19,7 +19,7 @@ def export_ply(measures_or_mesh, path) -> Path:
     Parameters
     ----------
     measures_or_mesh : SurfaceMeasures or trimesh.Trimesh
-        A :class:`~eulerian_vesicle.geometry.SurfaceMeasures` (its ``mesh`` is written)
+        A :class:`~eulerian_vesicle.analysis.SurfaceMeasures` (its ``mesh`` is written)
         or a mesh.
     path : str or os.PathLike
         Destination, conventionally ending in ``.ply``.

@@ -28,7 +28,7 @@ Schema (defaults in brackets)::
     [phasefield], [levelset]   the backend's own parameters (its constructor's keywords)
     [outflow]   axis = x | y | z   width [0.6]   velocity_rate [5000]   interface_rate [2e4]
                 (optional: an outflow zone at the periodic seam, the paper's Dirichlet
-                boundary; see eulerian_vesicle.outflow)
+                boundary; see eulerian_vesicle.model.outflow)
     [output]    mesh_every [1]  checkpoint_every [10]  ply [true]  fields_every [0: off]
     [numerics]  fft = pyfftw | scipy [pyfftw]   threads [auto]   planner [FFTW_MEASURE]
                 runaway_factor [1e3]
@@ -56,9 +56,10 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from .backend import BACKENDS, CONSTRAINT_MODES, ConstraintSpec, MembranePhysics
-from .fluid_models import FluidModel
-from .timestepping import AB3_IMAGINARY_AXIS_THETA, COUPLING_SCHEMES, MAX_CFL, RUNGE_KUTTA_SCHEMES, SCHEMES
+from ..errors import SceneError, SceneWarning
+from ..model.backend import BACKENDS, CONSTRAINT_MODES, ConstraintSpec, MembranePhysics
+from ..model.fluid_models import FluidModel
+from ..numerics.timestepping import AB3_IMAGINARY_AXIS_THETA, COUPLING_SCHEMES, MAX_CFL, RUNGE_KUTTA_SCHEMES, SCHEMES
 
 __all__ = [
     "SceneError",
@@ -95,11 +96,11 @@ SHAPE_MARGIN_CELLS = 4.0
 
 #: What an initial-field file (``[shape] kind = "file"``) holds: a signed distance
 #: (positive inside, length units) or a phase-field indicator in [-1, 1] (positive
-#: inside, the profile ``tanh(d/(sqrt(2) width))`` of :func:`eulerian_vesicle.shapes.tanh_profile`).
+#: inside, the profile ``tanh(d/(sqrt(2) width))`` of :func:`eulerian_vesicle.model.shapes.tanh_profile`).
 FIELD_KINDS = ("distance", "phase")
 #: A phase file may overshoot [-1, 1] by this much (a spectral solver's Gibbs
 #: overshoot).  Its distance is ``sqrt(2) width artanh(phi)`` after clipping phi to
-#: +-(1 - eulerian_vesicle.initial.PHASE_CLIP) (see initial.distance_from_phase).
+#: +-(1 - eulerian_vesicle.model.initial.PHASE_CLIP) (see initial.distance_from_phase).
 PHASE_RANGE_TOLERANCE = 1e-3
 
 #: The fluid's default scheme (``time.scheme``); the CFL bounds of every scheme are
@@ -128,14 +129,6 @@ MAX_THREADS = 1024
 NAME_CHARACTERS = frozenset("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789._+-")
 #: Largest scene file read (a scene is a few kB; anything larger is not one).
 MAX_SCENE_BYTES = 4 * 2**20
-
-
-class SceneError(ValueError):
-    """An invalid scene: the message names the key, the value and what is allowed."""
-
-
-class SceneWarning(UserWarning):
-    """A scene a run can use but probably should not."""
 
 
 _REQUIRED = object()
@@ -296,7 +289,7 @@ class FluidConfig:
 class FlowConfig:
     """Initial velocity (dynamic fluids) or the prescribed velocity.
 
-    ``params`` holds the kind's parameters (see :func:`eulerian_vesicle.initial.velocity_field`).
+    ``params`` holds the kind's parameters (see :func:`eulerian_vesicle.model.initial.velocity_field`).
     """
 
     kind: str
@@ -338,7 +331,7 @@ class OutflowConfig:
     interface_rate: float
 
 
-#: Defaults of ``[outflow]`` (eulerian_vesicle.outflow; measured on the paper's scene at
+#: Defaults of ``[outflow]`` (eulerian_vesicle.model.outflow; measured on the paper's scene at
 #: 48³–64³: the zone removes the membrane that the jet pushes into it within the zone's
 #: width, and holds the flow there to the jet within a few per cent).
 OUTFLOW_DEFAULTS = {"width": 0.6, "velocity_rate": 5000.0, "interface_rate": 2.0e4}
@@ -568,10 +561,10 @@ def _read_field_width(t: _Table, name: str) -> float | None:
 
 
 def _read_helfrich_branch(t: _Table, name: str) -> str:
-    from .axisymmetric import BRANCHES
+    from ..model.axisymmetric import BRANCHES
 
     return t.get(name, str, choices=BRANCHES,
-                 what="which axisymmetric Helfrich minimum (eulerian_vesicle.axisymmetric): "
+                 what="which axisymmetric Helfrich minimum (eulerian_vesicle.model.axisymmetric): "
                       + ", ".join(BRANCHES))
 
 
@@ -584,7 +577,7 @@ def _read_reduced_volume(t: _Table, name: str) -> float:
 
 def _helfrich_shape(p: Mapping[str, Any], path: str):
     """Solve the scene's ``helfrich`` shape (cached), as a :class:`SceneError` if it cannot be."""
-    from .initial import helfrich_shape
+    from ..model.initial import helfrich_shape
 
     try:
         return helfrich_shape(p["branch"], p["reduced_volume"], p["area"])
@@ -623,7 +616,7 @@ def _shape_extent(kind: str, p: Mapping[str, Any]) -> tuple[float, float, float]
         w = 2 * (p["major"] + p["minor"])
         return (w, w, 2 * p["minor"])
     if kind == "disc":
-        from .initial import disc_semi_axes
+        from ..model.initial import disc_semi_axes
 
         a, c = disc_semi_axes(p["area"], p["volume"])
         return (2 * a, 2 * a, 2 * c)
@@ -632,7 +625,7 @@ def _shape_extent(kind: str, p: Mapping[str, Any]) -> tuple[float, float, float]
         ext[p["axis"]] = 2 * p["radius"] + p["separation"]
         return tuple(ext)
     if kind == "helfrich":
-        from .initial import helfrich_shape
+        from ..model.initial import helfrich_shape
 
         shape = helfrich_shape(p["branch"], p["reduced_volume"], p["area"])
         # The shape is placed by its volume centroid (z = 0 of the meridian) and wrapped
@@ -654,7 +647,7 @@ def _check_shape_fits(kind: str, p: Mapping[str, Any], grid: GridConfig, path: s
             f"{2 * p['radius']!r} (the spheres would overlap)"
         )
     if kind == "disc":
-        from .initial import disc_semi_axes
+        from ..model.initial import disc_semi_axes
 
         try:
             disc_semi_axes(p["area"], p["volume"])

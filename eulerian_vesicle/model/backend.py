@@ -20,8 +20,8 @@ from typing import Any, ClassVar, Mapping, Protocol, TypeVar, runtime_checkable
 
 import numpy as np
 
-from .fft import Transform
-from .grid import Grid
+from ..numerics.fft import Transform
+from ..numerics.grid import Grid
 
 __all__ = [
     "InterfaceBackend",
@@ -105,7 +105,7 @@ class InterfaceBackend(Protocol[S]):
     #: How the indicator varies across the membrane, for the surface measurement:
     #: ``"tanh"`` (a saturated profile such as the phase field's; measured through
     #: ``artanh``) or ``"identity"`` (distance-like).  See
-    #: :func:`eulerian_vesicle.geometry.measure_surface`.
+    #: :func:`eulerian_vesicle.analysis.measure_surface`.
     indicator_profile: ClassVar[str]
     #: Whether the backend takes the energy-stable coupled step
     #: (``advance_exchange(state, velocity, dt, fluid_fixed, fluid_slope, q, scale)``
@@ -132,7 +132,7 @@ class InterfaceBackend(Protocol[S]):
     def absorb(self, state: S, retain: np.ndarray) -> S:
         """The state with its indicator relaxed towards the exterior value where
         ``retain < 1``: ``ind ← ind_ext + (ind − ind_ext)·retain`` (an outflow zone,
-        :mod:`eulerian_vesicle.outflow`), everything derived from it rebuilt and the
+        :mod:`eulerian_vesicle.model.outflow`), everything derived from it rebuilt and the
         step history kept.  ``retain`` is physical, broadcastable to ``grid.shape``."""
         ...
 

@@ -1,6 +1,6 @@
 """The names of the fluid models a scene can ask for (a light module: no numerics).
 
-Kept apart from :mod:`eulerian_vesicle.fluid` so that parsing a scene does not load
+Kept apart from :mod:`eulerian_vesicle.model.fluid` so that parsing a scene does not load
 the fluid's compiled kernels.
 """
 
@@ -12,7 +12,7 @@ __all__ = ["FluidModel"]
 
 
 class FluidModel(str, enum.Enum):
-    """Which fluid a scene asks for (``eulerian_vesicle.fluid`` implements each)."""
+    """Which fluid a scene asks for (``eulerian_vesicle.model.fluid`` implements each)."""
 
     NAVIER_STOKES = "navier-stokes"
     STOKES = "stokes"

@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
-from .outputs import atomic_write_text, read_csv
+from ..storage import atomic_write_text, read_csv
 
 __all__ = ["Variant", "variant_grid", "Study", "scene_hash"]
 
@@ -90,7 +90,7 @@ def _run_one(variant: Variant, run_dir: str, extra: Sequence[str]) -> dict[str, 
     """
     import traceback
 
-    from .run.simulation import Simulation
+    from .simulation import Simulation
 
     scene = _resolve(variant, extra)
     try:
@@ -174,7 +174,7 @@ class Study:
                 ctx = None
                 if "forkserver" in multiprocessing.get_all_start_methods():
                     ctx = multiprocessing.get_context("forkserver")
-                    ctx.set_forkserver_preload(["eulerian_vesicle.run.simulation", "eulerian_vesicle.harness"])
+                    ctx.set_forkserver_preload(["eulerian_vesicle.run.simulation", "eulerian_vesicle.run.harness"])
                 with ProcessPoolExecutor(max_workers=min(self.workers, len(todo)), mp_context=ctx,
                                          max_tasks_per_child=1) as pool:
                     futures = {pool.submit(_run_one, variants[i], str(dirs[i]), self.extra_overrides): i for i in todo}
