@@ -112,7 +112,14 @@ from eulerian_vesicle.numerics import spectral
 from eulerian_vesicle.model.backend import InterfaceMeasures, MembranePhysics
 from eulerian_vesicle.numerics.fft import Transform
 from eulerian_vesicle.numerics.grid import Grid
-from eulerian_vesicle.numerics.timestepping import SCHEMES, ExponentialIntegrator
+from eulerian_vesicle.model.constraints import HELD_ORDER, held_residual, newton_coefficients
+from eulerian_vesicle.numerics.timestepping import (
+    SCHEMES,
+    ExponentialIntegrator,
+    advective_bound,
+    history_from_arrays,
+    history_to_arrays,
+)
 
 from . import kernels
 from .geometry import LevelSetParameters, LocalizationWindow, filter_symbol
@@ -208,6 +215,10 @@ DEFAULT_GRADIENT_REGULARIZATION = {"localized": 1e-2, "all-levels": 0.1}
 #: Advective bound ``Δt Σ_a max|u_a|/h_a ≤ cfl``: AB3 (ETD3 with the zero symbol) damps
 #: spectral advection up to ``θ = π·cfl = 0.72`` (cfl 0.23); 0.2 keeps a margin.
 DEFAULT_CFL = 0.2
+#: The Courant number's form of the level set's advective bound
+#: (:data:`eulerian_vesicle.numerics.timestepping.COURANT_FORMS`): the sum over axes, which
+#: bounds ``θ`` for every direction of the flow (the transport has no damping).
+COURANT_FORM = "sum"
 
 #: ``C_b`` of the bending bound ``Δt ≤ C_b/ω(k)`` (module docstring).  Measured
 #: ``Δt_max ω(k_max)`` on a noisy sphere in a fluid at rest, ν = 0.1
@@ -559,14 +570,6 @@ class LevelSetBackend:
         w = self.window
         return float(w.half_width), int(w.power), float(w.normalization)
 
-    def _penalty_energy(self, area: float, volume: float, area_target: float, volume_target: float) -> float:
-        e = 0.0
-        if self.physics.area.mode == "penalty":
-            e += 0.5 * self.physics.area.stiffness * (area - area_target) ** 2
-        if self.physics.volume.mode == "penalty":
-            e += 0.5 * self.physics.volume.stiffness * (volume - volume_target) ** 2
-        return e
-
     # -- the level's geometry: 13 (10 unfiltered) backward FFTs -------------------------
     def _derivatives(self, rho_hat: np.ndarray, unfiltered_gradient: bool = True):
         """``(Sρ, ∇Sρ, ∇²Sρ)`` packed as 10 physical fields, and the unfiltered ``∇ρ``.
@@ -614,9 +617,8 @@ class LevelSetBackend:
         return out, energy * self.grid.cell_volume
 
     def _penalty_coefficients(self, area, volume, a0, v0):
-        ca = self.physics.area.stiffness * (area - a0) if self.physics.area.mode == "penalty" else 0.0
-        cv = self.physics.volume.stiffness * (volume - v0) if self.physics.volume.mode == "penalty" else 0.0
-        return ca, cv
+        """``(M_A (A − A0), M_V (V − V0))`` of the penalized constraints (0 for the others)."""
+        return self.physics.area.penalty_slope(area, a0), self.physics.volume.penalty_slope(volume, v0)
 
     def _energy_of(self, rho_hat: np.ndarray, area_target: float, volume_target: float,
                    phys: np.ndarray | None = None) -> float:
@@ -625,7 +627,7 @@ class LevelSetBackend:
             phys, _ = self._derivatives(rho_hat, unfiltered_gradient=False)
         area, vol, _, _ = self._functionals(phys)
         _, f = self._force_fields(phys, 0.0, 0.0)
-        return f + self._penalty_energy(area, vol, area_target, volume_target)
+        return f + self.physics.penalty_energy(area, vol, area_target, volume_target)
 
     def _complete(self, t: float, rho_hat: np.ndarray, area_target: float | None,
                   volume_target: float | None, pending: _Pending | None = None, **extra) -> LevelSetState:
@@ -648,7 +650,7 @@ class LevelSetBackend:
             if residual is None:
                 break
             # a chord iteration (the Jacobian of the step's first Newton iteration)
-            coef = np.linalg.solve(proj.jacobian, -residual)
+            coef = newton_coefficients(proj.jacobian, residual)
             step = sum(c * d for c, d in zip(coef, proj.directions))
             rho_hat = rho_hat + step
             previous = pending.projection_delta
@@ -674,7 +676,7 @@ class LevelSetBackend:
         T.backward(scaled, out=mu, overwrite_input=True, normalized=False)
         if not filtered:
             mu += factors[9] if m is None else T.backward(m * T.forward(factors[9]))
-        energy_iface = bending + self._penalty_energy(area, volume, a0, v0)
+        energy_iface = bending + self.physics.penalty_energy(area, volume, a0, v0)
         reinit_change = projection_change = 0.0
         reinitialized = False
         if pending is not None and pending.mu_hat is not None:
@@ -708,12 +710,8 @@ class LevelSetBackend:
     # -- upkeep ----------------------------------------------------------------------
     def _residuals(self, holds: tuple, area: float, volume: float, a0: float, v0: float) -> np.ndarray | None:
         """Return the held constraints' residuals, or ``None`` when all are within tolerance."""
-        res, done = [], True
-        for which in holds:
-            x, x0 = (volume, v0) if which == "volume" else (area, a0)
-            res.append(x - x0)
-            done &= abs(x - x0) <= PROJECTION_TOLERANCE * abs(x0)
-        return None if done else np.array(res)
+        return held_residual(holds, {"volume": volume, "area": area}, {"volume": v0, "area": a0},
+                             {"volume": abs(v0), "area": abs(a0)}, PROJECTION_TOLERANCE)
 
     def _project(self, rho_hat: np.ndarray, area_target: float, volume_target: float,
                  smoothing: np.ndarray | None = None):
@@ -728,7 +726,7 @@ class LevelSetBackend:
         observed contraction predicts the next residual below a tenth of the tolerance.
         """
         g, T = self.grid, self.transform
-        holds = tuple(w for w, on in (("volume", self._holds_volume), ("area", self._holds_area)) if on)
+        holds = tuple(w for w, on in zip(HELD_ORDER, (self._holds_volume, self._holds_area)) if on)
         scale = np.array([abs(volume_target) if w == "volume" else abs(area_target) for w in holds])
         proj, total, previous = None, None, None
         for _ in range(PROJECTION_MAX_ITERATIONS):
@@ -759,7 +757,7 @@ class LevelSetBackend:
                         directions.append(mu_a if smoothing is None else smoothing * mu_a)
                 jac = np.array([[spectral.spectral_inner(g, mv, d) for d in directions] for mv in variations])
                 proj = _Projection(directions, jac, holds)
-            coef = np.linalg.solve(proj.jacobian, -residual)
+            coef = newton_coefficients(proj.jacobian, residual)
             step = sum(c * d for c, d in zip(coef, proj.directions))
             rho_hat = rho_hat + step
             total = step if total is None else total + step
@@ -902,7 +900,7 @@ class LevelSetBackend:
             if m is not None:  # the transport sees the filter the level's force saw
                 n_hat *= m
             rho_hat = self.integrator.advance(state.rho_hat, n_hat, state.history[:keep], dt)
-            history = self.integrator.push(state.history, n_hat, dt, keep)
+            history = self.integrator.push(state.history, n_hat, dt)
             velocities = (velocity, *state.velocities)[:keep] if keep else ()
         a0, v0 = state.area_target, state.volume_target
         moved = velocity is not None
@@ -957,14 +955,8 @@ class LevelSetBackend:
 
     def energy(self, state: LevelSetState) -> Mapping[str, float]:
         """Named terms: ``bending`` (``F``, ``2E`` per level) and the penalties."""
-        out = {"bending": state.bending_energy}
-        if self.physics.area.mode == "penalty":
-            out["area_penalty"] = 0.5 * self.physics.area.stiffness * (state.area - state.area_target) ** 2
-        if self.physics.volume.mode == "penalty":
-            out["volume_penalty"] = (
-                0.5 * self.physics.volume.stiffness * (state.volume - state.volume_target) ** 2
-            )
-        return out
+        return {"bending": state.bending_energy,
+                **self.physics.penalty_terms(state.area, state.volume, state.area_target, state.volume_target)}
 
     def dissipation(self, state: LevelSetState) -> float:
         """Zero: the transported level set has no dissipation of its own ((5.4))."""
@@ -997,9 +989,7 @@ class LevelSetBackend:
         return self._tension_of(state.area, state.area_target)
 
     def _tension_of(self, area: float, area_target: float) -> float:
-        if self.physics.area.mode != "penalty":
-            return 0.0
-        return abs(self.physics.area.stiffness * (area - area_target))
+        return abs(self.physics.area.penalty_slope(area, area_target))
 
     @staticmethod
     def _omega2(k: float, sigma: float) -> float:
@@ -1021,8 +1011,7 @@ class LevelSetBackend:
         if velocity is None:
             return math.inf
         g = self.grid
-        rate = sum(float(np.max(np.abs(velocity[a]))) / h for a, h in enumerate(g.spacing))
-        bound = self.cfl / rate if rate > 0 else math.inf
+        bound = advective_bound(velocity, g.spacing, self.cfl, form=COURANT_FORM)
         sigma = self._tension(state)
         alpha, kp, _ = self.stabilization(state)
         k_max = g.max_resolved_wavenumber()
@@ -1049,18 +1038,15 @@ class LevelSetBackend:
             "projection_energy_change": np.array(state.projection_energy_change),
             "coupling_filter": np.array(state.coupling_filter, dtype=float),
             "reinitialized": np.array(state.reinitialized),
-            "history_steps": np.array([h for _, h in state.history], dtype=float),
+            **history_to_arrays(state.history),
         }
-        for j, (n_hat, _) in enumerate(state.history):
-            out[f"history{j}"] = n_hat
         for j, u in enumerate(state.velocities):
             out[f"history_velocity{j}"] = u
         return out
 
     def from_arrays(self, arrays: Mapping[str, np.ndarray]) -> LevelSetState:
         """Inverse of :meth:`to_arrays` (``ρ̂`` and the history are stored: exact)."""
-        steps_after = [float(h) for h in np.atleast_1d(arrays["history_steps"])]
-        history = tuple((np.array(arrays[f"history{j}"]), h) for j, h in enumerate(steps_after))
+        history = history_from_arrays(arrays)
         velocities = tuple(
             np.array(arrays[f"history_velocity{j}"])
             for j in range(len(history))

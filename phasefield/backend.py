@@ -126,7 +126,13 @@ from eulerian_vesicle.model.backend import InterfaceMeasures, MembranePhysics
 from eulerian_vesicle.numerics.fft import Transform
 from eulerian_vesicle.numerics.grid import Grid
 from eulerian_vesicle.model.shapes import tanh_profile
-from eulerian_vesicle.numerics.timestepping import ExponentialIntegrator
+from eulerian_vesicle.model.constraints import HELD_ORDER, held_residual, newton_coefficients
+from eulerian_vesicle.numerics.timestepping import (
+    ExponentialIntegrator,
+    advective_bound,
+    history_from_arrays,
+    history_to_arrays,
+)
 
 from . import functional as _functional
 from . import sav as _sav
@@ -243,8 +249,12 @@ class PhaseFieldState:
         The chemical potential ``ξ``.
     area_target, volume_target : float
         ``A0`` (of ``S_ε``) and ``V0`` (of ``V = ∫φ``).
-    explicit_prev_hat, dt_prev
-        ETD2 history (``None`` before the first step).
+    history : tuple of (array, float)
+        The ETD scheme's history, newest first: each explicit term ``N̂`` with the step
+        that followed it (:data:`eulerian_vesicle.numerics.timestepping.History`; empty
+        before the first step).
+    dt_prev : float or None
+        The step that produced this level (``None`` before the first step).
     upkeep : float
         Energy changed by the constraint projection in the step that produced it.
     velocity_prev : (3, *shape) array or None
@@ -275,7 +285,7 @@ class PhaseFieldState:
     xi: np.ndarray
     area_target: float
     volume_target: float
-    explicit_prev_hat: np.ndarray | None = None
+    history: tuple = ()
     dt_prev: float | None = None
     upkeep: float = 0.0
     velocity_prev: np.ndarray | None = None
@@ -374,7 +384,7 @@ class PhaseFieldBackend:
         # L of the SAV split (energy units per φ²): the bulk Hessian, taken implicitly
         self._sav_symbol = self.stabilization * bulk_hessian
         symbol = -self.mobility * self.stabilization * bulk_hessian
-        if physics.volume.mode == "penalty" and volume_functional == "bulk" and scheme != "sav":
+        if physics.volume.penalized and volume_functional == "bulk" and scheme != "sav":
             # The volume penalty's slope M_V (V − V0) is linear in the mean mode alone
             # (V = |Ω| φ̂_0 / N): its part −γ M_V |Ω| of the k = 0 symbol is integrated
             # exactly, so it sets no step bound (only the constant −γ M_V V0 is explicit).
@@ -478,7 +488,7 @@ class PhaseFieldBackend:
         velocity: np.ndarray | None = None,
         velocity_prev: np.ndarray | None = None,
         ratio: float = 0.0,
-        explicit_prev_hat: np.ndarray | None = None,
+        history: tuple = (),
         dt_prev: float | None = None,
         upkeep: float = 0.0,
         solved: tuple[float, float] | None = None,
@@ -502,7 +512,7 @@ class PhaseFieldBackend:
         return PhaseFieldState(
             t=t, phi=phi, phi_hat=phi_hat, grad_phi=grad_phi, terms=terms, volume_multiplier=lam,
             area_multiplier=mu, xi=self._chemical_potential(terms, lam, mu), area_target=area_target,
-            volume_target=volume_target, explicit_prev_hat=explicit_prev_hat, dt_prev=dt_prev, upkeep=upkeep,
+            volume_target=volume_target, history=history, dt_prev=dt_prev, upkeep=upkeep,
             velocity_prev=velocity,
         )
 
@@ -510,18 +520,8 @@ class PhaseFieldBackend:
         self, terms: FunctionalTerms, area_target: float, volume_target: float
     ) -> tuple[float, float]:
         """``(M_V (V − V0), M_A (S − A0))`` of the penalized constraints (0 for the others)."""
-        vol, area = self.physics.volume, self.physics.area
-        lam = vol.stiffness * (terms.volume - volume_target) if vol.mode == "penalty" else 0.0
-        mu = area.stiffness * (terms.area - area_target) if area.mode == "penalty" else 0.0
-        return lam, mu
-
-    def _penalty_energy(self, area: float, volume: float, area_target: float, volume_target: float) -> float:
-        e = 0.0
-        if self.physics.area.mode == "penalty":
-            e += 0.5 * self.physics.area.stiffness * (area - area_target) ** 2
-        if self.physics.volume.mode == "penalty":
-            e += 0.5 * self.physics.volume.stiffness * (volume - volume_target) ** 2
-        return e
+        return (self.physics.volume.penalty_slope(terms.volume, volume_target),
+                self.physics.area.penalty_slope(terms.area, area_target))
 
     # -- InterfaceBackend -------------------------------------------------------
     def initialize(
@@ -547,8 +547,8 @@ class PhaseFieldBackend:
             raise ValueError(f"phase field has shape {phi.shape}, expected {self.grid.shape}")
         phi_hat = self.transform.forward(phi)
         terms = functional_terms(self.grid, self.transform, phi, self.params, phi_hat)
-        a0 = self.physics.area.target if self.physics.area.target is not None else terms.area
-        v0 = self.physics.volume.target if self.physics.volume.target is not None else terms.volume
+        a0 = self.physics.area.target_or(terms.area)
+        v0 = self.physics.volume.target_or(terms.volume)
         state = self._complete(t0, phi, phi_hat, terms, a0, v0, velocity=velocity)
         state = replace(state, velocity_prev=None)  # level 0 has no u^{-1}
         if self.scheme == "sav":
@@ -603,24 +603,26 @@ class PhaseFieldBackend:
         volume = _functional.volume_functional(g, phi, kind)
         vp_ = 1.0 if kind == "bulk" else _functional.volume_variation(g, phi, kind)
         energy_before = p.interface_width / (2.0 * BENDING_NORMALIZATION) * spectral.inner(g, w, w)
-        energy_before += self._penalty_energy(area, volume, area_target, volume_target)
+        energy_before += self.physics.penalty_energy(area, volume, area_target, volume_target)
         del lap, w
         terms = None
+        holds = tuple(w for w, on in zip(HELD_ORDER, (hold_v, hold_a)) if on)
+        targets = {"volume": volume_target, "area": area_target}
+        # V = ∫φ may vanish: its residual is judged against the box's volume too
+        scales = {"volume": max(abs(volume_target), g.volume), "area": abs(area_target)}
         for _ in range(PROJECTION_MAX_ITERATIONS):
-            rv = volume - volume_target if hold_v else 0.0
-            ra = area - area_target if hold_a else 0.0
-            if (abs(rv) <= PROJECTION_TOLERANCE * max(abs(volume_target), g.volume)
-                    and abs(ra) <= PROJECTION_TOLERANCE * abs(area_target)):
+            residual = held_residual(holds, {"volume": volume, "area": area}, targets, scales,
+                                     PROJECTION_TOLERANCE)
+            if residual is None:
                 break
-            # Newton along the constraint gradients: φ ← φ + a V' + b S'
+            # Newton along the constraint gradients, φ ← φ + a V' + b S': the Jacobian is
+            # the Gram matrix of the held variations
             int_vv, int_vs, _ = self._volume_gram(vp_, sp_, sp_)
-            if hold_v and hold_a:
-                j = np.array([[int_vv, int_vs], [int_vs, spectral.inner(g, sp_, sp_)]])
-                a, b = np.linalg.solve(j, [-rv, -ra])
-            elif hold_v:
-                a, b = -rv / int_vv, 0.0
-            else:
-                a, b = 0.0, -ra / spectral.inner(g, sp_, sp_)
+            gram = {("volume", "volume"): int_vv, ("volume", "area"): int_vs, ("area", "volume"): int_vs}
+            if hold_a:
+                gram["area", "area"] = spectral.inner(g, sp_, sp_)
+            coef = dict(zip(holds, newton_coefficients([[gram[i, j] for j in holds] for i in holds], residual)))
+            a, b = coef.get("volume", 0.0), coef.get("area", 0.0)
             env = {"phi": phi, "a": a, "b": b, "sp": sp_, "vp": vp_}
             phi = ne.evaluate("phi + a * vp + b * sp", local_dict=env)
             phi_hat = self.transform.forward(phi)
@@ -628,7 +630,7 @@ class PhaseFieldBackend:
             area, volume, sp_, vp_ = terms.area, terms.volume, terms.area_variation, terms.volume_variation
         if terms is None:  # already on the constraint: nothing changed
             return phi, phi_hat, functional_terms(g, self.transform, phi, p, phi_hat), 0.0
-        energy_after = terms.bending_energy + self._penalty_energy(area, volume, area_target, volume_target)
+        energy_after = terms.bending_energy + self.physics.penalty_energy(area, volume, area_target, volume_target)
         return phi, phi_hat, terms, energy_after - energy_before
 
     def advance(self, state: PhaseFieldState, velocity: np.ndarray | None, dt: float) -> PhaseFieldState:
@@ -640,7 +642,7 @@ class PhaseFieldBackend:
         if self.scheme == "sav":
             return self._aged_tension(state, self._advance_sav(state, velocity, dt), velocity)
         n_hat = self._explicit_hat(state, velocity)
-        phi_hat = self.integrator.step(state.phi_hat, n_hat, state.explicit_prev_hat, dt, state.dt_prev)
+        phi_hat = self.integrator.advance(state.phi_hat, n_hat, state.history, dt)
         phi = self.transform.backward(phi_hat)
         upkeep = 0.0
         if self.constraint_projection and self._holds_with_multipliers:
@@ -653,7 +655,7 @@ class PhaseFieldBackend:
         new = self._complete(
             state.t + dt, phi, phi_hat, terms, state.area_target, state.volume_target,
             velocity=velocity, velocity_prev=state.velocity_prev, ratio=ratio,
-            explicit_prev_hat=n_hat, dt_prev=dt, upkeep=upkeep,
+            history=self.integrator.push(state.history, n_hat, dt), dt_prev=dt, upkeep=upkeep,
         )
         return self._aged_tension(state, new, velocity)
 
@@ -756,7 +758,7 @@ class PhaseFieldBackend:
                 continue
             d = np.full(g.shape, float(direction)) if np.ndim(direction) == 0 else direction
             constraint_hats.append(tr.forward(d))
-            penalty = spec.mode == "penalty"
+            penalty = spec.penalized
             compliances.append(1.0 / spec.stiffness if penalty else 0.0)
             aux = dict(zip(("volume", "area"), state.sav_penalty))
             offsets.append(aux.get(name, value - target) if penalty else 0.0)
@@ -770,11 +772,10 @@ class PhaseFieldBackend:
             adv_hat *= dt
             row = _sav.ExchangeRow(adv_hat, *exchange)
         elif velocity is not None:
-            weights = self._transport_weights.coefficients(dt, *(h for _, h in state.transport_history))
-            transport_hat = float(weights.C[0][0]) * adv_hat
-            for cj, (hist, _) in zip(weights.C[1:], state.transport_history):
-                transport_hat += float(cj[0]) * hist
-            history = ((adv_hat, dt), *state.transport_history)[: self._transport_weights.history_length]
+            # Adams–Bashforth 3 extrapolation of the transport over the step (ETD3 weights of
+            # a zero symbol)
+            transport_hat = self._transport_weights.combine(adv_hat, state.transport_history, dt)
+            history = self._transport_weights.push(state.transport_history, adv_hat, dt)
         sol = _sav.solve_step(g, state.phi_hat, transport_hat, b_hat, tuple(constraint_hats), symbol, r,
                               self.mobility * dt, tuple(compliances), tuple(offsets), row)
         phi_hat = sol.phi_hat
@@ -836,7 +837,7 @@ class PhaseFieldBackend:
         terms = functional_terms(self.grid, self.transform, phi, self.params, phi_hat)
         new = self._complete(
             state.t, phi, phi_hat, terms, state.area_target, state.volume_target,
-            velocity=state.velocity_prev, explicit_prev_hat=state.explicit_prev_hat, dt_prev=state.dt_prev,
+            velocity=state.velocity_prev, history=state.history, dt_prev=state.dt_prev,
             upkeep=state.upkeep,
         )
         if self.scheme == "sav":
@@ -855,12 +856,9 @@ class PhaseFieldBackend:
         the energy the scheme decreases; the auxiliary term is 0 whenever the relaxation
         closes).
         """
-        terms, area, volume = state.terms, self.physics.area, self.physics.volume
-        out = {"bending": terms.bending_energy}
-        if area.mode == "penalty":
-            out["area_penalty"] = 0.5 * area.stiffness * (terms.area - state.area_target) ** 2
-        if volume.mode == "penalty":
-            out["volume_penalty"] = 0.5 * volume.stiffness * (terms.volume - state.volume_target) ** 2
+        terms = state.terms
+        out = {"bending": terms.bending_energy,
+               **self.physics.penalty_terms(terms.area, terms.volume, state.area_target, state.volume_target)}
         if self.scheme == "sav":
             out["sav_auxiliary"] = state.sav_gap
         return out
@@ -951,16 +949,14 @@ class PhaseFieldBackend:
         g = self.grid
         bound = float("inf")
         if velocity is not None:
-            umax = max(float(np.max(np.abs(c))) for c in velocity)
-            if umax > 0:
-                bound = self.cfl * min(g.spacing) / umax
+            bound = advective_bound(velocity, g.spacing, self.cfl)
         stiffness = 0.0
         sp_ = state.terms.area_variation
         int_ss = spectral.inner(g, sp_, sp_)
-        if self.physics.area.mode == "penalty":
+        if self.physics.area.penalized:
             stiffness += self.physics.area.stiffness * int_ss
         vp_ = state.terms.volume_variation
-        if self.physics.volume.mode == "penalty" and np.ndim(vp_) > 0:
+        if self.physics.volume.penalized and np.ndim(vp_) > 0:
             # the bulk functional's penalty is in the implicit symbol (no bound); the
             # interface functional's Hessian M_V V'⊗V' is explicit
             stiffness += self.physics.volume.stiffness * spectral.inner(g, vp_, vp_)
@@ -1001,8 +997,7 @@ class PhaseFieldBackend:
             "volume_multiplier": np.array(state.volume_multiplier),
             "area_multiplier": np.array(state.area_multiplier),
         }
-        if state.explicit_prev_hat is not None:
-            out["explicit_prev_hat"] = state.explicit_prev_hat
+        out.update(history_to_arrays(state.history))
         if state.velocity_prev is not None:
             out["velocity_prev"] = state.velocity_prev
         if self.scheme == "sav":
@@ -1011,9 +1006,7 @@ class PhaseFieldBackend:
             out["sav_gap"] = np.array(state.sav_gap)
             if state.sav_penalty:
                 out["sav_penalty"] = np.array(state.sav_penalty)
-            for j, (arr, h) in enumerate(state.transport_history):
-                out[f"transport_hat_{j}"] = arr
-                out[f"transport_dt_{j}"] = np.array(h)
+            out.update(history_to_arrays(state.transport_history, "transport"))
         return out
 
     def from_arrays(self, arrays: Mapping[str, np.ndarray]) -> PhaseFieldState:
@@ -1040,19 +1033,32 @@ class PhaseFieldBackend:
             grad_phi=None if velocity_prev is None else self._gradient(phi_hat), terms=terms,
             volume_multiplier=lam, area_multiplier=mu, xi=self._chemical_potential(terms, lam, mu),
             area_target=float(arrays["area_target"]), volume_target=float(arrays["volume_target"]),
-            explicit_prev_hat=np.array(arrays["explicit_prev_hat"]) if "explicit_prev_hat" in arrays
-            else None,
+            history=self._restored_history(arrays, dt_prev),
             dt_prev=None if math.isnan(dt_prev) else dt_prev, upkeep=float(arrays["upkeep"]),
             velocity_prev=velocity_prev,
             sav_r=float(arrays.get("sav_r", math.nan)), sav_offset=float(arrays.get("sav_offset", math.nan)),
             sav_gap=float(arrays.get("sav_gap", 0.0)),
             sav_penalty=tuple(float(v) for v in arrays["sav_penalty"]) if "sav_penalty" in arrays else (),
-            transport_history=tuple(
-                (np.array(arrays[f"transport_hat_{j}"]), float(arrays[f"transport_dt_{j}"]))
-                for j in range(2) if f"transport_hat_{j}" in arrays),
+            transport_history=self._restored_transport(arrays),
             tension_norm=float(arrays.get("tension_norm", math.nan)),
             tension_age=int(arrays.get("tension_age", 0)),
         )
+
+    @staticmethod
+    def _restored_history(arrays: Mapping[str, np.ndarray], dt_prev: float) -> tuple:
+        """The ETD history of a checkpoint (one written before the shared history format
+        holds the last explicit term as ``explicit_prev_hat``, followed by ``dt_prev``)."""
+        if "explicit_prev_hat" in arrays:
+            return ((np.array(arrays["explicit_prev_hat"]), float(dt_prev)),)
+        return history_from_arrays(arrays)
+
+    @staticmethod
+    def _restored_transport(arrays: Mapping[str, np.ndarray]) -> tuple:
+        """The SAV transport's history (older checkpoints: ``transport_hat_<j>``, ``transport_dt_<j>``)."""
+        if "transport_hat_0" in arrays:
+            return tuple((np.array(arrays[f"transport_hat_{j}"]), float(arrays[f"transport_dt_{j}"]))
+                         for j in range(2) if f"transport_hat_{j}" in arrays)
+        return history_from_arrays(arrays, "transport")
 
     # -- what the run's blow-up guard says of the resolution -------------------------
     def resolution_hint(self, state: PhaseFieldState) -> str | None:

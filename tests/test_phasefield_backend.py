@@ -481,7 +481,7 @@ def test_checkpoint_round_trip_continues_identically(grid32, transform_factory, 
         state, _ = c.step(state, 0.004)
     arrays = {k: np.array(v) for k, v in b.to_arrays(state.interface).items()}
     restored = b.from_arrays(arrays)
-    assert restored.velocity_prev is not None and restored.explicit_prev_hat is not None
+    assert restored.velocity_prev is not None and restored.history
     branch = c.initial_state(state.fluid, restored)
     for _ in range(4):
         state, rec_a = c.step(state, 0.004)

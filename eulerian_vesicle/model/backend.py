@@ -67,6 +67,27 @@ class ConstraintSpec:
         if self.mode == "penalty" and not self.stiffness > 0:
             raise ValueError(f"a penalty constraint needs stiffness > 0, got {self.stiffness!r}")
 
+    @property
+    def penalized(self) -> bool:
+        """Whether the constraint is a penalty (it then has an energy and a slope)."""
+        return self.mode == "penalty"
+
+    def target_or(self, initial: float) -> float:
+        """The value to hold: :attr:`target`, or ``initial`` (the initial value) where none is given."""
+        return initial if self.target is None else float(self.target)
+
+    def penalty_energy(self, value: float, target: float) -> float:
+        """``(M/2)(X − X0)²`` of a penalty (energy units), 0 otherwise."""
+        return 0.5 * self.stiffness * (value - target) ** 2 if self.penalized else 0.0
+
+    def penalty_slope(self, value: float, target: float) -> float:
+        """``dE/dX = M (X − X0)`` of a penalty (energy per unit of ``X``), 0 otherwise.
+
+        The penalty's force is this slope times the variation ``δX/δ(field)``: for the
+        area it is a tension, for the volume a pressure.
+        """
+        return self.stiffness * (value - target) if self.penalized else 0.0
+
 
 @dataclass(frozen=True)
 class MembranePhysics:
@@ -83,6 +104,23 @@ class MembranePhysics:
     spontaneous_curvature: float = 0.0
     area: ConstraintSpec = ConstraintSpec()
     volume: ConstraintSpec = ConstraintSpec()
+
+    def penalty_terms(self, area: float, volume: float, area_target: float, volume_target: float) -> dict[str, float]:
+        """The penalty energy terms (``area_penalty``, ``volume_penalty``) of the penalized constraints.
+
+        Named as in :data:`eulerian_vesicle.model.energy_terms.ENERGY_TERMS`; a
+        constraint held otherwise has no term.
+        """
+        out = {}
+        if self.area.penalized:
+            out["area_penalty"] = self.area.penalty_energy(area, area_target)
+        if self.volume.penalized:
+            out["volume_penalty"] = self.volume.penalty_energy(volume, volume_target)
+        return out
+
+    def penalty_energy(self, area: float, volume: float, area_target: float, volume_target: float) -> float:
+        """The sum of :meth:`penalty_terms` (energy units)."""
+        return self.area.penalty_energy(area, area_target) + self.volume.penalty_energy(volume, volume_target)
 
 
 @dataclass(frozen=True)

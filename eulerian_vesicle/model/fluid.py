@@ -46,6 +46,7 @@ from ..numerics.timestepping import (
     SCHEMES,
     ETDCoefficients,
     ExponentialIntegrator,
+    advective_bound,
     RungeKuttaCoefficients,
     etdrk4_coefficients,
 )
@@ -370,7 +371,7 @@ class NavierStokes:
             u_hat, u = self._etd2rk_start(state, n_hat, force, dt)
         else:
             u_hat, u = self._new_level(state.u_hat, n_hat, state.history, dt)
-        history = () if n_hat is None else self.integrator.push(state.history, n_hat, dt, self.integrator.history_length)
+        history = () if n_hat is None else self.integrator.push(state.history, n_hat, dt)
         new = FluidState(t=state.t + dt, u_hat=u_hat, u=u, history=history, dt_prev=dt)
         return new, report
 
@@ -528,7 +529,7 @@ class NavierStokes:
         """
         if not self.advection:
             return float("inf")
-        return _advective_bound(self.grid, state.u, cfl)
+        return advective_bound(state.u, self.grid.spacing, cfl)
 
 
 def dealias_box(grid: Grid) -> tuple[np.ndarray, np.ndarray, int]:
@@ -568,15 +569,6 @@ def shells_of_box(grid: Grid, box: tuple[np.ndarray, np.ndarray, int]) -> tuple[
     values, inverse = np.unique(pairs, axis=0, return_inverse=True)
     shell = inverse.reshape(grid.k2[sub].shape).astype(np.int32)
     return shell, values[:, 0].copy(), values[:, 1].copy()
-
-
-def _advective_bound(grid: Grid, u: np.ndarray, cfl: float) -> float:
-    bound = float("inf")
-    for a, h in enumerate(grid.spacing):
-        umax = float(np.max(np.abs(u[a])))
-        if umax > 0:
-            bound = min(bound, cfl * h / umax)
-    return bound
 
 
 class PrescribedFlow:
@@ -638,7 +630,7 @@ class PrescribedFlow:
         return FluidState(t=state.t + dt, u_hat=None, u=u, dt_prev=dt), report
 
     def max_stable_dt(self, state: FluidState, cfl: float) -> float:
-        return _advective_bound(self.grid, state.u, cfl)
+        return advective_bound(state.u, self.grid.spacing, cfl)
 
 
 class NoFlow:

@@ -62,7 +62,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["phi_functions", "ETDCoefficients", "RungeKuttaCoefficients", "etdrk4_coefficients", "ExponentialIntegrator",
+__all__ = ["phi_functions", "ETDCoefficients", "RungeKuttaCoefficients", "etdrk4_coefficients", "ExponentialIntegrator", "History", "history_to_arrays", "history_from_arrays", "advective_rate", "advective_bound", "COURANT_FORMS",
            "SCHEMES", "RUNGE_KUTTA_SCHEMES", "COUPLING_SCHEMES", "MAX_CFL"]
 
 #: Below this ``|z|`` the φ-functions use their Taylor series: the closed forms lose
@@ -89,6 +89,35 @@ RK4_IMAGINARY_AXIS_THETA = 2.0 * math.sqrt(2.0)
 #: eigenvalue at every step size: their bound is 0.
 MAX_CFL = {"etd1": 0.0, "etd2": 0.0, "etd3": AB3_IMAGINARY_AXIS_THETA / math.pi,
            "etdrk4": RK4_IMAGINARY_AXIS_THETA / math.pi}
+
+#: How the velocity's components combine into a Courant number (:func:`advective_rate`):
+#: ``"axis"`` the largest per-axis one, ``max_a max|u_a|/h_a`` (the form in which
+#: :data:`MAX_CFL` and every measured stability limit of this package are stated: the
+#: fluid and the phase field); ``"sum"`` the sum over axes, which bounds the spectral
+#: advection eigenvalue for any direction of the flow, ``Δt max|u·k| ≤ π Δt Σ_a
+#: max|u_a|/h_a`` (the level set's transport, whose Adams–Bashforth step has no stiff
+#: damping to fall back on).
+COURANT_FORMS = ("axis", "sum")
+
+
+def advective_rate(velocity, spacing, form: str = "axis") -> float:
+    """Return the advective rate ``R`` whose product with ``Δt`` is the Courant number (1/time).
+
+    ``form = "axis"``: ``R = max_a max_x |u_a| / h_a``; ``"sum"``: ``R = Σ_a max_x |u_a| / h_a``
+    (:data:`COURANT_FORMS`).  ``velocity`` is ``(d, *shape)`` (length/time), ``spacing``
+    the ``d`` grid spacings (length).  ``R = 0`` for a fluid at rest.
+    """
+    if form not in COURANT_FORMS:
+        raise ValueError(f"Courant form {form!r} is not one of {', '.join(COURANT_FORMS)}")
+    rates = [float(np.max(np.abs(velocity[a]))) / h for a, h in enumerate(spacing)]
+    return max(rates) if form == "axis" else sum(rates)
+
+
+def advective_bound(velocity, spacing, cfl: float, form: str = "axis") -> float:
+    """Return the largest step with Courant number ``≤ cfl``: ``cfl / R`` (``inf`` at rest; time)."""
+    rate = advective_rate(velocity, spacing, form)
+    return cfl / rate if rate > 0 else math.inf
+
 
 #: The coupled step's schemes (scene key ``time.coupling``, :mod:`.coupling`):
 #: ``"jacobi"`` (fluid and membrane each by its own scheme from level-``n`` data of
@@ -315,11 +344,30 @@ class ExponentialIntegrator:
             return np.broadcast_to(values[0], self.symbol.shape)
         return values[self._inverse]
 
-    def advance(self, y_hat: np.ndarray, explicit_hat: np.ndarray,
-                history: tuple[tuple[np.ndarray, float], ...], dt: float) -> np.ndarray:
-        """One step with the explicit term ``explicit_hat`` of this level and
-        ``history = ((N⁻¹, h₁), (N⁻², h₂))`` of earlier ones (newest first; ``h_j`` is
-        the step that *followed* ``N⁻ʲ``).  Returns the new ``y_hat``."""
+    def combine(self, explicit_hat: np.ndarray, history: "History", dt: float) -> np.ndarray:
+        """The explicit part of a step: ``Σ_j C_j N⁻ʲ`` with ``N⁰ = explicit_hat`` (units of ``y``).
+
+        ``history = ((N⁻¹, h₁), (N⁻², h₂))`` holds the explicit terms of earlier levels,
+        newest first, each with the step that *followed* it (:meth:`push` builds it);
+        entries beyond :attr:`history_length` are ignored, fewer start the scheme at
+        lower order.  A zero symbol makes this the Adams–Bashforth extrapolation of the
+        explicit term over the step.
+        """
+        history = history[: self.history_length]
+        c = self.coefficients(dt, *(h for _, h in history))
+        out = c.C[0] * explicit_hat
+        tmp = np.empty_like(out)
+        for cj, (nj, _) in zip(c.C[1:], history):
+            np.multiply(cj, nj, out=tmp)
+            out += tmp
+        return out
+
+    def advance(self, y_hat: np.ndarray, explicit_hat: np.ndarray, history: "History", dt: float) -> np.ndarray:
+        """One step ``y⁺ = E y + Σ_j C_j N⁻ʲ`` (:meth:`combine`); returns the new ``y_hat``.
+
+        This is the reference form of the update; the fluid evaluates the same formula
+        from :meth:`coefficients` inside its compiled pass.  Inputs are not modified.
+        """
         history = history[: self.history_length]
         c = self.coefficients(dt, *(h for _, h in history))
         out = c.E * y_hat
@@ -330,24 +378,32 @@ class ExponentialIntegrator:
             out += tmp
         return out
 
-    @staticmethod
-    def push(history: tuple[tuple[np.ndarray, float], ...], explicit_hat: np.ndarray, dt: float,
-             keep: int) -> tuple[tuple[np.ndarray, float], ...]:
-        """The history after a step ``dt`` whose explicit term was ``explicit_hat``."""
-        return ((explicit_hat, dt), *history)[:keep] if keep > 0 else ()
+    def push(self, history: "History", explicit_hat: np.ndarray, dt: float, keep: int | None = None) -> "History":
+        """The history after a step ``dt`` whose explicit term was ``explicit_hat``.
 
-    def step(
-        self,
-        y_hat: np.ndarray,
-        explicit_hat: np.ndarray,
-        explicit_prev_hat: np.ndarray | None,
-        dt: float,
-        dt_prev: float | None,
-    ) -> np.ndarray:
-        """One step; returns the new ``y_hat`` (inputs are not modified).
-
-        ``explicit_prev_hat``/``dt_prev`` are the previous step's explicit term and
-        step; ``None`` starts the multistep scheme with exponential Euler.
+        Keeps the newest ``keep`` entries (default :attr:`history_length`: what the
+        scheme's next step uses).
         """
-        history = () if explicit_prev_hat is None else ((explicit_prev_hat, dt_prev),)
-        return self.advance(y_hat, explicit_hat, history, dt)
+        keep = self.history_length if keep is None else keep
+        return ((explicit_hat, float(dt)), *history)[:keep] if keep > 0 else ()
+
+
+#: A multistep scheme's history: ``((N⁻¹, h₁), (N⁻², h₂), …)``, newest first, each
+#: explicit term with the step that followed it.
+History = tuple
+
+
+def history_to_arrays(history: History, prefix: str = "history") -> dict[str, np.ndarray]:
+    """A history as named arrays for a pickle-free checkpoint: ``<prefix><j>`` and ``<prefix>_steps``."""
+    out = {f"{prefix}_steps": np.array([h for _, h in history], dtype=float)}
+    for j, (n_hat, _) in enumerate(history):
+        out[f"{prefix}{j}"] = n_hat
+    return out
+
+
+def history_from_arrays(arrays, prefix: str = "history") -> History:
+    """Inverse of :func:`history_to_arrays` (empty where the arrays hold no such history)."""
+    if f"{prefix}_steps" not in arrays:
+        return ()
+    steps = [float(h) for h in np.atleast_1d(arrays[f"{prefix}_steps"])]
+    return tuple((np.array(arrays[f"{prefix}{j}"]), h) for j, h in enumerate(steps))

@@ -34,6 +34,7 @@ import numpy as np
 from ..model.backend import InterfaceBackend
 from ..model.coupling import SimState
 from ..numerics.fft import Transform
+from ..numerics.timestepping import history_from_arrays, history_to_arrays
 from ..model.fluid import FluidSolver, FluidState
 from ..storage import CheckpointError, array_to_names, load_checkpoint, names_to_array, save_checkpoint
 
@@ -86,10 +87,7 @@ class FluidStateCodec:
 
     def to_arrays(self, value: FluidState) -> dict[str, np.ndarray]:
         """Return ``t``, ``dt_prev`` (absent: none), ``u_hat`` with ``u``, and ``history<j>`` with their steps."""
-        out = {
-            "t": np.array(value.t),
-            "history_steps": np.array([h for _, h in value.history], dtype=float),
-        }
+        out = {"t": np.array(value.t), **history_to_arrays(value.history)}
         if value.dt_prev is not None:
             out["dt_prev"] = np.array(value.dt_prev)
         if value.u_hat is not None:
@@ -98,16 +96,13 @@ class FluidStateCodec:
             # so ``backward(u_hat)`` differs in the last bit and a resume would not be
             # bit-identical (tests/test_resume.py)
             out["u"] = value.u
-        for j, (n_hat, _) in enumerate(value.history):
-            out[f"history{j}"] = n_hat
         return out
 
     def from_arrays(self, arrays: Mapping[str, np.ndarray]) -> FluidState:
         """Return the fluid state :meth:`to_arrays` saved."""
         t = float(arrays["t"])
         dt_prev = float(arrays["dt_prev"]) if "dt_prev" in arrays else None
-        steps = [float(h) for h in np.atleast_1d(arrays["history_steps"])]
-        history = tuple((np.array(arrays[f"history{j}"]), h) for j, h in enumerate(steps))
+        history = history_from_arrays(arrays)
         u_hat = arrays.get("u_hat")
         if u_hat is not None:
             u_hat = np.array(u_hat)

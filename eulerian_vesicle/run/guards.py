@@ -18,6 +18,7 @@ from ..model.backend import InterfaceBackend
 from ..model.coupling import LevelRecord, SimState
 from ..model.ledger import EnergyLedger
 from ..numerics.grid import Grid
+from ..numerics.timestepping import advective_rate
 
 __all__ = ["BlowUp", "StepCollapse", "Guards"]
 
@@ -73,7 +74,6 @@ class Guards:
     def hint(self, state: SimState, dt: float) -> str:
         """Return the likely causes of a blow-up at ``state`` after a step ``dt``."""
         parts = []
-        h = min(self.grid.spacing)
         u = state.fluid.u
         if self.backend is not None:
             said = self.backend.resolution_hint(state.interface)
@@ -83,9 +83,10 @@ class Guards:
             if math.isfinite(bound):
                 parts.append(f"the backend's step bound was {bound:.3g}")
         if u is not None:
-            umax = max(float(np.max(np.abs(c))) for c in u)
-            if umax > 0:
-                parts.append(f"the advective CFL number was {umax * dt / h:.3g} (max|u| = {umax:.3g})")
+            rate = advective_rate(u, self.grid.spacing)
+            if rate > 0:
+                umax = max(float(np.max(np.abs(c))) for c in u)
+                parts.append(f"the advective CFL number was {rate * dt:.3g} (max|u| = {umax:.3g})")
         if not parts:
             parts.append("Δt too large for the scheme")
         return "; ".join(parts)
