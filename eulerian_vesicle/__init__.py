@@ -12,8 +12,7 @@ load numba, scikit-image or trimesh.
 from __future__ import annotations
 
 from ._lazy import lazy_exports
-
-from ._version import __version__
+from ._version import __version__ as __version__
 
 #: Public name → the module that defines it.
 _PUBLIC = {

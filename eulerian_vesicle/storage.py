@@ -94,9 +94,11 @@ def atomic_write(path: Path, chunks) -> None:
     tmp = None
     try:
         for _ in range(100):
-            candidate = path.parent / f"{TEMP_PREFIX}{path.name}.{os.getpid()}.{os.urandom(4).hex()}{TEMP_SUFFIX}"
+            candidate = path.parent / (f"{TEMP_PREFIX}{path.name}.{os.getpid()}."
+                                       f"{os.urandom(4).hex()}{TEMP_SUFFIX}")
             try:
-                fd = os.open(candidate, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0), 0o666)
+                fd = os.open(candidate, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0),
+                             0o666)
             except FileExistsError:  # pragma: no cover - 32 random bits collided
                 continue
             tmp = candidate
@@ -207,17 +209,20 @@ class CsvLog:
             self.rows = rows
 
     def truncate_after(self, step: int) -> None:
+        """Drop the rows of steps after ``step`` and rewrite the file."""
         self.rows = [r for r in self.rows if int(r["step"]) <= step]
         self.write()
 
     def append(self, row: Mapping[str, Any]) -> None:
+        """Add ``row`` (its values for :attr:`columns`, formatted; missing ones empty) and rewrite."""
         self.rows.append({c: _fmt(row.get(c)) for c in self.columns})
         self.write()
 
     def write(self) -> None:
         """Rewrite the whole file (atomically)."""
         buf = io.StringIO()
-        w = csv.DictWriter(buf, fieldnames=self.columns, lineterminator="\n", restval="", extrasaction="ignore")
+        w = csv.DictWriter(buf, fieldnames=self.columns, lineterminator="\n", restval="",
+                           extrasaction="ignore")
         w.writeheader()
         w.writerows(self.rows)
         atomic_write_text(self.path, buf.getvalue())
@@ -279,7 +284,8 @@ def load_checkpoint(path: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
             if not isinstance(data, np.lib.npyio.NpzFile):
                 raise CheckpointError(f"{path} is a bare .npy array, not a checkpoint (.npz)")
             if "header" not in data.files:
-                raise CheckpointError(f"{path} is an .npz archive without a checkpoint header: not a checkpoint")
+                raise CheckpointError(f"{path} is an .npz archive without a checkpoint header: "
+                                      "not a checkpoint")
             header = json.loads(str(data["header"]))
             arrays = {k[2:]: np.array(data[k]) for k in data.files if k.startswith("a/")}
     except FileNotFoundError:

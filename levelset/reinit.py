@@ -46,9 +46,9 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from eulerian_vesicle.numerics.fft import Transform
 from eulerian_vesicle.analysis.curvature import closest_points
 from eulerian_vesicle.analysis.interpolation import LocalInterpolator
+from eulerian_vesicle.numerics.fft import Transform
 from eulerian_vesicle.numerics.grid import Grid
 
 from .backend import REINITIALIZATION_METHODS as METHODS

@@ -17,7 +17,6 @@ The formulas are those of :mod:`phasefield.functional` (equation numbers there),
 from __future__ import annotations
 
 import numba as nb
-import numpy as np
 
 __all__ = ["terms_pass", "variation_pass", "TERM_SUMS"]
 
@@ -29,9 +28,12 @@ TERM_SUMS = 4
 
 @nb.njit(**_JIT)
 def terms_pass(phi, lap, eps, kappa, c1, interface_volume, w_out, sp_out, vp_out, acc):  # pragma: no cover
-    """``W = Δφ − (φ² − 1)φ/ε² − 2κ(φ² − 1)/ε``, ``S' = (−εΔφ + (φ² − 1)φ/ε)/c₁``,
+    """Compute the curvature ``W``, the variations ``S'`` and ``V'`` and the per-plane sums.
+
+    ``W = Δφ − (φ² − 1)φ/ε² − 2κ(φ² − 1)/ε``, ``S' = (−εΔφ + (φ² − 1)φ/ε)/c₁``,
     ``V' = 3(1 − φ²)/2`` (or 1, ``interface_volume`` false) and the sums of
-    :data:`TERM_SUMS` per plane ``i`` in ``acc[i]`` (``g = (3φ − φ³)/2`` or ``φ``)."""
+    :data:`TERM_SUMS` per plane ``i`` in ``acc[i]`` (``g = (3φ − φ³)/2`` or ``φ``).
+    """
     nx, ny, nz = phi.shape
     inv_e2 = 1.0 / (eps * eps)
     for i in nb.prange(nx):
@@ -40,15 +42,15 @@ def terms_pass(phi, lap, eps, kappa, c1, interface_volume, w_out, sp_out, vp_out
         s2 = 0.0
         s3 = 0.0
         for j in range(ny):
-            for l in range(nz):
-                p = phi[i, j, l]
-                lp = lap[i, j, l]
+            for ell in range(nz):
+                p = phi[i, j, ell]
+                lp = lap[i, j, ell]
                 well = p * p - 1.0
                 w = lp - well * p * inv_e2 - (2.0 / eps) * kappa * well
-                w_out[i, j, l] = w
-                sp_out[i, j, l] = (-eps * lp + well * p / eps) / c1
+                w_out[i, j, ell] = w
+                sp_out[i, j, ell] = (-eps * lp + well * p / eps) / c1
                 if interface_volume:
-                    vp_out[i, j, l] = -1.5 * well
+                    vp_out[i, j, ell] = -1.5 * well
                     s3 += 0.5 * p * (3.0 - p * p)
                 else:
                     s3 += p
@@ -69,7 +71,7 @@ def variation_pass(phi, w, lap_w, eps, kappa, c0):  # pragma: no cover
     scale = eps / c0
     for i in nb.prange(nx):
         for j in range(ny):
-            for l in range(nz):
-                p = phi[i, j, l]
+            for ell in range(nz):
+                p = phi[i, j, ell]
                 slope = (3.0 * p * p - 1.0) * inv_e2 + (4.0 / eps) * kappa * p
-                lap_w[i, j, l] = scale * (lap_w[i, j, l] - slope * w[i, j, l])
+                lap_w[i, j, ell] = scale * (lap_w[i, j, ell] - slope * w[i, j, ell])

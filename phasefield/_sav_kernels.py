@@ -46,21 +46,21 @@ def sums(phi, t_rhs, t_ex, d0, d1, d2, m, has_rhs, has_ex, s, gdt, nyquist_plane
         qv = np.empty(4, np.complex128)
         tx = 0j
         for j in range(ny):
-            for l in range(nz):
-                w = 1.0 if (l == 0 or (nyquist_plane and l == nz - 1)) else 2.0
-                sv = s[i, j, l]
+            for ell in range(nz):
+                w = 1.0 if (ell == 0 or (nyquist_plane and ell == nz - 1)) else 2.0
+                sv = s[i, j, ell]
                 inv = 1.0 / (1.0 + gdt * sv)
-                ph = phi[i, j, l]
-                q0 = inv * (ph - t_rhs[i, j, l]) if has_rhs else inv * ph
+                ph = phi[i, j, ell]
+                q0 = inv * (ph - t_rhs[i, j, ell]) if has_rhs else inv * ph
                 dl0 = q0 - ph
-                dv[0] = d0[i, j, l]
-                dv[1] = d1[i, j, l]
-                dv[2] = d2[i, j, l]
+                dv[0] = d0[i, j, ell]
+                dv[1] = d1[i, j, ell]
+                dv[2] = d2[i, j, ell]
                 for c in range(m):
                     qv[c] = gdt * inv * dv[c]
                 cols = m
                 if has_ex:
-                    tx = t_ex[i, j, l]
+                    tx = t_ex[i, j, ell]
                     qv[m] = inv * tx
                     cols = m + 1
                 for r in range(m):
@@ -79,10 +79,14 @@ def sums(phi, t_rhs, t_ex, d0, d1, d2, m, has_rhs, has_ex, s, gdt, nyquist_plane
 
 
 @nb.njit(**_JIT)
-def update(phi, t_rhs, t_ex, d0, d1, d2, m, has_rhs, has_ex, s, gdt, x, nyquist_plane, out, acc):  # pragma: no cover
-    """``out = φ̂⁺ = q₀ − Σ_c x_c q_c`` (``x_m`` multiplying ``q_T``) and, per plane ``i``,
+def update(phi, t_rhs, t_ex, d0, d1, d2, m, has_rhs, has_ex, s, gdt, x, nyquist_plane, out,
+           acc):  # pragma: no cover
+    """Write the new coefficients ``φ̂⁺`` to ``out`` and the three sums per plane to ``acc``.
+
+    ``out = φ̂⁺ = q₀ − Σ_c x_c q_c`` (``x_m`` multiplying ``q_T``) and, per plane ``i``,
     ``acc[i] = (Σ w|μ̂|², Σ w s|δ|², Σ w Re(conj(μ̂) T))`` with ``μ̂ = s φ̂⁺ + Σ_{c<m} x_c d_c``,
-    ``δ = φ̂⁺ − φ̂`` and ``T = T_x`` (or ``T_r``; 0 without either)."""
+    ``δ = φ̂⁺ − φ̂`` and ``T = T_x`` (or ``T_r``; 0 without either).
+    """
     nx, ny, nz = phi.shape
     for i in nb.prange(nx):
         a0 = 0.0
@@ -91,31 +95,31 @@ def update(phi, t_rhs, t_ex, d0, d1, d2, m, has_rhs, has_ex, s, gdt, x, nyquist_
         dv = np.empty(4, np.complex128)
         t = 0j
         for j in range(ny):
-            for l in range(nz):
-                w = 1.0 if (l == 0 or (nyquist_plane and l == nz - 1)) else 2.0
-                sv = s[i, j, l]
+            for ell in range(nz):
+                w = 1.0 if (ell == 0 or (nyquist_plane and ell == nz - 1)) else 2.0
+                sv = s[i, j, ell]
                 inv = 1.0 / (1.0 + gdt * sv)
-                ph = phi[i, j, l]
-                new = inv * (ph - t_rhs[i, j, l]) if has_rhs else inv * ph
-                dv[0] = d0[i, j, l]
-                dv[1] = d1[i, j, l]
-                dv[2] = d2[i, j, l]
+                ph = phi[i, j, ell]
+                new = inv * (ph - t_rhs[i, j, ell]) if has_rhs else inv * ph
+                dv[0] = d0[i, j, ell]
+                dv[1] = d1[i, j, ell]
+                dv[2] = d2[i, j, ell]
                 for c in range(m):
                     new -= x[c] * gdt * inv * dv[c]
                 if has_ex:
-                    new -= x[m] * inv * t_ex[i, j, l]
+                    new -= x[m] * inv * t_ex[i, j, ell]
                 mu = sv * new
                 for c in range(m):
                     mu += x[c] * dv[c]
                 dl = new - ph
-                out[i, j, l] = new
+                out[i, j, ell] = new
                 a0 += w * (mu.real * mu.real + mu.imag * mu.imag)
                 a1 += w * sv * (dl.real * dl.real + dl.imag * dl.imag)
                 if has_ex:
-                    t = t_ex[i, j, l]
+                    t = t_ex[i, j, ell]
                     a2 += w * (mu.real * t.real + mu.imag * t.imag)
                 elif has_rhs:
-                    t = t_rhs[i, j, l]
+                    t = t_rhs[i, j, ell]
                     a2 += w * (mu.real * t.real + mu.imag * t.imag)
         acc[i, 0] = a0
         acc[i, 1] = a1

@@ -180,10 +180,11 @@ def solve_step(
         raise ValueError("with an exchange row the transport is Q T: give transport_hat=None")
     compliances = compliances or (0.0,) * len(constraint_hats)
     offsets = offsets or (0.0,) * len(constraint_hats)
-    arrays = (phi_hat, transport_hat, b_hat, *constraint_hats, None if exchange is None else exchange.transport_hat)
+    arrays = (phi_hat, transport_hat, b_hat, *constraint_hats,
+              None if exchange is None else exchange.transport_hat)
     if _compiled_path(symbol, arrays):
-        return _solve_compiled(grid, phi_hat, transport_hat, b_hat, tuple(constraint_hats), symbol, r, gamma_dt,
-                               tuple(compliances), tuple(offsets), exchange)
+        return _solve_compiled(grid, phi_hat, transport_hat, b_hat, tuple(constraint_hats), symbol, r,
+                               gamma_dt, tuple(compliances), tuple(offsets), exchange)
     return _solve_reference(grid, phi_hat, transport_hat, b_hat, tuple(constraint_hats), symbol, r, gamma_dt,
                             tuple(compliances), tuple(offsets), exchange)
 
@@ -191,9 +192,11 @@ def solve_step(
 def _compiled_path(symbol, arrays) -> bool:
     """Whether the compiled kernels take these arrays (3D, C-contiguous, one shape)."""
     shape = arrays[0].shape
-    if len(shape) != 3 or symbol.shape != shape or symbol.dtype != np.float64 or not symbol.flags.c_contiguous:
+    if (len(shape) != 3 or symbol.shape != shape or symbol.dtype != np.float64
+            or not symbol.flags.c_contiguous):
         return False
-    return all(a is None or (a.shape == shape and a.dtype == np.complex128 and a.flags.c_contiguous) for a in arrays)
+    return all(a is None or (a.shape == shape and a.dtype == np.complex128 and a.flags.c_contiguous)
+               for a in arrays)
 
 
 def _scalars(grid, x, r, compliances, offsets, n_dirs):
@@ -246,22 +249,24 @@ def _solve_compiled(grid, phi_hat, transport_hat, b_hat, constraint_hats, symbol
     x = np.linalg.solve(matrix, rhs_vec)
     out = np.empty_like(phi_hat)
     acc2 = np.empty((phi_hat.shape[0], 3))
-    k.update(phi_hat, t_rhs, t_ex, *slots, m, has_rhs, has_ex, symbol, float(gamma_dt), np.ascontiguousarray(x, float),
-             nyquist, out, acc2)
+    k.update(phi_hat, t_rhs, t_ex, *slots, m, has_rhs, has_ex, symbol, float(gamma_dt),
+             np.ascontiguousarray(x, float), nyquist, out, acc2)
     mu2, dls, power = acc2.sum(axis=0) * (grid.volume / grid.size**2)
     numerical, penalty = _scalars(grid, x, r, compliances, offsets, m)
     numerical += 0.5 * dls
     q_new = float(x[-1]) if has_ex else 1.0
     exchange_power = q_new * power if has_ex else power
-    return SAVSolution(out, float(x[0]), tuple(float(v) for v in x[1:m]), float(gamma_dt * mu2), float(numerical),
-                       float(exchange_power), float(penalty), q_new)
+    return SAVSolution(out, float(x[0]), tuple(float(v) for v in x[1:m]), float(gamma_dt * mu2),
+                       float(numerical), float(exchange_power), float(penalty), q_new)
 
 
 def _solve_reference(grid, phi_hat, transport_hat, b_hat, constraint_hats, symbol, r, gamma_dt, compliances,
                      offsets, exchange):
-    """:func:`solve_step` written with numpy arrays (about thirty passes over the spectrum):
-    the reference the compiled path is tested against, and the path for arrays the
-    kernels do not take (not 3D, or not contiguous)."""
+    """:func:`solve_step` written with numpy arrays (about thirty passes over the spectrum).
+
+    This is the reference the compiled path is tested against, and the path for arrays
+    the kernels do not take (not 3D, or not contiguous).
+    """
     if exchange is not None and transport_hat is not None:
         raise ValueError("with an exchange row the transport is Q T: give transport_hat=None")
     inv = 1.0 / (1.0 + gamma_dt * symbol)
@@ -289,9 +294,12 @@ def _solve_reference(grid, phi_hat, transport_hat, b_hat, constraint_hats, symbo
     if exchange is not None:
         t_hat = exchange.transport_hat
         for j, (dj, qj) in enumerate(zip(dirs, qs)):
-            matrix[-1, j] = spectral.spectral_inner(grid, symbol * qj, t_hat) - spectral.spectral_inner(grid, dj, t_hat)
-        matrix[-1, -1] = exchange.scale + spectral.spectral_inner(grid, symbol * qs[-1], t_hat) + exchange.fluid_slope
-        rhs_vec[-1] = exchange.scale * exchange.q + spectral.spectral_inner(grid, symbol * q0, t_hat) - exchange.fluid_fixed
+            matrix[-1, j] = (spectral.spectral_inner(grid, symbol * qj, t_hat)
+                             - spectral.spectral_inner(grid, dj, t_hat))
+        matrix[-1, -1] = (exchange.scale + spectral.spectral_inner(grid, symbol * qs[-1], t_hat)
+                          + exchange.fluid_slope)
+        rhs_vec[-1] = (exchange.scale * exchange.q + spectral.spectral_inner(grid, symbol * q0, t_hat)
+                       - exchange.fluid_fixed)
     x = np.linalg.solve(matrix, rhs_vec)
     new_hat = q0
     for xj, qj in zip(x, qs):
@@ -314,7 +322,8 @@ def _solve_reference(grid, phi_hat, transport_hat, b_hat, constraint_hats, symbo
         q_new = float(x[-1])
         exchange_power = q_new * spectral.spectral_inner(grid, mu_hat, exchange.transport_hat)
     else:
-        exchange_power = 0.0 if transport_hat is None else spectral.spectral_inner(grid, mu_hat, transport_hat)
+        exchange_power = (0.0 if transport_hat is None
+                          else spectral.spectral_inner(grid, mu_hat, transport_hat))
     return SAVSolution(new_hat, float(x[0]), tuple(float(v) for v in x[1:len(dirs)]), float(dissipation),
                        float(numerical), float(exchange_power), float(penalty), q_new)
 

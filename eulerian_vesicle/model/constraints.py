@@ -60,4 +60,5 @@ def newton_coefficients(jacobian: np.ndarray, residual: np.ndarray) -> np.ndarra
     A singular ``J`` (directions that do not change the held functionals, for example
     an interface that has left the grid) raises :class:`numpy.linalg.LinAlgError`.
     """
-    return np.linalg.solve(np.atleast_2d(np.asarray(jacobian, dtype=float)), -np.asarray(residual, dtype=float))
+    return np.linalg.solve(np.atleast_2d(np.asarray(jacobian, dtype=float)),
+                           -np.asarray(residual, dtype=float))

@@ -30,10 +30,10 @@ from typing import Any, Mapping
 import numpy as np
 
 from ..numerics import spectral
+from ..numerics.timestepping import COUPLING_SCHEMES, MAX_CFL, RUNGE_KUTTA_SCHEMES
 from .backend import BackendConfigError, InterfaceBackend
 from .fluid import FluidModel, FluidReport, FluidSolver, FluidState
 from .outflow import OutflowZone
-from ..numerics.timestepping import COUPLING_SCHEMES, MAX_CFL, RUNGE_KUTTA_SCHEMES
 
 __all__ = ["SimState", "LevelRecord", "Coupling", "COUPLING_SCHEMES"]
 
@@ -95,6 +95,7 @@ class LevelRecord:
 
     @property
     def interface_energy_total(self) -> float:
+        """The sum of the named interface energy terms (energy units)."""
         return float(sum(self.interface_energy.values()))
 
 
@@ -145,7 +146,7 @@ class Coupling:
         self._fluid_is_dynamic = fluid.model in (FluidModel.NAVIER_STOKES, FluidModel.STOKES)
         if scheme == "energy-stable" and backend is not None and not backend.exchange_coupling:
             raise BackendConfigError(
-                f"scene key 'time.coupling' = 'energy-stable' needs a membrane backend with an exchange step; "
+                "scene key 'time.coupling' = 'energy-stable' needs a membrane backend with an exchange step; "
                 f"the {backend.name} backend as configured has none (the phase field has it with its "
                 f"scheme \"sav\"; the level set not); use time.coupling = \"jacobi\"")
         self._exchanges = scheme == "energy-stable" and backend is not None and self._fluid_is_dynamic
@@ -161,8 +162,10 @@ class Coupling:
 
     def _applied_force(self, state: SimState, membrane: np.ndarray | None,
                        relax_over: float | None = None) -> np.ndarray | None:
-        """What the fluid receives: the membrane force, masked and joined by the zone's
-        (relaxing exactly over ``relax_over`` in the energy-stable step)."""
+        """Return what the fluid receives: the membrane force, masked and joined by the zone's.
+
+        The zone's force relaxes exactly over ``relax_over`` in the energy-stable step.
+        """
         if self.zone is None or not self._fluid_is_dynamic:
             return membrane
         return self.zone.applied_force(membrane, state.fluid.u, relax_over)
@@ -171,14 +174,17 @@ class Coupling:
         """``∫ (f_applied − f_membrane)·u`` (0 without a zone)."""
         if self.zone is None or not self._fluid_is_dynamic:
             return 0.0
-        mem = 0.0 if membrane is None else spectral.dot(membrane, state.fluid.u) * self.fluid.grid.cell_volume
+        mem = (0.0 if membrane is None
+               else spectral.dot(membrane, state.fluid.u) * self.fluid.grid.cell_volume)
         return report.force_power - mem
 
-    def _advance_fluid(self, state: SimState, force: np.ndarray | None, dt: float) -> tuple[FluidState, FluidReport]:
+    def _advance_fluid(self, state: SimState, force: np.ndarray | None,
+                       dt: float) -> tuple[FluidState, FluidReport]:
         return self.fluid.step(state.fluid, force, dt)
 
-    def _advance_interface(self, state: SimState, velocity: np.ndarray | None, dt: float) -> tuple[Any, float]:
-        """The new interface level and the energy the zone's absorption changed."""
+    def _advance_interface(self, state: SimState, velocity: np.ndarray | None,
+                           dt: float) -> tuple[Any, float]:
+        """Return the new interface level and the energy the zone's absorption changed."""
         if self.backend is None:
             return None, 0.0
         new = self.backend.advance(state.interface, velocity, dt)
@@ -194,7 +200,9 @@ class Coupling:
             energy, diss, upkeep, area, volume = {}, 0.0, 0.0, float("nan"), float("nan")
         else:
             m = b.measures(s)
-            energy, diss, upkeep, area, volume = dict(b.energy(s)), b.dissipation(s), b.upkeep_energy_change(s), m.area, m.volume
+            energy, diss, upkeep, area, volume = (
+                dict(b.energy(s)), b.dissipation(s), b.upkeep_energy_change(s), m.area, m.volume
+            )
             if self._exchanges:
                 energy["exchange_auxiliary"] = self._exchange_energy(state)
         return LevelRecord(
@@ -214,6 +222,7 @@ class Coupling:
 
     # -- public ----------------------------------------------------------------
     def initial_state(self, fluid_state: FluidState, interface_state: Any | None) -> SimState:
+        """Return level 0 (step 0, at the fluid state's time) of the fluid and interface states."""
         return SimState(step=0, t=fluid_state.t, fluid=fluid_state, interface=interface_state)
 
     def step(self, state: SimState, dt: float, t_new: float | None = None) -> tuple[SimState, LevelRecord]:
@@ -232,21 +241,26 @@ class Coupling:
         interface_new, absorbed = self._advance_interface(state, velocity, dt)
         record = self._record(state, report, self._zone_power(state, membrane, report))
         t = state.t + dt if t_new is None else t_new
-        new = SimState(step=state.step + 1, t=t, fluid=fluid_new, interface=interface_new, zone_energy_change=absorbed)
+        new = SimState(step=state.step + 1, t=t, fluid=fluid_new, interface=interface_new,
+                       zone_energy_change=absorbed)
         return new, record
 
     # -- the coupled ETDRK4 step -----------------------------------------------
     def _stage_rates(self, fluid_state: FluidState, iface, t: float, dt: float):
-        """``(N̂_u, N̂_φ, report, membrane force)`` at one stage: the membrane force of the
-        stage state, the zone's force on the stage velocity (relaxing exactly over the
-        step, which the Runge–Kutta stages keep stable at any rate), and both rates."""
+        """Return ``(N̂_u, N̂_φ, report, membrane force)`` at one stage.
+
+        The stage uses the membrane force of the stage state, the zone's force on the
+        stage velocity (relaxing exactly over the step, which the Runge–Kutta stages keep
+        stable at any rate), and both rates.
+        """
         b = self.backend
         membrane = b.force(iface)
         applied = membrane if self.zone is None else self.zone.applied_force(membrane, fluid_state.u, dt)
         n_u, report = self.fluid.stage_rate(fluid_state, applied)
         zone_power = 0.0
         if self.zone is not None:
-            zone_power = report.force_power - spectral.dot(membrane, fluid_state.u) * self.fluid.grid.cell_volume
+            zone_power = (report.force_power
+                          - spectral.dot(membrane, fluid_state.u) * self.fluid.grid.cell_volume)
         rates = np.array([report.viscous_dissipation, b.dissipation(iface), report.force_power, zone_power])
         return n_u, b.stage_rate(iface, fluid_state.u), report, membrane, rates
 
@@ -309,10 +323,13 @@ class Coupling:
         return 0.5 * scale * (state.exchange * state.exchange - 1.0)
 
     def _relaxed_exchange(self, state: SimState, fluid_new, q: float, scale: float, dt: float) -> float:
-        """``(Q⁺, Δt_Q)``: ``Q⁺`` moved towards 1 as far as ``(S/2)Q⁺²`` may rise by the
-        budget ``½‖u⁺ − u‖² + (S/2)(Q⁺ − Q)² + η νΔt‖∇u⁺‖²`` (:data:`EXCHANGE_RELAXATION`),
-        and the step bound that keeps the budget ahead of the deficit
-        (:data:`EXCHANGE_STEP_FRACTION`)."""
+        """Return ``(Q⁺, Δt_Q)``: the relaxed exchange scalar and the step bound.
+
+        ``Q⁺`` is moved towards 1 as far as ``(S/2)Q⁺²`` may rise by the budget
+        ``½‖u⁺ − u‖² + (S/2)(Q⁺ − Q)² + η νΔt‖∇u⁺‖²`` (:data:`EXCHANGE_RELAXATION`), and
+        ``Δt_Q`` is the step bound that keeps the budget ahead of the deficit
+        (:data:`EXCHANGE_STEP_FRACTION`).
+        """
         jump, viscous = self.fluid.exchange_dissipation(state.fluid, fluid_new, dt)
         budget = jump + 0.5 * scale * (q - state.exchange) ** 2 + EXCHANGE_RELAXATION * viscous
         ceiling = q * q + 2.0 * budget / scale
@@ -353,23 +370,26 @@ class Coupling:
         report = prepared.report
         record = self._record(state, report, self._zone_power(state, membrane, report))
         t = state.t + dt if t_new is None else t_new
-        new = SimState(step=state.step + 1, t=t, fluid=fluid_new, interface=interface_new, zone_energy_change=absorbed,
-                       exchange=q, exchange_scale=scale, exchange_step_bound=bound)
+        new = SimState(step=state.step + 1, t=t, fluid=fluid_new, interface=interface_new,
+                       zone_energy_change=absorbed, exchange=q, exchange_scale=scale,
+                       exchange_step_bound=bound)
         return new, record
 
     def record(self, state: SimState) -> LevelRecord:
-        """The record of ``state``'s level without stepping (for the last level)."""
+        """Return the record of ``state``'s level without stepping (for the last level)."""
         membrane = self._interface_force(state)
         report = self.fluid.report(state.fluid, self._applied_force(state, membrane))
         return self._record(state, report, self._zone_power(state, membrane, report))
 
     def step_bounds(self, state: SimState, cfl: float) -> dict[str, float]:
-        """Each step bound by name: ``advection`` (the fluid's, at CFL number ``cfl``:
-        a stability bound of the Jacobi step's ETD3, an accuracy choice of the
-        energy-stable one), ``exchange`` (the energy-stable step's: where its
-        relaxation still keeps ``Q = 1``, :data:`EXCHANGE_STEP_FRACTION`), ``outflow
-        zone`` (λ_u Δt ≤ 0.5 in the ETD3 step) and ``backend`` (the interface's own
-        limit)."""
+        """Return each step bound by name.
+
+        ``advection`` (the fluid's, at CFL number ``cfl``: a stability bound of the
+        Jacobi step's ETD3, an accuracy choice of the energy-stable one), ``exchange``
+        (the energy-stable step's: where its relaxation still keeps ``Q = 1``,
+        :data:`EXCHANGE_STEP_FRACTION`), ``outflow zone`` (λ_u Δt ≤ 0.5 in the ETD3
+        step) and ``backend`` (the interface's own limit).
+        """
         bounds = {"advection": self.fluid.max_stable_dt(state.fluid, cfl)}
         if self._exchanges:
             bounds["exchange"] = state.exchange_step_bound
@@ -383,22 +403,27 @@ class Coupling:
         return bounds
 
     def cfl_limit(self) -> float:
-        """The largest stable advective CFL number of the composed step: the fluid
-        scheme's (``timestepping.MAX_CFL``) and, in the Jacobi step, that of the
-        membrane's own Adams–Bashforth-3 transport (0.2303); ``inf`` for the
-        energy-stable step.  The coupled ETDRK4 step advects the membrane with the
-        fluid's RK4."""
+        """Return the largest stable advective CFL number of the composed step.
+
+        That is the smallest of the fluid scheme's (``timestepping.MAX_CFL``) and, in the
+        Jacobi step, that of the membrane's own Adams–Bashforth-3 transport (0.2303);
+        ``inf`` for the energy-stable step.  The coupled ETDRK4 step advects the membrane
+        with the fluid's RK4.
+        """
         if self._exchanges:
             return math.inf
-        limit = MAX_CFL.get(getattr(self.fluid, "scheme", "etd3"), MAX_CFL["etd3"]) if self._fluid_is_dynamic else math.inf
+        limit = (MAX_CFL.get(getattr(self.fluid, "scheme", "etd3"), MAX_CFL["etd3"]) if self._fluid_is_dynamic
+                 else math.inf)
         if self.backend is not None and self.fluid.model is not FluidModel.NONE and not self._staged:
             limit = min(limit, MAX_CFL["etd3"])
         return limit
 
     def max_stable_dt(self, state: SimState, cfl: float) -> float:
-        """The smallest of :meth:`step_bounds` that are stability bounds (all but the
-        energy-stable step's ``exchange``, an accuracy bound, and its ``advection``:
-        that step is stable at every Δt)."""
+        """Return the smallest of :meth:`step_bounds` that are stability bounds.
+
+        These are all but the energy-stable step's ``exchange``, an accuracy bound, and
+        its ``advection``: that step is stable at every Δt.
+        """
         bounds = self.step_bounds(state, cfl)
         if self._exchanges:
             bounds = {k: v for k, v in bounds.items() if k not in ("exchange", "advection")}

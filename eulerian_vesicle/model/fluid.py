@@ -35,21 +35,21 @@ from typing import Callable, Protocol
 
 import numpy as np
 
-from . import fluid_kernels as kernels
 from ..numerics import spectral
 from ..numerics.buffers import RecyclingPool
 from ..numerics.fft import Transform
-from .fluid_models import FluidModel
 from ..numerics.grid import Grid
 from ..numerics.timestepping import (
     RUNGE_KUTTA_SCHEMES,
     SCHEMES,
     ETDCoefficients,
     ExponentialIntegrator,
-    advective_bound,
     RungeKuttaCoefficients,
+    advective_bound,
     etdrk4_coefficients,
 )
+from . import fluid_kernels as kernels
+from .fluid_models import FluidModel
 
 __all__ = [
     "FluidModel",
@@ -136,13 +136,22 @@ class FluidSolver(Protocol):
 
     model: FluidModel
 
-    def initial_state(self, u0: np.ndarray | None, t0: float = 0.0) -> FluidState: ...
+    def initial_state(self, u0: np.ndarray | None, t0: float = 0.0) -> FluidState:
+        """Return the state at time ``t0`` from the velocity ``u0`` (``None``: at rest)."""
+        ...
 
-    def step(self, state: FluidState, force: np.ndarray | None, dt: float) -> tuple[FluidState, FluidReport]: ...
+    def step(self, state: FluidState, force: np.ndarray | None,
+             dt: float) -> tuple[FluidState, FluidReport]:
+        """Advance by ``dt`` under ``force``; return the new state and the report at the old level."""
+        ...
 
-    def report(self, state: FluidState, force: np.ndarray | None) -> FluidReport: ...
+    def report(self, state: FluidState, force: np.ndarray | None) -> FluidReport:
+        """Return the energetics at ``state``'s time level with the force ``force``."""
+        ...
 
-    def max_stable_dt(self, state: FluidState, cfl: float) -> float: ...
+    def max_stable_dt(self, state: FluidState, cfl: float) -> float:
+        """Return the largest stable step at CFL number ``cfl`` (``inf`` if none applies)."""
+        ...
 
 
 class NavierStokes:
@@ -229,7 +238,9 @@ class NavierStokes:
         self._x_slot, self._y_slot, _ = box
         self._shell, k2_shells, k2_odd_shells = shells_of_box(grid, box)
         if scheme not in SCHEMES and scheme not in RUNGE_KUTTA_SCHEMES:
-            raise ValueError(f"fluid scheme {scheme!r} is not one of {', '.join([*SCHEMES, *RUNGE_KUTTA_SCHEMES])}")
+            raise ValueError(
+                f"fluid scheme {scheme!r} is not one of {', '.join([*SCHEMES, *RUNGE_KUTTA_SCHEMES])}"
+            )
         self.scheme = scheme
         # a one-step Runge–Kutta scheme keeps no history: its integrator (exponential
         # Euler) serves only the unforced Stokes step's decay
@@ -240,7 +251,8 @@ class NavierStokes:
         # The ETD2RK cold start (class notes) of the multistep schemes.  Private: a
         # benchmark clears it to measure the former exponential-Euler start.
         self._runge_kutta_start = self.integrator.history_length > 0
-        self._inv_k2_shells = np.where(k2_odd_shells > 0, 1.0 / np.where(k2_odd_shells > 0, k2_odd_shells, 1.0), 0.0)
+        self._inv_k2_shells = np.where(k2_odd_shells > 0,
+                                       1.0 / np.where(k2_odd_shells > 0, k2_odd_shells, 1.0), 0.0)
         self._table: tuple[object, np.ndarray] | None = None
         self._k1d = kernels.axis_wavenumbers(grid.k)
         # Work buffers reused by every step (never part of a returned state).
@@ -266,8 +278,10 @@ class NavierStokes:
 
     # -- state ---------------------------------------------------------------
     def initial_state(self, u0: np.ndarray | None, t0: float = 0.0) -> FluidState:
-        """Project ``u0`` (physical, ``(3, *shape)``; ``None`` = rest) onto resolved,
-        divergence-free fields."""
+        """Project ``u0`` onto resolved, divergence-free fields.
+
+        ``u0`` is physical, ``(3, *shape)``; ``None`` = rest.
+        """
         g = self.grid
         if u0 is None:
             u_hat = self.transform.empty_spectral((g.ndim,))
@@ -283,7 +297,7 @@ class NavierStokes:
         return FluidState(t=float(t0), u_hat=u_hat, u=u)
 
     def velocity(self, state: FluidState) -> np.ndarray:
-        """The physical velocity ``(3, *shape)`` at ``state``'s time level."""
+        """Return the physical velocity ``(3, *shape)`` at ``state``'s time level."""
         return state.u
 
     # -- stages of a step ------------------------------------------------------
@@ -295,8 +309,11 @@ class NavierStokes:
         return self.transform.backward(self._w_hat, out=self._omega, overwrite_input=True, normalized=False)
 
     def _level_terms(self, state: FluidState, force: np.ndarray | None) -> FluidReport:
-        """Fill the work buffer with ``u×ω + f`` (``f`` alone for Stokes) and report the
-        level: ``½∫|u|²``, ``ν∫|ω|² (= ν∫|∇u|²)`` and ``∫f·u``, summed in the same pass."""
+        """Fill the work buffer with ``u×ω + f`` (``f`` alone for Stokes) and report the level.
+
+        The report holds ``½∫|u|²``, ``ν∫|ω|² (= ν∫|∇u|²)`` and ``∫f·u``, summed in the
+        same pass.
+        """
         u = state.u
         omega = self._vorticity(state.u_hat)
         has_force = force is not None
@@ -308,16 +325,21 @@ class NavierStokes:
         return FluidReport(0.5 * uu * dv, self.viscosity * ww * dv, fu * dv)
 
     def _explicit(self, state: FluidState, force: np.ndarray | None) -> tuple[np.ndarray | None, FluidReport]:
-        """The unprojected explicit term ``N̂ = F[u×ω + f]`` (3 forward FFTs) and the
-        report of the time level it is evaluated at."""
+        """Return the unprojected explicit term ``N̂ = F[u×ω + f]`` (3 forward FFTs) and a report.
+
+        The report is that of the time level the term is evaluated at.
+        """
         report = self._level_terms(state, force)
         if not self.advection and force is None:
             return None, report
         return self.transform.forward(self._rhs, out=self._spectral_pool.take()), report
 
     def _coefficient_table(self, c) -> np.ndarray:
-        """The shells' ``(E, C_0, C_1, C_2, 1/|k|²)`` as one ``(n_shells, 5)`` table
-        (unused ``C_j`` zero), rebuilt only when the integrator's coefficients change."""
+        """Return the shells' ``(E, C_0, C_1, C_2, 1/|k|²)`` as one ``(n_shells, 5)`` table.
+
+        Unused ``C_j`` are zero; the table is rebuilt only when the integrator's
+        coefficients change.
+        """
         if self._table is None or self._table[0] is not c:
             table = np.zeros((self._inv_k2_shells.size, 5))
             table[:, 0] = c.E
@@ -329,12 +351,14 @@ class NavierStokes:
 
     def _update(self, u_hat: np.ndarray, n_hat: np.ndarray | None, history: tuple, dt: float,
                 coefficients=None) -> tuple[np.ndarray, np.ndarray]:
-        """``û⁺ = E û + P(Σ_j C_j N̂⁻ʲ)`` in one fused pass; returns ``û⁺`` and ``û⁺/N``
-        (the latter in the work buffer, for the backward FFT to destroy).
+        """Compute ``û⁺ = E û + P(Σ_j C_j N̂⁻ʲ)`` in one fused pass; returns ``û⁺`` and ``û⁺/N``.
+
+        ``û⁺/N`` is in the work buffer, for the backward FFT to destroy.
 
         ``coefficients`` (an :class:`~.timestepping.ETDCoefficients`) replaces the
         integrator's multipliers for ``(dt, history steps)``; its ``C_j`` multiply
-        ``n_hat`` and the history's terms in order (the ETD2RK corrector)."""
+        ``n_hat`` and the history's terms in order (the ETD2RK corrector).
+        """
         out = self._velocity_pool.take()
         if n_hat is None:
             c = self.integrator.coefficients(dt)
@@ -350,8 +374,8 @@ class NavierStokes:
         table = self._coefficient_table(c)
         # unused slots get any array of the right shape (the kernel reads only len(n))
         slots = tuple(n) + (u_hat,) * (3 - len(n))
-        kernels.etd_update(u_hat, self._shell, table, *slots, len(n), *self._k1d, self._x_slot, self._y_slot,
-                           1.0 / self.grid.size, out, self._w_hat, True)
+        kernels.etd_update(u_hat, self._shell, table, *slots, len(n), *self._k1d, self._x_slot,
+                           self._y_slot, 1.0 / self.grid.size, out, self._w_hat, True)
         return out, self._w_hat
 
     def step(self, state: FluidState, force: np.ndarray | None, dt: float) -> tuple[FluidState, FluidReport]:
@@ -384,7 +408,8 @@ class NavierStokes:
         u_hat_new, scaled = self._update(u_hat, n_hat, history, dt, coefficients)
         # the c2r transform may destroy `scaled` (a work buffer): no copy, and the
         # 1/N was applied in the update's pass
-        u = self.transform.backward(scaled, out=self._real_pool.take(), overwrite_input=True, normalized=False)
+        u = self.transform.backward(scaled, out=self._real_pool.take(), overwrite_input=True,
+                                    normalized=False)
         return u_hat_new, u
 
     def _etd2rk_start(self, state: FluidState, n_hat: np.ndarray, force: np.ndarray | None,
@@ -406,7 +431,7 @@ class NavierStokes:
 
     # -- stages of a coupled Runge–Kutta step (coupling.py) ---------------------
     def stage_rate(self, state: FluidState, force: np.ndarray | None) -> tuple[np.ndarray, FluidReport]:
-        """``N̂ = F[u×ω + f]`` at a stage (6 FFTs) and the report of that stage."""
+        """Return ``N̂ = F[u×ω + f]`` at a stage (6 FFTs) and the report of that stage."""
         kernels.use_threads(self.transform.threads)
         n_hat, report = self._explicit(state, force)
         if n_hat is None:
@@ -416,18 +441,20 @@ class NavierStokes:
 
     def stage_combine(self, base_hat: np.ndarray, terms: tuple[np.ndarray, ...],
                       coefficients: ETDCoefficients) -> tuple[np.ndarray, np.ndarray]:
-        """``(û, u)`` with ``û = E base + P M Σ_j C_j terms_j`` (one fused pass, 3 FFTs)."""
+        """Return ``(û, u)`` with ``û = E base + P M Σ_j C_j terms_j`` (one fused pass, 3 FFTs)."""
         return self._new_level(base_hat, terms[0], tuple((t, 0.0) for t in terms[1:]), coefficients.dt,
                                coefficients=coefficients)
 
     def rk4_tables(self, dt: float) -> tuple[ETDCoefficients, ETDCoefficients, ETDCoefficients]:
-        """The three update passes of an ETDRK4 step (:meth:`_etdrk4_tables`)."""
+        """Return the three update passes of an ETDRK4 step (:meth:`_etdrk4_tables`)."""
         return self._etdrk4_tables(dt)
 
     def _etdrk4_tables(self, dt: float) -> tuple[ETDCoefficients, ETDCoefficients, ETDCoefficients]:
-        """The three update passes of an ETDRK4 step as kernel coefficients over the
-        shells: the half steps ``E½ y + Q N`` and ``E½ a + 2Q N(b) − Q N(y)``, and the
-        final ``E y + F₁ N(y) + F₂ (N(a) + N(b)) + F₃ N(c)`` (cached per ``dt``)."""
+        """Return the three update passes of an ETDRK4 step as kernel coefficients over the shells.
+
+        The half steps ``E½ y + Q N`` and ``E½ a + 2Q N(b) − Q N(y)``, and the final
+        ``E y + F₁ N(y) + F₂ (N(a) + N(b)) + F₃ N(c)`` (cached per ``dt``).
+        """
         c = self._rk_cache
         if c is None or c.dt != float(dt):
             c = self._rk_cache = etdrk4_coefficients(-self.viscosity * self._k2_shells, dt)
@@ -463,7 +490,7 @@ class NavierStokes:
     # -- the energy-stable coupled step (coupling.py; docs/coupling.md) ---------
     def exchange_prepare(self, state: FluidState, membrane: np.ndarray | None, applied: np.ndarray | None,
                          dt: float) -> FluidExchange:
-        """The fluid's half of the energy-stable coupled step, before ``Q⁺`` is known.
+        """Take the fluid's half of the energy-stable coupled step, before ``Q⁺`` is known.
 
         The step is backward Euler in the viscosity with the exchanged terms
         ``N_Q = u×ω + f`` (membrane force ``f = membrane``) scaled by ``Q⁺`` and the rest
@@ -497,8 +524,10 @@ class NavierStokes:
         return FluidExchange(n_q, n_zone, report, float(fixed), float(slope))
 
     def exchange_finish(self, state: FluidState, prepared: FluidExchange, q: float, dt: float) -> FluidState:
-        """The new level of :meth:`exchange_prepare`'s step for the solved ``Q⁺ = q``
-        (one fused update pass and the new ``u``'s 3 FFTs).  The step keeps no history."""
+        """Return the new level of :meth:`exchange_prepare`'s step for the solved ``Q⁺ = q``.
+
+        One fused update pass and the new ``u``'s 3 FFTs.  The step keeps no history.
+        """
         e = 1.0 / (1.0 + self.viscosity * dt * self._k2_shells)
         n_hat, history, cs = prepared.n_hat, (), (q * dt * e,)
         if prepared.zone_hat is not None:
@@ -508,17 +537,20 @@ class NavierStokes:
         return FluidState(t=state.t + dt, u_hat=u_hat, u=u, history=(), dt_prev=dt)
 
     def exchange_dissipation(self, old: FluidState, new: FluidState, dt: float) -> tuple[float, float]:
-        """``(½‖u⁺ − u‖², νΔt‖∇u⁺‖²)`` (energy) of a backward-Euler step: what the
-        kinetic-energy identity of :meth:`exchange_prepare`'s step removes (the
-        numerical and the viscous part; Parseval, no FFT)."""
+        """Return ``(½‖u⁺ − u‖², νΔt‖∇u⁺‖²)`` (energy) of a backward-Euler step.
+
+        This is what the kinetic-energy identity of :meth:`exchange_prepare`'s step
+        removes (the numerical and the viscous part; Parseval, no FFT).
+        """
         g = self.grid
         du = new.u_hat - old.u_hat
         jump = 0.5 * sum(spectral.spectral_inner(g, du[a], du[a]) for a in range(3))
-        viscous = self.viscosity * dt * sum(spectral.spectral_inner(g, new.u_hat[a], g.k2 * new.u_hat[a]) for a in range(3))
+        viscous = self.viscosity * dt * sum(spectral.spectral_inner(g, new.u_hat[a], g.k2 * new.u_hat[a])
+                                            for a in range(3))
         return float(jump), float(viscous)
 
     def report(self, state: FluidState, force: np.ndarray | None) -> FluidReport:
-        """The report at ``state``'s time level (costs the vorticity's 3 FFTs)."""
+        """Return the report at ``state``'s time level (costs the vorticity's 3 FFTs)."""
         kernels.use_threads(self.transform.threads)
         return self._level_terms(state, force)
 
@@ -533,7 +565,7 @@ class NavierStokes:
 
 
 def dealias_box(grid: Grid) -> tuple[np.ndarray, np.ndarray, int]:
-    """The 2/3 box of a 3D grid's spectral array, as the kernels index it.
+    """Return the 2/3 box of a 3D grid's spectral array, as the kernels index it.
 
     Returns ``(x_slot, y_slot, nz_keep)``: ``x_slot[i]`` is the position of spectral
     plane ``i`` among the kept ones along the first axis (``-1`` where the 2/3 rule
@@ -555,7 +587,8 @@ def dealias_box(grid: Grid) -> tuple[np.ndarray, np.ndarray, int]:
     return slots[0], slots[1], nz_keep
 
 
-def shells_of_box(grid: Grid, box: tuple[np.ndarray, np.ndarray, int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def shells_of_box(grid: Grid,
+                  box: tuple[np.ndarray, np.ndarray, int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Group the box's modes by their pair ``(|k|², |k|²_odd)`` (exact float equality).
 
     Returns ``shell`` (int32, the box's shape ``(n_kept_x, n_kept_y, nz_keep)``: the
@@ -572,10 +605,12 @@ def shells_of_box(grid: Grid, box: tuple[np.ndarray, np.ndarray, int]) -> tuple[
 
 
 class PrescribedFlow:
-    """A given velocity field ``u(x, t)``: the interface is carried, the flow is not
-    affected.  ``velocity_fn(t)`` returns ``(d, *shape)``; ``steady`` flows are
-    evaluated once.  The report's ``viscous_dissipation`` is that of the given field
-    (for reference; nothing balances it)."""
+    """A given velocity field ``u(x, t)``: the interface is carried, the flow is not affected.
+
+    ``velocity_fn(t)`` returns ``(d, *shape)``; ``steady`` flows are evaluated once.  The
+    report's ``viscous_dissipation`` is that of the given field (for reference; nothing
+    balances it).
+    """
 
     model = FluidModel.PRESCRIBED
 
@@ -611,25 +646,31 @@ class PrescribedFlow:
         return self._cache
 
     def initial_state(self, u0: np.ndarray | None = None, t0: float = 0.0) -> FluidState:
+        """Return the state at ``t0``: the given field at that time (``u0`` is ignored)."""
         u, _ = self._field(t0)
         return FluidState(t=float(t0), u_hat=None, u=u)
 
     def velocity(self, state: FluidState) -> np.ndarray:
+        """Return the physical velocity ``(d, *shape)`` at ``state``'s time level."""
         return state.u
 
     def report(self, state: FluidState, force: np.ndarray | None) -> FluidReport:
+        """Return the given field's ``½∫|u|²``, ``ν∫|∇u|²`` and the power ``∫f·u`` of ``force``."""
         u, diss = self._field(state.t)
         dv = self.grid.cell_volume
         ekin = 0.5 * spectral.dot(u, u) * dv
         power = 0.0 if force is None else spectral.dot(force, u) * dv
         return FluidReport(ekin, diss, power)
 
-    def step(self, state: FluidState, force: np.ndarray | None, dt: float) -> tuple[FluidState, FluidReport]:
+    def step(self, state: FluidState, force: np.ndarray | None,
+             dt: float) -> tuple[FluidState, FluidReport]:
+        """Move to the given field at ``t + dt``; return it and the report at the old level."""
         report = self.report(state, force)
         u, _ = self._field(state.t + dt)
         return FluidState(t=state.t + dt, u_hat=None, u=u, dt_prev=dt), report
 
     def max_stable_dt(self, state: FluidState, cfl: float) -> float:
+        """Return the advective bound ``cfl · h / max|u_a|`` of the given field."""
         return advective_bound(state.u, self.grid.spacing, cfl)
 
 
@@ -642,20 +683,26 @@ class NoFlow:
         self.grid = grid
 
     def initial_state(self, u0: np.ndarray | None = None, t0: float = 0.0) -> FluidState:
+        """Return the state at ``t0`` (no arrays); a non-zero ``u0`` raises ``ValueError``."""
         if u0 is not None and np.any(u0):
             raise ValueError("fluid model 'none' cannot carry a non-zero initial velocity")
         return FluidState(t=float(t0), u_hat=None, u=None)
 
     def velocity(self, state: FluidState) -> None:
+        """Return ``None``: there is no velocity field."""
         return None
 
     def report(self, state: FluidState, force: np.ndarray | None) -> FluidReport:
+        """Return a report of zeros (no kinetic energy, dissipation or power)."""
         return FluidReport(0.0, 0.0, 0.0)
 
-    def step(self, state: FluidState, force: np.ndarray | None, dt: float) -> tuple[FluidState, FluidReport]:
+    def step(self, state: FluidState, force: np.ndarray | None,
+             dt: float) -> tuple[FluidState, FluidReport]:
+        """Advance the clock by ``dt``; return the new state and a report of zeros."""
         return replace(state, t=state.t + dt, dt_prev=dt), FluidReport(0.0, 0.0, 0.0)
 
     def max_stable_dt(self, state: FluidState, cfl: float) -> float:
+        """Return ``inf``: no flow sets no bound."""
         return float("inf")
 
 

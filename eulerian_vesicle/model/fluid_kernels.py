@@ -56,20 +56,20 @@ def vorticity_hat(u_hat, kx, ky, kz, x_slot, y_slot, nz_keep, scale, out):  # pr
         if x_slot[i] < 0:
             for m in range(3):
                 for j in range(ny):
-                    for l in range(2 * nz):
-                        out[m, i, j, l] = 0.0
+                    for ell in range(2 * nz):
+                        out[m, i, j, ell] = 0.0
             continue
         a = kx[i] * scale
         for j in range(ny):
             if y_slot[j] < 0:
                 for m in range(3):
-                    for l in range(2 * nz):
-                        out[m, i, j, l] = 0.0
+                    for ell in range(2 * nz):
+                        out[m, i, j, ell] = 0.0
                 continue
             b = ky[j] * scale
-            for l in range(nz_keep):
-                c = kz[l] * scale
-                re = 2 * l
+            for ell in range(nz_keep):
+                c = kz[ell] * scale
+                re = 2 * ell
                 im = re + 1
                 # i (k × û): (p_re, p_im) -> (-p_im, p_re)
                 out[0, i, j, re] = c * u_hat[1, i, j, im] - b * u_hat[2, i, j, im]
@@ -79,8 +79,8 @@ def vorticity_hat(u_hat, kx, ky, kz, x_slot, y_slot, nz_keep, scale, out):  # pr
                 out[2, i, j, re] = b * u_hat[0, i, j, im] - a * u_hat[1, i, j, im]
                 out[2, i, j, im] = a * u_hat[1, i, j, re] - b * u_hat[0, i, j, re]
             for m in range(3):
-                for l in range(2 * nz_keep, 2 * nz):
-                    out[m, i, j, l] = 0.0
+                for ell in range(2 * nz_keep, 2 * nz):
+                    out[m, i, j, ell] = 0.0
 
 
 @nb.njit(parallel=True, cache=True, nogil=True, fastmath={"reassoc", "contract"})
@@ -101,30 +101,31 @@ def rotational_rhs(u, w, f, has_force, advect, out):  # pragma: no cover - compi
     for i in nb.prange(nx):
         for j in range(ny):
             if has_force:
-                for l in range(nz):
-                    u0, u1, u2 = u[0, i, j, l], u[1, i, j, l], u[2, i, j, l]
-                    w0, w1, w2 = w[0, i, j, l], w[1, i, j, l], w[2, i, j, l]
-                    f0, f1, f2 = f[0, i, j, l], f[1, i, j, l], f[2, i, j, l]
+                for ell in range(nz):
+                    u0, u1, u2 = u[0, i, j, ell], u[1, i, j, ell], u[2, i, j, ell]
+                    w0, w1, w2 = w[0, i, j, ell], w[1, i, j, ell], w[2, i, j, ell]
+                    f0, f1, f2 = f[0, i, j, ell], f[1, i, j, ell], f[2, i, j, ell]
                     uu += u0 * u0 + u1 * u1 + u2 * u2
                     ww += w0 * w0 + w1 * w1 + w2 * w2
                     fu += f0 * u0 + f1 * u1 + f2 * u2
-                    out[0, i, j, l] = sa * (u1 * w2 - u2 * w1) + f0
-                    out[1, i, j, l] = sa * (u2 * w0 - u0 * w2) + f1
-                    out[2, i, j, l] = sa * (u0 * w1 - u1 * w0) + f2
+                    out[0, i, j, ell] = sa * (u1 * w2 - u2 * w1) + f0
+                    out[1, i, j, ell] = sa * (u2 * w0 - u0 * w2) + f1
+                    out[2, i, j, ell] = sa * (u0 * w1 - u1 * w0) + f2
             else:
-                for l in range(nz):
-                    u0, u1, u2 = u[0, i, j, l], u[1, i, j, l], u[2, i, j, l]
-                    w0, w1, w2 = w[0, i, j, l], w[1, i, j, l], w[2, i, j, l]
+                for ell in range(nz):
+                    u0, u1, u2 = u[0, i, j, ell], u[1, i, j, ell], u[2, i, j, ell]
+                    w0, w1, w2 = w[0, i, j, ell], w[1, i, j, ell], w[2, i, j, ell]
                     uu += u0 * u0 + u1 * u1 + u2 * u2
                     ww += w0 * w0 + w1 * w1 + w2 * w2
-                    out[0, i, j, l] = sa * (u1 * w2 - u2 * w1)
-                    out[1, i, j, l] = sa * (u2 * w0 - u0 * w2)
-                    out[2, i, j, l] = sa * (u0 * w1 - u1 * w0)
+                    out[0, i, j, ell] = sa * (u1 * w2 - u2 * w1)
+                    out[1, i, j, ell] = sa * (u2 * w0 - u0 * w2)
+                    out[2, i, j, ell] = sa * (u0 * w1 - u1 * w0)
     return uu, ww, fu
 
 
 @nb.njit(**_JIT)
-def etd_update(u_hat, shell, table, n0, n1, n2, terms, kx, ky, kz, x_slot, y_slot, inv_n, out, scaled, out_boxed):  # pragma: no cover
+def etd_update(u_hat, shell, table, n0, n1, n2, terms, kx, ky, kz, x_slot, y_slot, inv_n, out, scaled,
+               out_boxed):  # pragma: no cover
     """``û⁺ = E û + P(Σ_j C_j N̂⁻ʲ)`` and ``scaled = û⁺/N``, in one pass.
 
     ``P`` is the Leray projector ``v − k (k·v)/|k|²``; it commutes with the scalar
@@ -150,77 +151,79 @@ def etd_update(u_hat, shell, table, n0, n1, n2, terms, kx, ky, kz, x_slot, y_slo
         if si < 0:
             for m in range(3):
                 for j in range(ny):
-                    for l in range(nz):
-                        scaled[m, i, j, l] = 0j
+                    for ell in range(nz):
+                        scaled[m, i, j, ell] = 0j
                 if not out_boxed:
                     for j in range(ny):
-                        for l in range(nz):
-                            out[m, i, j, l] = 0j
+                        for ell in range(nz):
+                            out[m, i, j, ell] = 0j
             continue
         a = kx[i]
         for j in range(ny):
             sj = y_slot[j]
             if sj < 0:
                 for m in range(3):
-                    for l in range(nz):
-                        scaled[m, i, j, l] = 0j
+                    for ell in range(nz):
+                        scaled[m, i, j, ell] = 0j
                     if not out_boxed:
-                        for l in range(nz):
-                            out[m, i, j, l] = 0j
+                        for ell in range(nz):
+                            out[m, i, j, ell] = 0j
                 continue
             b = ky[j]
-            for l in range(nz_keep):
-                c = kz[l]
-                t = shell[si, sj, l]
+            for ell in range(nz_keep):
+                c = kz[ell]
+                t = shell[si, sj, ell]
                 v0 = 0j
                 v1 = 0j
                 v2 = 0j
                 if terms >= 1:
                     q = table[t, 1]
-                    v0 += q * n0[0, i, j, l]
-                    v1 += q * n0[1, i, j, l]
-                    v2 += q * n0[2, i, j, l]
+                    v0 += q * n0[0, i, j, ell]
+                    v1 += q * n0[1, i, j, ell]
+                    v2 += q * n0[2, i, j, ell]
                 if terms >= 2:
                     q = table[t, 2]
-                    v0 += q * n1[0, i, j, l]
-                    v1 += q * n1[1, i, j, l]
-                    v2 += q * n1[2, i, j, l]
+                    v0 += q * n1[0, i, j, ell]
+                    v1 += q * n1[1, i, j, ell]
+                    v2 += q * n1[2, i, j, ell]
                 if terms >= 3:
                     q = table[t, 3]
-                    v0 += q * n2[0, i, j, l]
-                    v1 += q * n2[1, i, j, l]
-                    v2 += q * n2[2, i, j, l]
+                    v0 += q * n2[0, i, j, ell]
+                    v1 += q * n2[1, i, j, ell]
+                    v2 += q * n2[2, i, j, ell]
                 s = (a * v0 + b * v1 + c * v2) * table[t, 4]
                 e = table[t, 0]
-                r0 = e * u_hat[0, i, j, l] + v0 - a * s
-                r1 = e * u_hat[1, i, j, l] + v1 - b * s
-                r2 = e * u_hat[2, i, j, l] + v2 - c * s
-                out[0, i, j, l] = r0
-                out[1, i, j, l] = r1
-                out[2, i, j, l] = r2
-                scaled[0, i, j, l] = r0 * inv_n
-                scaled[1, i, j, l] = r1 * inv_n
-                scaled[2, i, j, l] = r2 * inv_n
+                r0 = e * u_hat[0, i, j, ell] + v0 - a * s
+                r1 = e * u_hat[1, i, j, ell] + v1 - b * s
+                r2 = e * u_hat[2, i, j, ell] + v2 - c * s
+                out[0, i, j, ell] = r0
+                out[1, i, j, ell] = r1
+                out[2, i, j, ell] = r2
+                scaled[0, i, j, ell] = r0 * inv_n
+                scaled[1, i, j, ell] = r1 * inv_n
+                scaled[2, i, j, ell] = r2 * inv_n
             for m in range(3):
-                for l in range(nz_keep, nz):
-                    scaled[m, i, j, l] = 0j
+                for ell in range(nz_keep, nz):
+                    scaled[m, i, j, ell] = 0j
                 if not out_boxed:
-                    for l in range(nz_keep, nz):
-                        out[m, i, j, l] = 0j
+                    for ell in range(nz_keep, nz):
+                        out[m, i, j, ell] = 0j
 
 
 def as_floats(a: np.ndarray) -> np.ndarray:
-    """The float64 view of complex coefficients (last axis doubled, parts interleaved)."""
+    """Return the float64 view of complex coefficients (last axis doubled, parts interleaved)."""
     return a.view(np.float64)
 
 
 def use_threads(n: int) -> None:
-    """Run the kernels that follow (from this thread) on ``n`` threads, capped at
-    numba's pool (``NUMBA_NUM_THREADS``); the solver passes its FFT's thread count, so
-    one setting (``[numerics] threads``) governs both."""
+    """Run the kernels that follow (from this thread) on ``n`` threads.
+
+    ``n`` is capped at numba's pool (``NUMBA_NUM_THREADS``); the solver passes its FFT's
+    thread count, so one setting (``[numerics] threads``) governs both.
+    """
     nb.set_num_threads(max(1, min(int(n), nb.config.NUMBA_NUM_THREADS)))
 
 
 def axis_wavenumbers(k: tuple[np.ndarray, ...]) -> tuple[np.ndarray, ...]:
-    """The broadcast wavenumber arrays of :attr:`Grid.k` as contiguous 1D arrays."""
+    """Return the broadcast wavenumber arrays of :attr:`Grid.k` as contiguous 1D arrays."""
     return tuple(np.ascontiguousarray(np.asarray(ka, dtype=float).ravel()) for ka in k)

@@ -28,11 +28,11 @@ from typing import Any, Callable, Mapping
 import numpy as np
 from scipy import optimize
 
-from . import shapes
 from ..numerics.grid import Grid
+from . import shapes
 
-__all__ = ["velocity_field", "initial_distance", "read_field_file", "disc_semi_axes", "oblate_area", "distance_from_phase",
-           "helfrich_shape"]
+__all__ = ["velocity_field", "initial_distance", "read_field_file", "disc_semi_axes", "oblate_area",
+           "distance_from_phase", "helfrich_shape"]
 
 #: Symmetry-axis names of a ``helfrich`` shape → coordinate index.
 AXIS_INDEX = {"x": 0, "y": 1, "z": 2}

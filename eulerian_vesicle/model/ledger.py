@@ -1,5 +1,4 @@
-"""The energy ledger: named energy terms, dissipation rates and the residual of the
-energy law, step by step.
+"""The energy ledger: named energy terms, dissipation rates and the residual of the energy law, step by step.
 
 The law being checked depends on what the scene models:
 
@@ -26,13 +25,13 @@ force at its level-0 value.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace, fields
+from dataclasses import dataclass, fields, replace
 from typing import Mapping
 
 import numpy as np
 
-from .coupling import LevelRecord
 from ..storage import array_to_names, names_to_array
+from .coupling import LevelRecord
 
 __all__ = ["LedgerRow", "EnergyLedger"]
 
@@ -94,10 +93,19 @@ class EnergyLedger:
         return None if self._last is None else self._last.step
 
     def total_energy(self, rec: LevelRecord) -> float:
+        """Return the energy the law conserves at ``rec``'s level.
+
+        The interface energy, plus the kinetic energy when the fluid is dynamic.
+        """
         e = rec.interface_energy_total
         return e + rec.kinetic_energy if self.fluid_is_dynamic else e
 
     def dissipation(self, rec: LevelRecord) -> float:
+        """Return the rate at which the energy of ``rec``'s level decreases (energy per time).
+
+        ``D_Γ``, plus ``ν∫|∇u|²`` for a dynamic fluid and ``∫ f·u`` for a prescribed
+        flow, minus the outflow zone's power.
+        """
         d = rec.interface_dissipation
         if self.fluid_is_dynamic:
             d += rec.viscous_dissipation
@@ -106,8 +114,10 @@ class EnergyLedger:
         return d - rec.zone_power
 
     def add(self, rec: LevelRecord) -> LedgerRow | None:
-        """Add the next level; returns the row of the step that reached it (``None``
-        for the first level)."""
+        """Add the next level and return the row of the step that reached it.
+
+        Returns ``None`` for the first level.
+        """
         prev, self._last = self._last, rec
         if prev is None:
             return None
@@ -115,8 +125,8 @@ class EnergyLedger:
         e0, e1 = self.total_energy(prev), self.total_energy(rec)
         if prev.step_rates is not None:  # the step's own quadrature (its stages)
             viscous, interface, force, zone = prev.step_rates
-            mean = replace(prev, viscous_dissipation=viscous, interface_dissipation=interface, force_power=force,
-                           zone_power=zone)
+            mean = replace(prev, viscous_dissipation=viscous, interface_dissipation=interface,
+                           force_power=force, zone_power=zone)
             sources = self.dissipation(mean)
         else:  # the trapezoid of the two levels
             sources = 0.5 * (self.dissipation(prev) + self.dissipation(rec))
@@ -157,7 +167,9 @@ class EnergyLedger:
         if last is not None:
             for f in fields(LevelRecord):
                 if f.name == "step_rates":  # a tuple of 4, or none (an empty array)
-                    out["last.step_rates"] = np.array(last.step_rates if last.step_rates is not None else [], float)
+                    out["last.step_rates"] = np.array(
+                        last.step_rates if last.step_rates is not None else [], float
+                    )
                 elif f.name != "interface_energy":
                     out[f"last.{f.name}"] = np.array(getattr(last, f.name))
             out["last.interface_energy.names"] = names_to_array(last.interface_energy)

@@ -44,8 +44,7 @@ AXES = ("x", "y", "z")
 
 
 def smooth_step(s: np.ndarray) -> np.ndarray:
-    """Nordström's C∞ step: 0 for ``s ≤ 0``, 1 for ``s ≥ 1``,
-    ``1/(1 + exp(1/(s − 1) + 1/s))`` between."""
+    """Nordström's C∞ step: 0 for ``s ≤ 0``, 1 for ``s ≥ 1``, ``1/(1 + exp(1/(s − 1) + 1/s))`` between."""
     s = np.asarray(s, dtype=float)
     out = np.where(s >= 1.0, 1.0, 0.0)
     inner = (s > 0.0) & (s < 1.0)
@@ -56,8 +55,11 @@ def smooth_step(s: np.ndarray) -> np.ndarray:
 
 
 def seam_window(grid: Grid, axis: int, width: float) -> np.ndarray:
-    """``w`` on the nodes (broadcast shape along ``axis``): 1 on the seam plane
-    ``|x_a| = L_a/2``, falling smoothly to 0 at depth ``width`` into the box."""
+    """Return the window ``w`` on the nodes (broadcast shape along ``axis``).
+
+    ``w`` is 1 on the seam plane ``|x_a| = L_a/2``, falling smoothly to 0 at depth
+    ``width`` into the box.
+    """
     x = grid.coords[axis]
     depth = 0.5 * grid.lengths[axis] - np.abs(x)
     return 1.0 - smooth_step(depth / width)
@@ -85,6 +87,12 @@ class OutflowZone:
     @classmethod
     def build(cls, grid: Grid, axis: str, width: float, velocity_rate: float, interface_rate: float,
               boundary_velocity: np.ndarray | None) -> "OutflowZone":
+        """Build the zone along the seam of ``axis`` (``'x'``, ``'y'`` or ``'z'``).
+
+        ``width`` is the window's depth into the box, in ``(0, L/4]``; the rates
+        ``velocity_rate`` (``λ_u``) and ``interface_rate`` (``λ_i``), in 1/time, must be
+        ``>= 0``; ``boundary_velocity`` is ``u_b`` (``None``: the fluid is not forced).
+        """
         if axis not in AXES[: grid.ndim]:
             raise ValueError(f"outflow axis {axis!r} is not one of {', '.join(AXES[: grid.ndim])}")
         a = AXES.index(axis)
@@ -123,8 +131,10 @@ class OutflowZone:
         return np.exp(-self.interface_rate * dt * self.window)
 
     def max_stable_dt(self, relaxed: bool = False) -> float:
-        """``VELOCITY_RATE_STEP_LIMIT / λ_u`` (the explicit zone force in the ETD3 step);
-        ``inf`` for the exactly relaxing rate of ``applied_force(..., relax_over=Δt)``."""
+        """Return ``VELOCITY_RATE_STEP_LIMIT / λ_u`` (the explicit zone force in the ETD3 step).
+
+        ``inf`` for the exactly relaxing rate of ``applied_force(..., relax_over=Δt)``.
+        """
         if relaxed or self.velocity_rate <= 0:
             return float("inf")
         return VELOCITY_RATE_STEP_LIMIT / self.velocity_rate

@@ -67,7 +67,7 @@ class RecyclingPool:
         return True
 
     def take(self) -> np.ndarray:
-        """An array nobody else refers to (its contents are garbage)."""
+        """Return an array nobody else refers to (its contents are garbage)."""
         for a in self._arrays:
             if sys.getrefcount(a) <= _POOL_REFERENCES and self._unshared(a.base):
                 self.reused += 1

@@ -47,9 +47,11 @@ SMALL_TRANSFORM_NODES = 48**3
 
 
 def wisdom_path() -> Path | None:
-    """Where FFTW wisdom (the planner's measurements) is cached between runs:
+    """Return where FFTW wisdom (the planner's measurements) is cached between runs.
+
     ``$EULERIAN_VESICLE_FFTW_WISDOM``, else ``~/.cache/eulerian-vesicle/fftw-wisdom``;
-    ``None`` when the variable is set to an empty string (no cache)."""
+    ``None`` when the variable is set to an empty string (no cache).
+    """
     env = os.environ.get("EULERIAN_VESICLE_FFTW_WISDOM")
     if env is not None:
         return Path(env) if env else None
@@ -73,7 +75,9 @@ def _save_wisdom(pyfftw) -> None:
         return
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        payload = json.dumps({"pyfftw": pyfftw.__version__, "wisdom": [w.hex() for w in pyfftw.export_wisdom()]})
+        payload = json.dumps(
+            {"pyfftw": pyfftw.__version__, "wisdom": [w.hex() for w in pyfftw.export_wisdom()]}
+        )
         fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".wisdom.", suffix=".tmp")
         with os.fdopen(fd, "w") as fh:
             fh.write(payload)
@@ -83,8 +87,11 @@ def _save_wisdom(pyfftw) -> None:
 
 
 def default_threads(nodes: int | None = None) -> int:
-    """FFT threads: ``$EULERIAN_VESICLE_FFT_THREADS`` if set; else 1 for transforms of
-    fewer than :data:`SMALL_TRANSFORM_NODES` nodes and the usable CPU count otherwise."""
+    """Return the number of FFT threads to use.
+
+    ``$EULERIAN_VESICLE_FFT_THREADS`` if set; else 1 for transforms of fewer than
+    :data:`SMALL_TRANSFORM_NODES` nodes and the usable CPU count otherwise.
+    """
     env = os.environ.get("EULERIAN_VESICLE_FFT_THREADS")
     if env:
         value = int(env)
@@ -112,7 +119,7 @@ class Transform(Protocol):
     threads: int
 
     def forward(self, a: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-        """``â = rfftn(a)``: unnormalized, half spectrum on the last axis."""
+        """Compute ``â = rfftn(a)``: unnormalized, half spectrum on the last axis."""
         ...
 
     def backward(
@@ -122,7 +129,7 @@ class Transform(Protocol):
         overwrite_input: bool = False,
         normalized: bool = True,
     ) -> np.ndarray:
-        """``a = irfftn(â)``: the inverse of :meth:`forward`.
+        """Compute ``a = irfftn(â)``: the inverse of :meth:`forward`.
 
         With ``overwrite_input=True`` the transform may destroy ``a_hat`` (it saves a
         copy); otherwise ``a_hat`` is left untouched.  ``normalized=False`` skips the
@@ -131,11 +138,11 @@ class Transform(Protocol):
         ...
 
     def empty_real(self, batch: tuple[int, ...] = ()) -> np.ndarray:
-        """An uninitialized real array of shape ``batch + real_shape`` (aligned)."""
+        """Return an uninitialized real array of shape ``batch + real_shape`` (aligned)."""
         ...
 
     def empty_spectral(self, batch: tuple[int, ...] = ()) -> np.ndarray:
-        """An uninitialized complex array of shape ``batch + spectral_shape`` (aligned)."""
+        """Return an uninitialized complex array of shape ``batch + spectral_shape`` (aligned)."""
         ...
 
 
@@ -244,6 +251,7 @@ class FFTWTransform:
 
     # -- transforms ------------------------------------------------------------
     def forward(self, a: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """Compute ``â = rfftn(a)`` over the last axes (unnormalized; see :meth:`Transform.forward`)."""
         batch = self._batch(a.shape, self.real_shape, "forward input")
         if out is None:
             out = self.empty_spectral(batch)
@@ -270,12 +278,19 @@ class FFTWTransform:
         overwrite_input: bool = False,
         normalized: bool = True,
     ) -> np.ndarray:
+        """Compute ``a = irfftn(â)`` (see :meth:`Transform.backward`).
+
+        ``a_hat`` is copied into the plan's buffer (the c2r transform destroys its input)
+        unless ``overwrite_input=True`` and both arrays are aligned and contiguous.
+        """
         batch = self._batch(a_hat.shape, self.spectral_shape, "backward input")
         if out is None:
             out = self.empty_real(batch)
         if batch and self.loop_batches:
             for idx in np.ndindex(*batch):
-                self.backward(a_hat[idx], out=out[idx], overwrite_input=overwrite_input, normalized=normalized)
+                self.backward(
+                    a_hat[idx], out=out[idx], overwrite_input=overwrite_input, normalized=normalized
+                )
             return out
         plan = self._plan("backward", batch)
         n = float(np.prod(self.real_shape))
@@ -301,9 +316,11 @@ class FFTWTransform:
         return out
 
     def empty_real(self, batch: tuple[int, ...] = ()) -> np.ndarray:
+        """Return an uninitialized, byte-aligned real array of shape ``batch + real_shape``."""
         return self._pyfftw.empty_aligned(tuple(batch) + self.real_shape, dtype="float64")
 
     def empty_spectral(self, batch: tuple[int, ...] = ()) -> np.ndarray:
+        """Return an uninitialized, byte-aligned complex array of shape ``batch + spectral_shape``."""
         return self._pyfftw.empty_aligned(tuple(batch) + self.spectral_shape, dtype="complex128")
 
 
@@ -324,6 +341,7 @@ class ScipyTransform:
         self._axes = tuple(range(-len(self.real_shape), 0))
 
     def forward(self, a: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """Compute ``â = rfftn(a)`` over the last axes (unnormalized), into ``out`` if given."""
         res = self._fft.rfftn(a, axes=self._axes, workers=self.threads)
         if out is None:
             return res
@@ -337,6 +355,7 @@ class ScipyTransform:
         overwrite_input: bool = False,
         normalized: bool = True,
     ) -> np.ndarray:
+        """Compute ``a = irfftn(â)``, into ``out`` if given (``normalized=False`` skips ``1/N_tot``)."""
         res = self._fft.irfftn(
             a_hat, s=self.real_shape, axes=self._axes, workers=self.threads,
             overwrite_x=overwrite_input, norm="backward" if normalized else "forward",
@@ -347,9 +366,11 @@ class ScipyTransform:
         return out
 
     def empty_real(self, batch: tuple[int, ...] = ()) -> np.ndarray:
+        """Return an uninitialized real array of shape ``batch + real_shape``."""
         return np.empty(tuple(batch) + self.real_shape)
 
     def empty_spectral(self, batch: tuple[int, ...] = ()) -> np.ndarray:
+        """Return an uninitialized complex array of shape ``batch + spectral_shape``."""
         return np.empty(tuple(batch) + self.spectral_shape, dtype=complex)
 
 

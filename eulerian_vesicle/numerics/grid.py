@@ -47,7 +47,7 @@ class Grid:
 
     def __post_init__(self) -> None:
         shape = tuple(int(n) for n in self.shape)
-        lengths = tuple(float(l) for l in self.lengths)
+        lengths = tuple(float(length) for length in self.lengths)
         if len(shape) not in (2, 3):
             raise ValueError(f"Grid.shape must have 2 or 3 axes, got {shape!r}")
         if len(lengths) != len(shape):
@@ -56,30 +56,31 @@ class Grid:
             )
         if any(n < 4 for n in shape):
             raise ValueError(f"Grid.shape needs N >= 4 per axis, got {shape!r}")
-        if any(not (l > 0 and math.isfinite(l)) for l in lengths):
+        if any(not (length > 0 and math.isfinite(length)) for length in lengths):
             raise ValueError(f"Grid.lengths must be positive and finite, got {lengths!r}")
         object.__setattr__(self, "shape", shape)
         object.__setattr__(self, "lengths", lengths)
 
     @classmethod
     def cube(cls, n: int, length: float = 2 * math.pi, ndim: int = 3) -> "Grid":
-        """An ``n^ndim`` grid on a cube of side ``length``."""
+        """Build an ``n^ndim`` grid on a cube of side ``length``."""
         return cls((n,) * ndim, (length,) * ndim)
 
     # --- physical space -------------------------------------------------------
     @property
     def ndim(self) -> int:
+        """Number of axes (2 or 3)."""
         return len(self.shape)
 
     @property
     def spacing(self) -> tuple[float, ...]:
         """Grid spacing ``h = L/N`` per axis."""
-        return tuple(l / n for l, n in zip(self.lengths, self.shape))
+        return tuple(length / n for length, n in zip(self.lengths, self.shape))
 
     @property
     def origin(self) -> tuple[float, ...]:
         """Coordinates of node ``(0, …, 0)``: ``-L/2`` per axis."""
-        return tuple(-l / 2 for l in self.lengths)
+        return tuple(-length / 2 for length in self.lengths)
 
     @property
     def size(self) -> int:
@@ -153,8 +154,11 @@ class Grid:
 
     @cached_property
     def k2_odd(self) -> np.ndarray:
-        """``|k|^2`` built from ``k`` (Nyquist zeroed): the symbol that makes the Leray
-        projector idempotent and ``div ∘ P`` exactly zero."""
+        """``|k|^2`` built from ``k`` (Nyquist zeroed).
+
+        This is the symbol that makes the Leray projector idempotent and ``div ∘ P``
+        exactly zero.
+        """
         total = np.zeros(self.spectral_shape)
         for ka in self.k:
             total = total + ka**2
@@ -183,5 +187,6 @@ class Grid:
     def max_resolved_wavenumber(self) -> float:
         """Largest ``|k_a|`` kept by the dealias mask, over axes (``≈ N/3`` for ``L = 2π``)."""
         return min(
-            2 * np.pi / l * math.ceil(DEALIAS_FRACTION * n / 2 - 1) for l, n in zip(self.lengths, self.shape)
+            2 * np.pi / length * math.ceil(DEALIAS_FRACTION * n / 2 - 1)
+            for length, n in zip(self.lengths, self.shape)
         )

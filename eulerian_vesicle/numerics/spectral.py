@@ -68,7 +68,7 @@ def laplacian(grid: Grid, f_hat: np.ndarray) -> np.ndarray:
 
 
 def inverse_laplacian(grid: Grid, f_hat: np.ndarray) -> np.ndarray:
-    """The zero-mean solution ``g`` of ``Δg = f − ⟨f⟩`` (the mean mode is set to 0)."""
+    """Return the zero-mean solution ``g`` of ``Δg = f − ⟨f⟩`` (the mean mode is set to 0)."""
     k2 = grid.k2.copy()
     k2[mean_mode_index(grid)] = 1.0
     out = -f_hat / k2

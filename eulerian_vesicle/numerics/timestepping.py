@@ -62,8 +62,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["phi_functions", "ETDCoefficients", "RungeKuttaCoefficients", "etdrk4_coefficients", "ExponentialIntegrator", "History", "history_to_arrays", "history_from_arrays", "advective_rate", "advective_bound", "COURANT_FORMS",
-           "SCHEMES", "RUNGE_KUTTA_SCHEMES", "COUPLING_SCHEMES", "MAX_CFL"]
+__all__ = ["phi_functions", "ETDCoefficients", "RungeKuttaCoefficients", "etdrk4_coefficients",
+           "ExponentialIntegrator", "History", "history_to_arrays", "history_from_arrays", "advective_rate",
+           "advective_bound", "COURANT_FORMS", "SCHEMES", "RUNGE_KUTTA_SCHEMES", "COUPLING_SCHEMES",
+           "MAX_CFL"]
 
 #: Below this ``|z|`` the φ-functions use their Taylor series: the closed forms lose
 #: about ``2·eps/|z|`` relative accuracy to cancellation (2e-14 at the threshold), the
@@ -176,21 +178,25 @@ class ETDCoefficients:
 
     @property
     def dt(self) -> float:
+        """The step these multipliers are for (``steps[0]``, units of time)."""
         return self.steps[0]
 
     @property
     def A(self) -> np.ndarray:
+        """``C[0]``, the multiplier of the newest explicit term."""
         return self.C[0]
 
     @property
     def B(self) -> np.ndarray | None:
+        """``−C[1]`` of the two-step case; ``None`` for a step with no history term."""
         return None if len(self.C) < 2 else -self.C[1]
 
 
 @dataclass(frozen=True)
 class RungeKuttaCoefficients:
-    """Multipliers of one ETDRK4 step (Cox & Matthews, J. Comput. Phys. 176, 2002,
-    eq. (26)) of ``y' = c y + N(y)`` with step ``h``::
+    """Multipliers of one ETDRK4 step of ``y' = c y + N(y)`` with step ``h``.
+
+    The step is that of Cox & Matthews (J. Comput. Phys. 176, 2002, eq. (26))::
 
         a  = E½ y + Q N(y),           b = E½ y + Q N(a),
         c' = E½ a + Q (2N(b) − N(y)),
@@ -217,8 +223,10 @@ class RungeKuttaCoefficients:
 
 
 def etdrk4_coefficients(symbol: np.ndarray, dt: float) -> RungeKuttaCoefficients:
-    """The :class:`RungeKuttaCoefficients` of ``symbol`` (values of ``c``, any shape;
-    e.g. ``−ν|k|²`` on the distinct shells) for the step ``dt``."""
+    """Return the :class:`RungeKuttaCoefficients` of ``symbol`` for the step ``dt``.
+
+    ``symbol`` holds values of ``c``, of any shape (e.g. ``−ν|k|²`` on the distinct shells).
+    """
     c = np.asarray(symbol, dtype=float)
     e_half, p1_half, _ = phi_functions(c * (0.5 * dt))
     e, p1, p2, p3 = phi_functions(c * dt, with_phi3=True)
@@ -270,8 +278,11 @@ class ExponentialIntegrator:
         return SCHEMES[self.scheme][1]
 
     def coefficients(self, dt: float, *previous_steps: float | None) -> ETDCoefficients:
-        """Multipliers for a step ``dt`` after the steps ``previous_steps`` (newest
-        first; ``None`` or fewer entries while the scheme starts)."""
+        """Return the multipliers for a step ``dt`` after the steps ``previous_steps``.
+
+        ``previous_steps`` are newest first; ``None`` or fewer entries while the scheme
+        starts.
+        """
         prev = tuple(p for p in previous_steps[: self.history_length] if p is not None)
         key = (float(dt), *map(float, prev))
         cached = self._cache
@@ -326,9 +337,11 @@ class ExponentialIntegrator:
         return self.coefficients(dt, -float(dt))
 
     def rk4_coefficients(self, dt: float) -> RungeKuttaCoefficients:
-        """The ETDRK4 multipliers of this symbol for the step ``dt``
-        (:class:`RungeKuttaCoefficients`), evaluated on the symbol's distinct values
-        and spread to its shape (cached for the last ``dt``)."""
+        """Return the ETDRK4 multipliers of this symbol for the step ``dt`` (:class:`RungeKuttaCoefficients`).
+
+        They are evaluated on the symbol's distinct values and spread to its shape
+        (cached for the last ``dt``).
+        """
         cached = getattr(self, "_rk4_cache", None)
         if cached is not None and cached.dt == float(dt):
             return cached
@@ -338,14 +351,17 @@ class ExponentialIntegrator:
         return self._rk4_cache
 
     def _spread(self, values: np.ndarray) -> np.ndarray:
-        """From the symbol's distinct values back to its shape (a constant symbol, such
-        as the level set's zero, gives a read-only broadcast view: no array at all)."""
+        """Spread values from the symbol's distinct values back to its shape.
+
+        A constant symbol, such as the level set's zero, gives a read-only broadcast
+        view: no array at all.
+        """
         if values.size == 1:
             return np.broadcast_to(values[0], self.symbol.shape)
         return values[self._inverse]
 
     def combine(self, explicit_hat: np.ndarray, history: "History", dt: float) -> np.ndarray:
-        """The explicit part of a step: ``Σ_j C_j N⁻ʲ`` with ``N⁰ = explicit_hat`` (units of ``y``).
+        """Return the explicit part of a step: ``Σ_j C_j N⁻ʲ`` with ``N⁰ = explicit_hat`` (units of ``y``).
 
         ``history = ((N⁻¹, h₁), (N⁻², h₂))`` holds the explicit terms of earlier levels,
         newest first, each with the step that *followed* it (:meth:`push` builds it);
@@ -362,8 +378,9 @@ class ExponentialIntegrator:
             out += tmp
         return out
 
-    def advance(self, y_hat: np.ndarray, explicit_hat: np.ndarray, history: "History", dt: float) -> np.ndarray:
-        """One step ``y⁺ = E y + Σ_j C_j N⁻ʲ`` (:meth:`combine`); returns the new ``y_hat``.
+    def advance(self, y_hat: np.ndarray, explicit_hat: np.ndarray, history: "History",
+                dt: float) -> np.ndarray:
+        """Take one step ``y⁺ = E y + Σ_j C_j N⁻ʲ`` (:meth:`combine`); returns the new ``y_hat``.
 
         This is the reference form of the update; the fluid evaluates the same formula
         from :meth:`coefficients` inside its compiled pass.  Inputs are not modified.
@@ -378,8 +395,9 @@ class ExponentialIntegrator:
             out += tmp
         return out
 
-    def push(self, history: "History", explicit_hat: np.ndarray, dt: float, keep: int | None = None) -> "History":
-        """The history after a step ``dt`` whose explicit term was ``explicit_hat``.
+    def push(self, history: "History", explicit_hat: np.ndarray, dt: float,
+             keep: int | None = None) -> "History":
+        """Return the history after a step ``dt`` whose explicit term was ``explicit_hat``.
 
         Keeps the newest ``keep`` entries (default :attr:`history_length`: what the
         scheme's next step uses).
@@ -394,7 +412,10 @@ History = tuple
 
 
 def history_to_arrays(history: History, prefix: str = "history") -> dict[str, np.ndarray]:
-    """A history as named arrays for a pickle-free checkpoint: ``<prefix><j>`` and ``<prefix>_steps``."""
+    """Return a history as named arrays for a pickle-free checkpoint.
+
+    The arrays are named ``<prefix><j>`` and ``<prefix>_steps``.
+    """
     out = {f"{prefix}_steps": np.array([h for _, h in history], dtype=float)}
     for j, (n_hat, _) in enumerate(history):
         out[f"{prefix}{j}"] = n_hat

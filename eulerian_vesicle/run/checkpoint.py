@@ -33,9 +33,9 @@ import numpy as np
 
 from ..model.backend import InterfaceBackend
 from ..model.coupling import SimState
+from ..model.fluid import FluidSolver, FluidState
 from ..numerics.fft import Transform
 from ..numerics.timestepping import history_from_arrays, history_to_arrays
-from ..model.fluid import FluidSolver, FluidState
 from ..storage import CheckpointError, array_to_names, load_checkpoint, names_to_array, save_checkpoint
 
 __all__ = [
@@ -86,7 +86,11 @@ class FluidStateCodec:
         self.transform = transform
 
     def to_arrays(self, value: FluidState) -> dict[str, np.ndarray]:
-        """Return ``t``, ``dt_prev`` (absent: none), ``u_hat`` with ``u``, and ``history<j>`` with their steps."""
+        """Return the fluid state as named arrays.
+
+        ``t``, ``dt_prev`` (absent: none), ``u_hat`` with ``u``, and ``history<j>`` with
+        their steps.
+        """
         out = {"t": np.array(value.t), **history_to_arrays(value.history)}
         if value.dt_prev is not None:
             out["dt_prev"] = np.array(value.dt_prev)

@@ -12,8 +12,8 @@ import math
 import warnings
 
 from ..model.coupling import Coupling, SimState
-from .scene import SceneWarning, TimeConfig
 from .guards import StepCollapse
+from .scene import SceneWarning, TimeConfig
 
 __all__ = ["TimeController", "TIME_TOLERANCE"]
 
@@ -79,9 +79,11 @@ class TimeController:
             t_new = min((n + 1) * tc.dt, tc.t_end)
             dt = tc.dt
             if n + 1 >= self.n_steps:
-                dt = t_new - n * tc.dt  # the last step lands on t_end: shortened, unless it is a whole step
+                # the last step lands on t_end: shortened, unless it is a whole step
+                dt = t_new - n * tc.dt
                 if abs(dt - tc.dt) <= TIME_TOLERANCE * tc.dt:
-                    dt = tc.dt  # bit for bit the step of a longer run (a run extended with --t-end goes on alike)
+                    # bit for bit the step of a longer run (a run extended with --t-end goes on alike)
+                    dt = tc.dt
             self._warn_above_bound(state, coupling, dt)
             return dt, t_new
         bounds = coupling.step_bounds(state, tc.cfl)

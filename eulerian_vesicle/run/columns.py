@@ -10,9 +10,10 @@ from ..model.energy_terms import ENERGY_COLUMNS
 __all__ = ["DIAGNOSTIC_COLUMNS", "EVENT_COLUMNS"]
 
 #: Columns of ``diagnostics.csv`` : one row per output step (``docs/run_directory.md``
-#: has each column's meaning and unit).  Energies in energy units; ``viscous_dissipation``, ``interface_dissipation``, ``force_power``
-#: and ``ledger_residual`` are rates (energy per unit time); ``ledger_residual`` is
-#: the residual of the step that reached the row's level (``eulerian_vesicle.model.ledger``);
+#: has each column's meaning and unit).  Energies in energy units; ``viscous_dissipation``,
+#: ``interface_dissipation``, ``force_power`` and ``ledger_residual`` are rates (energy per
+#: unit time); ``ledger_residual`` is the residual of the step that reached the row's level
+#: (``eulerian_vesicle.model.ledger``);
 #: ``zone_power`` (a rate) and ``zone_energy_change`` are the outflow zone's columns
 #: (empty without one).  ``interface_energy`` is the total of the named terms whose
 #: columns follow it (:data:`eulerian_vesicle.model.energy_terms.ENERGY_COLUMNS`, declared
@@ -20,8 +21,8 @@ __all__ = ["DIAGNOSTIC_COLUMNS", "EVENT_COLUMNS"]
 DIAGNOSTIC_COLUMNS = (
     "step", "t", "dt", "kinetic_energy", "interface_energy", *ENERGY_COLUMNS, "viscous_dissipation",
     "interface_dissipation", "force_power", "upkeep_energy_change", "zone_power", "zone_energy_change",
-    "ledger_residual", "area", "volume", "mesh_area", "mesh_volume", "mesh_bending_energy", "mesh_gauss_integral",
-    "euler_characteristic", "genus", "components", "wall_time",
+    "ledger_residual", "area", "volume", "mesh_area", "mesh_volume", "mesh_bending_energy",
+    "mesh_gauss_integral", "euler_characteristic", "genus", "components", "wall_time",
 )
 EVENT_COLUMNS = ("t", "step", "previous_t", "chi_before", "genus_before", "components_before",
                  "chi_after", "genus_after", "components_after")

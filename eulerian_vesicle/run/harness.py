@@ -47,8 +47,10 @@ class Variant:
 
 
 def variant_grid(scene: str, axes: Mapping[str, Sequence[Any]], fixed: Iterable[str] = ()) -> list[Variant]:
-    """The Cartesian product of ``axes`` (scene key → values), each with ``fixed``
-    overrides; values are written in TOML syntax (strings quoted)."""
+    """Return the Cartesian product of ``axes`` (scene key → values), each with ``fixed`` overrides.
+
+    Values are written in TOML syntax (strings quoted).
+    """
     keys = list(axes)
     out = []
     for values in itertools.product(*(axes[k] for k in keys)):
@@ -98,9 +100,11 @@ def _run_one(variant: Variant, run_dir: str, extra: Sequence[str]) -> dict[str, 
         # same variant is replaced, never mixed with
         result = Simulation(scene, run_dir, quiet=True, overwrite=True).run()
     except Exception as exc:  # noqa: BLE001 — recorded, shown in the table, retried next time
-        summary = {"status": "failed", "error": f"{type(exc).__name__}: {exc}", "traceback": traceback.format_exc(),
+        summary = {"status": "failed", "error": f"{type(exc).__name__}: {exc}",
+                   "traceback": traceback.format_exc(),
                    "steps": 0, "t": math.nan, "wall_time_s": math.nan, "seconds_per_step": math.nan,
-                   "peak_memory_bytes": math.nan, "max_abs_ledger_residual": math.nan, "final": {}, "events": []}
+                   "peak_memory_bytes": math.nan, "max_abs_ledger_residual": math.nan, "final": {},
+                   "events": []}
         Path(run_dir).mkdir(parents=True, exist_ok=True)
         atomic_write_text(Path(run_dir) / "summary.json", json.dumps(summary, indent=2, default=float))
         return summary
@@ -128,9 +132,11 @@ class Study:
 
     @property
     def extra_overrides(self) -> tuple[str, ...]:
+        """Overrides added to every variant: ``numerics.threads=1`` with several workers."""
         return ("numerics.threads=1",) if self.workers > 1 else ()
 
     def run_dir(self, variant: Variant) -> Path:
+        """Return the variant's run directory, ``out_dir/runs/<scene name>-<scene hash>``."""
         scene = _resolve(variant, self.extra_overrides)
         return self.out_dir / "runs" / f"{scene.name}-{scene_hash(scene.raw)}"
 
@@ -161,7 +167,8 @@ class Study:
         if todo:
             if self.workers == 1 or len(todo) == 1:
                 for i in todo:
-                    summaries[i] = {**_run_one(variants[i], str(dirs[i]), self.extra_overrides), "reused": False}
+                    summaries[i] = {**_run_one(variants[i], str(dirs[i]), self.extra_overrides),
+                                    "reused": False}
                     if bar is not None:
                         bar.update()
             else:
@@ -174,10 +181,12 @@ class Study:
                 ctx = None
                 if "forkserver" in multiprocessing.get_all_start_methods():
                     ctx = multiprocessing.get_context("forkserver")
-                    ctx.set_forkserver_preload(["eulerian_vesicle.run.simulation", "eulerian_vesicle.run.harness"])
+                    ctx.set_forkserver_preload(["eulerian_vesicle.run.simulation",
+                                                "eulerian_vesicle.run.harness"])
                 with ProcessPoolExecutor(max_workers=min(self.workers, len(todo)), mp_context=ctx,
                                          max_tasks_per_child=1) as pool:
-                    futures = {pool.submit(_run_one, variants[i], str(dirs[i]), self.extra_overrides): i for i in todo}
+                    futures = {pool.submit(_run_one, variants[i], str(dirs[i]), self.extra_overrides): i
+                               for i in todo}
                     for fut in as_completed(futures):
                         i = futures[fut]
                         summaries[i] = {**fut.result(), "reused": False}
@@ -195,7 +204,8 @@ class Study:
             wall_time_s=summary["wall_time_s"], seconds_per_step=summary["seconds_per_step"],
             stepping_time_s=summary.get("stepping_time_s", math.nan),
             measurement_time_s=summary.get("measurement_time_s", math.nan),
-            peak_memory_bytes=summary["peak_memory_bytes"], max_abs_ledger_residual=summary["max_abs_ledger_residual"],
+            peak_memory_bytes=summary["peak_memory_bytes"],
+            max_abs_ledger_residual=summary["max_abs_ledger_residual"],
             reused=summary.get("reused", False), events=len(summary.get("events", [])),
         )
         for k, v in summary.get("final", {}).items():
@@ -213,7 +223,7 @@ class Study:
 
     @staticmethod
     def diagnostics(row: Mapping[str, Any]) -> list[dict[str, str]]:
-        """The full ``diagnostics.csv`` of a table row's run."""
+        """Read the full ``diagnostics.csv`` of a table row's run."""
         return read_csv(Path(row["run_dir"]) / "diagnostics.csv")
 
     @staticmethod

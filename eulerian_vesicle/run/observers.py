@@ -32,12 +32,12 @@ from typing import Any, ClassVar, Iterable, Mapping, Protocol, runtime_checkable
 import numpy as np
 
 from ..model.coupling import LevelRecord, SimState
-from ..model.ledger import LedgerRow
 from ..model.fluid import FluidState
+from ..model.ledger import LedgerRow
 from ..storage import CsvLog
+from .assembly import Assembly
 from .columns import EVENT_COLUMNS
 from .scene import Scene
-from .assembly import Assembly
 
 __all__ = [
     "RunContext",

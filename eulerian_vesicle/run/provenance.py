@@ -143,6 +143,7 @@ def summary(*, scene, status: str, steps: int, t: float, wall_time: float, obser
     if blowup is not None:
         value = blowup.value
         out["blow_up"] = {"step": blowup.step, "t": blowup.t, "quantity": blowup.quantity,
-                          "value": value if isinstance(value, (int, float)) and math.isfinite(value) else repr(value),
+                          "value": (value if isinstance(value, (int, float)) and math.isfinite(value)
+                                    else repr(value)),
                           "hint": blowup.hint, "message": str(blowup)}
     return out

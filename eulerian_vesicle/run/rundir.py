@@ -59,7 +59,9 @@ def check_out_path(path: Path) -> None:
     for parent in path.parents:
         if parent.exists():
             if not parent.is_dir():
-                raise RunDirectoryError(f"--out {path}: {parent} is a file, so no directory can be made under it")
+                raise RunDirectoryError(
+                    f"--out {path}: {parent} is a file, so no directory can be made under it"
+                )
             break
 
 
@@ -119,15 +121,16 @@ def prepare_run_dir(path: Path, mode: str = "new", clear: bool = True) -> Path:
         listed = ", ".join((ours + others)[:5]) + (", ..." if len(ours) + len(others) > 5 else "")
         if ours:
             raise RunDirectoryError(
-                f"--out {path}: the directory already holds a run ({listed}); give --overwrite to replace it, "
-                f"--resume {path} to continue it, or another --out")
+                f"--out {path}: the directory already holds a run ({listed}); give --overwrite to replace "
+                f"it, --resume {path} to continue it, or another --out")
         raise RunDirectoryError(f"--out {path}: the directory is not empty ({listed}); a run needs a new or "
                                 "empty directory (give another --out)")
     if others:
         listed = ", ".join(others[:5]) + (", ..." if len(others) > 5 else "")
         raise RunDirectoryError(
-            f"--overwrite {path}: the directory holds files that are not a run's ({listed}); --overwrite clears "
-            "only a run directory, so nothing was removed: remove them yourself or give another --out")
+            f"--overwrite {path}: the directory holds files that are not a run's ({listed}); "
+            "--overwrite clears only a run directory, so nothing was removed: remove them yourself or give "
+            "another --out")
     if not clear:
         return path
     for name in ours:
