@@ -20,6 +20,7 @@ import numpy as np
 from .curvature import QUADRATURE_DEGREE, face_quadrature, project_to_level
 from .interpolation import DEFAULT_ORDER, CellPolynomials
 from .mesh import PeriodicMesh, extract_periodic_mesh
+from .thickness import thinnest_feature
 from .topology import mesh_topology
 
 __all__ = ["SurfaceMeasures", "measure_surface", "MeshComparison", "compare_with_mesh", "STAGES"]
@@ -29,7 +30,15 @@ __all__ = ["SurfaceMeasures", "measure_surface", "MeshComparison", "compare_with
 #: the mesh combinatorics (edges, components, χ, lift), the per-cell polynomials, the
 #: vertex projection, the curved-triangle quadrature (projection of its points,
 #: curvature and weights, fused in one compiled loop), and the sums and mesh export.
-STAGES = ("profile", "mesh", "topology", "polynomials", "projection", "quadrature", "sums")
+STAGES = ("profile", "mesh", "topology", "polynomials", "projection", "quadrature", "sums", "thickness")
+
+#: The widest feature the thinnest-feature figure measures, in grid spacings
+#: (:mod:`.thickness`): a side with nothing narrower reports this many cells.  Both
+#: backends resolve a feature 16 cells across (the level set needs 2, the phase field
+#: about 5 ε with ε ≈ 1–3 h), and balls that start small search locally (at 64³ the
+#: figure then costs a few per cent of a measurement; from the half box it cost 10×
+#: the rest of the ruler).
+THICKNESS_CAP_CELLS = 16.0
 
 #: Field transforms accepted by :func:`measure_surface` (``profile=``).
 PROFILES = ("identity", "tanh")
@@ -106,6 +115,9 @@ class SurfaceMeasures:
         Area of the flat triangles through the projected vertices (for reference).
     component_euler_characteristics : tuple of int
         ``χ`` per component, largest first.
+    thinnest_inside, thinnest_outside : float
+        The smallest diameter of a maximal ball in the enclosed and in the excluded
+        region (length; :mod:`.thickness`); ``inf`` for an empty result.
     """
 
     area: float
@@ -123,6 +135,8 @@ class SurfaceMeasures:
     surface_residual: float = 0.0
     mesh_area: float = 0.0
     component_euler_characteristics: tuple[int, ...] = ()
+    thinnest_inside: float = math.inf
+    thinnest_outside: float = math.inf
 
     @property
     def empty(self) -> bool:
@@ -251,7 +265,7 @@ def measure_surface(
     clock("polynomials")
 
     # Vertices onto the level set (the exported mesh's vertices), lifted into R^3.
-    projected = project_to_level(polys, mesh.vertices, rows[nf:], level)[0]
+    projected, vertex_normal = project_to_level(polys, mesh.vertices, rows[nf:], level)[:2]
     clock("projection")
     lifted, wraps = mesh.lift(projected)
     _, labels = mesh.component_labels()
@@ -284,6 +298,10 @@ def measure_surface(
             stacklevel=2,
         )
     gauss = float(2.0 * math.pi * mesh.n_vertices - math.fsum(quad.angle_sum))
+    clock("sums")
+    thick = thinnest_feature(projected, mesh.faces, mesh.lengths, mesh.origin, normals=vertex_normal,
+                             cap=THICKNESS_CAP_CELLS * hmin)
+    clock("thickness")
     exported = _export_mesh(mesh, lifted, bool(wraps.any()))
     clock("sums")
     return SurfaceMeasures(
@@ -302,6 +320,8 @@ def measure_surface(
         surface_residual=residual,
         mesh_area=math.fsum(quad.flat_area),
         component_euler_characteristics=topo.component_euler_characteristics,
+        thinnest_inside=thick.inside,
+        thinnest_outside=thick.outside,
     )
 
 
