@@ -1,0 +1,1 @@
+"""Test suite of eulerian_vesicle."""

@@ -27,7 +27,7 @@ def rng():
 
 
 def random_smooth(grid: Grid, transform, rng, kmax=4, batch=()):
-    """A random real field with modes ``|n_a| <= kmax`` only (band-limited)."""
+    """Return a random real field with modes ``|n_a| <= kmax`` only (band-limited)."""
     spec = rng.standard_normal(batch + grid.spectral_shape) + 1j * rng.standard_normal(
         batch + grid.spectral_shape
     )

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
+from eulerian_vesicle.model.fluid import NavierStokes
 from eulerian_vesicle.numerics.buffers import RecyclingPool
 from eulerian_vesicle.numerics.fft import make_transform
-from eulerian_vesicle.model.fluid import NavierStokes
 from eulerian_vesicle.numerics.grid import Grid
 
 
@@ -58,7 +58,9 @@ def test_fluid_never_overwrites_a_state_someone_keeps():
     grid = Grid.cube(16)
     T = make_transform(grid.shape, threads=1, planner_effort="FFTW_ESTIMATE")
     x, y, z = grid.coords
-    u0 = np.stack(np.broadcast_arrays(np.sin(x) * np.cos(y), -np.cos(x) * np.sin(y), np.sin(z) * 0 + np.cos(x)))
+    u0 = np.stack(
+        np.broadcast_arrays(np.sin(x) * np.cos(y), -np.cos(x) * np.sin(y), np.sin(z) * 0 + np.cos(x))
+    )
     fluid = NavierStokes(grid, T, viscosity=0.1)
     state = fluid.initial_state(u0)
     kept = []

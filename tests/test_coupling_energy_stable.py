@@ -20,8 +20,8 @@ from eulerian_vesicle.model import shapes
 from eulerian_vesicle.model.backend import BackendConfigError, ConstraintSpec, MembranePhysics
 from eulerian_vesicle.model.coupling import Coupling
 from eulerian_vesicle.model.fluid import FluidModel, make_fluid
-from eulerian_vesicle.numerics.grid import Grid
 from eulerian_vesicle.model.initial import initial_distance, velocity_field
+from eulerian_vesicle.numerics.grid import Grid
 from eulerian_vesicle.run.scene import SceneError, load_scene, parse_scene
 from phasefield.backend import PhaseFieldBackend
 
@@ -44,14 +44,20 @@ def _system(n, transform_factory, mode="multipliers", scheme="energy-stable", sh
     fluid = make_fluid(FluidModel.NAVIER_STOKES, g, T, nu)
     u0 = velocity_field("taylor-green", {"amplitude": flow}, g) if flow else None
     fs = fluid.initial_state(u0)
-    d = shape(g) if shape is not None else np.broadcast_to(shapes.spheroid(*g.coords, 1.2, 1.8), g.shape).copy()
+    d = (
+        shape(g)
+        if shape is not None
+        else np.broadcast_to(shapes.spheroid(*g.coords, 1.2, 1.8), g.shape).copy()
+    )
     c = Coupling(fluid, b, None, scheme=scheme)
     return c, c.initial_state(fs, b.initialize(d, 0.0, velocity=fs.u))
 
 
 def _energies(c, state, dt, steps):
-    """Modified total energy at every level (kinetic + every interface term, the
-    auxiliary ones included) and ``Q`` at every level."""
+    """Return the modified total energy and ``Q`` at every level.
+
+    The modified total energy is kinetic + every interface term, the auxiliary ones included.
+    """
     totals, qs = [], []
     for _ in range(steps):
         state, rec = c.step(state, dt)
@@ -63,9 +69,11 @@ def _energies(c, state, dt, steps):
 
 
 def test_fluid_half_is_the_textbook_imex_step(transform_factory):
-    """``exchange_prepare``/``exchange_finish`` at ``Q`` equal the backward-Euler IMEX
-    step ``(1 + νk²Δt)û⁺ = û + QΔt P M F[u×ω + f]``, written here with numpy.fft, and
-    ``fixed + Q slope = Δt⟨u⁺, u×ω + f⟩``."""
+    """``exchange_prepare``/``exchange_finish`` at ``Q`` equal the backward-Euler IMEX step.
+
+    The step is ``(1 + νk²Δt)û⁺ = û + QΔt P M F[u×ω + f]``, written here with numpy.fft, and
+    ``fixed + Q slope = Δt⟨u⁺, u×ω + f⟩``.
+    """
     g = Grid.cube(16)
     T = transform_factory(g.shape)
     nu, dt, q = 0.05, 0.07, 0.8
@@ -100,8 +108,10 @@ def test_fluid_half_is_the_textbook_imex_step(transform_factory):
 
 
 def test_jacobi_coupling_is_not_energy_stable(transform_factory):
-    """The reference the 100× is counted from: the Jacobi coupling's total energy is
-    monotone at ``JACOBI_MONOTONE_LIMIT`` and rises at 0.04 and 0.1."""
+    """The Jacobi coupling's total energy is monotone at ``JACOBI_MONOTONE_LIMIT`` and rises at 0.04 and 0.1.
+
+    This is the reference the 100× is counted from.
+    """
     rises = {}
     for dt in (JACOBI_MONOTONE_LIMIT, 0.04, 0.1):
         c, s = _system(32, transform_factory, scheme="jacobi")
@@ -115,8 +125,10 @@ def test_jacobi_coupling_is_not_energy_stable(transform_factory):
 @pytest.mark.parametrize("factor", [1.0, 10.0, 100.0])
 @pytest.mark.parametrize("flow", [0.0, 1.0])
 def test_modified_energy_never_increases_at_32(mode, factor, flow, transform_factory):
-    """32³, 30 steps at 1×, 10×, 100× the Jacobi limit, from rest and from a
-    Taylor–Green flow: every step lowers the modified energy."""
+    """Every step lowers the modified energy at 32³.
+
+    32³, 30 steps at 1×, 10×, 100× the Jacobi limit, from rest and from a Taylor–Green flow.
+    """
     c, s = _system(32, transform_factory, mode=mode, flow=flow)
     totals, qs, _ = _energies(c, s, factor * JACOBI_MONOTONE_LIMIT, 30)
     assert np.all(np.isfinite(totals))
@@ -129,8 +141,10 @@ def _oblate(g):
 
 
 def test_oblate_start_at_64_is_energy_stable(transform_factory):
-    """The oblate v = 0.7 Helfrich start at 64³ (on which ETD2 alone blows up at
-    γΔt = 0.02): monotone at 10× and 100× the 32³ Jacobi limit, with multipliers."""
+    """The oblate v = 0.7 Helfrich start at 64³ is monotone at 10× and 100× the 32³ Jacobi limit.
+
+    With multipliers; on this start ETD2 alone blows up at γΔt = 0.02.
+    """
     for factor in (10.0, 100.0):
         c, s = _system(64, transform_factory, shape=_oblate, flow=0.5)
         totals, _, _ = _energies(c, s, factor * JACOBI_MONOTONE_LIMIT, 8)
@@ -146,10 +160,13 @@ def test_modified_energy_never_increases_at_128(mode, transform_factory):
 
 
 def test_first_order_against_the_jacobi_coupling(transform_factory):
-    """To t = 0.16 in a Taylor–Green flow: the error of φ and of the kinetic energy
+    """The energy-stable coupling is first order against the Jacobi coupling.
+
+    To t = 0.16 in a Taylor–Green flow: the error of φ and of the kinetic energy
     against a Jacobi run at Δt = 1.25e-4 halves with Δt (rate ≥ 0.85; measured 0.88–0.95
     over Δt = 0.01 → 0.0025, 0.76–0.86 from 0.02), and at these steps
-    the relaxation keeps ``Q`` at 1."""
+    the relaxation keeps ``Q`` at 1.
+    """
     t_end = 0.16
     c, s = _system(32, transform_factory, scheme="jacobi", flow=1.0)
     ref_dt = 1.25e-4
@@ -179,8 +196,11 @@ def _doc(**time):
 
 
 def test_scene_key_is_validated():
-    """``time.coupling`` takes the named schemes; "energy-stable" needs a fluid that the
-    membrane moves and a backend with the exchange step; it lifts the ETD3 CFL cap."""
+    """``time.coupling`` takes the named schemes.
+
+    "energy-stable" needs a fluid that the membrane moves and a backend with the
+    exchange step; it lifts the ETD3 CFL cap.
+    """
     assert parse_scene(_doc(coupling="energy-stable")).time.coupling == "energy-stable"
     assert parse_scene(_doc()).time.coupling == "jacobi"
     with pytest.raises(SceneError, match="time.coupling"):
@@ -209,13 +229,18 @@ def test_level_set_has_no_exchange_step(transform_factory):
 
 
 def test_exchange_bound_keeps_q_at_one_on_the_jet():
-    """The paper's jet at 24³ (a thin interface carried fast: the exchanged powers miss
-    each other at first order with a large constant).  Stepped at the coupling's own
+    """Stepped at the coupling's own bounds, ``Q`` stays 1 on the paper's jet at 24³.
+
+    The jet is a thin interface carried fast: the exchanged powers miss
+    each other at first order with a large constant.  Stepped at the coupling's own
     bounds (``exchange`` included) ``Q`` stays 1; at a fixed step 4× the exchange bound
-    the step is still energy-stable but ``Q`` falls — the bound is where accuracy ends."""
+    the step is still energy-stable but ``Q`` falls — the bound is where accuracy ends.
+    """
     from eulerian_vesicle.run.assembly import assemble
 
-    scene = load_scene("disc_in_jet_outflow", overrides=["grid.n=24", 'time.coupling="energy-stable"', "time.cfl=0.2"])
+    scene = load_scene(
+        "disc_in_jet_outflow", overrides=["grid.n=24", 'time.coupling="energy-stable"', "time.cfl=0.2"]
+    )
     a = assemble(scene)
     c, s = a.coupling, a.initial_state()
     while s.t < 0.006:

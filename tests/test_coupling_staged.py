@@ -19,8 +19,8 @@ from eulerian_vesicle.model import shapes
 from eulerian_vesicle.model.backend import ConstraintSpec, MembranePhysics
 from eulerian_vesicle.model.coupling import Coupling
 from eulerian_vesicle.model.fluid import FluidModel, make_fluid
-from eulerian_vesicle.numerics.grid import Grid
 from eulerian_vesicle.model.initial import velocity_field
+from eulerian_vesicle.numerics.grid import Grid
 from phasefield.backend import PhaseFieldBackend
 
 T_END = 0.4
@@ -59,10 +59,12 @@ def test_staged_step_is_third_order(mode, transform_factory):
 
 
 def test_staged_step_agrees_with_the_jacobi_step_and_outlasts_it(transform_factory):
-    """At Δt = 0.0025 the two schemes agree to the Jacobi step's own error (the Jacobi
-    step's φ moves by 4e-5 when its Δt halves, measured); at Δt = 0.02 the Jacobi step
+    """At Δt = 0.0025 the two schemes agree to the Jacobi step's own error; at 0.02 only the staged one holds.
+
+    The Jacobi step's φ moves by 4e-5 when its Δt halves, measured; at Δt = 0.02 the Jacobi step
     blows up (φ ~ 1e7 by t = 0.4) and the staged step's φ stays within 1e-4 of its
-    small-step solution."""
+    small-step solution.
+    """
     T = transform_factory((32, 32, 32))
     _, jacobi = _run(T, "penalty", "etd3", 0.0025)
     _, jacobi_fine = _run(T, "penalty", "etd3", 0.00125)
@@ -78,9 +80,11 @@ def test_staged_step_agrees_with_the_jacobi_step_and_outlasts_it(transform_facto
 
 
 def test_force_and_transport_are_evaluated_at_the_stages(transform_factory):
-    """FFTs of one staged step with penalties and a flow: the fluid's ETDRK4 36; the
-    membrane's rate at each of 4 stages 1 each, each of the 3 stage states 7 (φ 1, the
-    functionals 3, ∇φ 3), the new level 7: 32.  68 in all (the Jacobi step: 9 + 11)."""
+    """Count the FFTs of one staged step with penalties and a flow: 68 in all (the Jacobi step: 9 + 11).
+
+    The fluid's ETDRK4 36; the membrane's rate at each of 4 stages 1 each, each of the
+    3 stage states 7 (φ 1, the functionals 3, ∇φ 3), the new level 7: 32.
+    """
     from tests.test_phasefield_backend import _CountingTransform
 
     grid = Grid.cube(16)
@@ -93,9 +97,11 @@ def test_force_and_transport_are_evaluated_at_the_stages(transform_factory):
 
 
 def test_cfl_limit_of_the_composition_is_enforced():
-    """``time.scheme = "etdrk4"`` lifts the CFL cap to RK4's 0.9003 only where the membrane
-    is advected by the same stages; with the phase field's SAV step (its own
-    Adams–Bashforth-3 transport) a CFL above 0.2303 is refused at assembly, naming the key."""
+    """``time.scheme = "etdrk4"`` lifts the CFL cap to RK4's 0.9003 only where the stages advect the membrane.
+
+    Only where the membrane is advected by the same stages; with the phase field's SAV step (its own
+    Adams–Bashforth-3 transport) a CFL above 0.2303 is refused at assembly, naming the key.
+    """
     from eulerian_vesicle.model.backend import BackendConfigError
     from eulerian_vesicle.run.assembly import assemble
     from eulerian_vesicle.run.scene import load_scene
@@ -108,11 +114,13 @@ def test_cfl_limit_of_the_composition_is_enforced():
 
 
 def test_ledger_closes_at_the_scheme_order(transform_factory):
-    """The ledger books a staged step with the stages' own quadrature of the rates
-    (ETDRK4's weights (1, 2, 2, 1)/6, the scheme applied to ``E' = −D``): its residual,
+    """The ledger books a staged step with the stages' own quadrature of the rates.
+
+    The quadrature is ETDRK4's weights (1, 2, 2, 1)/6, the scheme applied to ``E' = −D``: its residual,
     relative to the peak dissipation, falls at the scheme's order (measured 9.5e-3,
     1.3e-3, 1.3e-4 over Δt = 0.01 → 0.0025: rates 2.8, 3.4); the trapezoid of the two
-    levels, which the ledger uses for one-stage steps, gives 0.19, 0.075, 0.024 here."""
+    levels, which the ledger uses for one-stage steps, gives 0.19, 0.075, 0.024 here.
+    """
     import dataclasses
 
     from eulerian_vesicle.model.ledger import EnergyLedger

@@ -12,8 +12,8 @@ from pathlib import Path
 import pytest
 
 from eulerian_vesicle.model import energy_terms as et
-from eulerian_vesicle.run.columns import DIAGNOSTIC_COLUMNS
 from eulerian_vesicle.run import Simulation
+from eulerian_vesicle.run.columns import DIAGNOSTIC_COLUMNS
 from eulerian_vesicle.run.scene import SceneWarning, load_scene
 
 DOCS = Path(__file__).resolve().parent.parent / "docs" / "run_directory.md"
@@ -52,7 +52,9 @@ def _level0_terms(name, overrides):
 def test_docs_table_is_the_registry():
     """``docs/run_directory.md`` holds the registry's rendering, verbatim."""
     text = DOCS.read_text()
-    assert et.docs_block() in text, "run `python -m eulerian_vesicle.model.energy_terms` to regenerate the table"
+    assert et.docs_block() in text, (
+        "run `python -m eulerian_vesicle.model.energy_terms` to regenerate the table"
+    )
     assert text.count(et.DOCS_BEGIN) == 1 and text.count(et.DOCS_END) == 1
     for t in et.ENERGY_TERMS:
         assert f"| `{t.column}` | `{t.name}` |" in text

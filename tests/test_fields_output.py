@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from eulerian_vesicle.run import Simulation
-from eulerian_vesicle.run.vtk import write_vti
 from eulerian_vesicle.run.scene import SceneError, load_scene
+from eulerian_vesicle.run.vtk import write_vti
 
 OVERRIDES = ["grid.n=16", 'numerics.planner="FFTW_ESTIMATE"', "time.t_end=0.1", "time.output_interval=0.02",
              "output.fields_every=2", "output.ply=false"]

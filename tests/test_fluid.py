@@ -5,8 +5,15 @@ import math
 import numpy as np
 import pytest
 
+from eulerian_vesicle.model.fluid import (
+    FluidModel,
+    FluidState,
+    NavierStokes,
+    NoFlow,
+    PrescribedFlow,
+    make_fluid,
+)
 from eulerian_vesicle.numerics import spectral as sp
-from eulerian_vesicle.model.fluid import FluidModel, FluidState, NavierStokes, NoFlow, PrescribedFlow, make_fluid
 from eulerian_vesicle.numerics.grid import Grid
 
 from .conftest import random_smooth
@@ -150,7 +157,7 @@ def test_kinetic_energy_budget_closes_at_second_order(transform_factory):
 
 
 def _mirror(u, axis):
-    """The NS symmetry under x_axis → −x_axis: components flip sign on that axis."""
+    """Apply the NS symmetry under x_axis → −x_axis: components flip sign on that axis."""
     out = np.flip(u, axis=1 + axis)
     out = np.roll(out, 1, axis=1 + axis)  # node j ↔ node −j on [−L/2, L/2)
     out[axis] *= -1
@@ -158,8 +165,11 @@ def _mirror(u, axis):
 
 
 def test_taylor_green_3d_keeps_its_symmetries(transform_factory):
-    """(e) 3D Taylor–Green at Re = 100 (U = 1, L = 1, ν = 0.01): its three mirror
-    symmetries and its rotation-translation symmetry hold to round-off."""
+    """(e) 3D Taylor–Green: its three mirror symmetries and its rotation-translation symmetry hold.
+
+    3D Taylor–Green at Re = 100 (U = 1, L = 1, ν = 0.01): its three mirror
+    symmetries and its rotation-translation symmetry hold to round-off.
+    """
     grid = Grid.cube(32)
     T = transform_factory(grid.shape)
     x, y, z = grid.coords
@@ -195,7 +205,10 @@ def test_stokes_mode_decays_each_mode_exactly(transform_factory, rng):
     state = state0
     for _ in range(7):
         state, _ = fluid.step(state, None, t / 7)
-    assert np.abs(state.u_hat - state0.u_hat * np.exp(-nu * grid.k2 * t)).max() < 1e-12 * np.abs(state0.u_hat).max()
+    assert (
+        np.abs(state.u_hat - state0.u_hat * np.exp(-nu * grid.k2 * t)).max()
+        < 1e-12 * np.abs(state0.u_hat).max()
+    )
 
 
 def test_prescribed_and_none_models(transform_factory):
@@ -215,7 +228,9 @@ def test_prescribed_and_none_models(transform_factory):
     s = none.initial_state()
     s2, rep = none.step(s, None, 0.5)
     assert s2.u is None and s2.t == 0.5 and rep.kinetic_energy == 0.0
-    with pytest.raises(ValueError, match="fluid model 'lbm' is not one of navier-stokes, stokes, prescribed, none"):
+    with pytest.raises(
+        ValueError, match="fluid model 'lbm' is not one of navier-stokes, stokes, prescribed, none"
+    ):
         make_fluid("lbm", grid, T)
     with pytest.raises(ValueError, match="viscosity must be >= 0"):
         make_fluid("navier-stokes", grid, T, viscosity=-1.0)
@@ -241,7 +256,11 @@ def test_dealias_box_is_the_mask(shape):
     """The kernels' box description reproduces the 2/3 mask exactly, odd sizes too."""
     grid = Grid(shape, (2.0, 3.0, 1.5))
     x_slot, y_slot, nz_keep = dealias_box(grid)
-    box = (x_slot >= 0)[:, None, None] & (y_slot >= 0)[None, :, None] & (np.arange(grid.spectral_shape[2]) < nz_keep)
+    box = (
+        (x_slot >= 0)[:, None, None]
+        & (y_slot >= 0)[None, :, None]
+        & (np.arange(grid.spectral_shape[2]) < nz_keep)
+    )
     assert np.array_equal(box, grid.dealias_mask)
     shell, k2, k2_odd = shells_of_box(grid, (x_slot, y_slot, nz_keep))
     sub = np.ix_(np.flatnonzero(x_slot >= 0), np.flatnonzero(y_slot >= 0), np.arange(nz_keep))
@@ -251,13 +270,15 @@ def test_dealias_box_is_the_mask(shape):
 
 
 def test_fused_update_equals_the_textbook_etd3_step(transform_factory, rng):
-    """The compiled pass (shell table, box-only reads, zero writes outside) gives the
-    step that full arrays give: ``û⁺ = E û + P(M Σ_j C_j N̂⁻ʲ)`` with the 2/3 mask
+    """The compiled pass (shell table, box-only reads, zero writes outside) gives the step full arrays give.
+
+    The step that full arrays give: ``û⁺ = E û + P(M Σ_j C_j N̂⁻ʲ)`` with the 2/3 mask
     ``M`` and the Leray projector ``P``, here over variable steps on a box with unequal
     sides (so |k|² is not an integer lattice), through the scheme's start: the first
     step is ETD2RK in its textbook two-stage form (Cox & Matthews eq. (22)),
     ``â = E û + P(M h φ₁ N̂⁰)``, ``û¹ = â + P(M h φ₂ (N̂(a) − N̂⁰))`` with the force held
-    at level 0, not the fused single pass with ``N̂(a)`` in the history slot."""
+    at level 0, not the fused single pass with ``N̂(a)`` in the history slot.
+    """
     grid = Grid((16, 12, 10), (2 * math.pi, 5.0, 4.0))
     T = transform_factory(grid.shape)
     nu = 0.05
@@ -522,10 +543,12 @@ def test_etdrk4_step_performs_the_documented_number_of_ffts(transform_factory, r
 
 
 def test_etdrk4_is_fourth_order_on_taylor_green(transform_factory, taylor_green_reference):
-    """The velocity at t = 1 against numpy RK4 at h = 1/400 (explicit viscosity, none of
-    the package's code): rates 4.00, 4.00 over Δt = 0.2, 0.1, 0.05 (measured), and the
-    E(t = 1) error converges at least as fast (measured 5.2, 5.7: the energy's leading
-    error term is small).  ETD3 on the same runs: 3.2, 3.0."""
+    """The velocity at t = 1 converges at fourth order against numpy RK4 at h = 1/400.
+
+    The reference uses explicit viscosity, none of the package's code: rates 4.00, 4.00
+    over Δt = 0.2, 0.1, 0.05 (measured), and the E(t = 1) error converges at least as
+    fast (measured 5.2, 5.7: the energy's leading error term is small).  ETD3 on the same runs: 3.2, 3.0.
+    """
     grid, u0, e_ref = taylor_green_reference
     T = transform_factory(grid.shape)
     u0_hat = np.fft.rfftn(u0, axes=(1, 2, 3)) * grid.dealias_mask
@@ -545,10 +568,13 @@ def test_etdrk4_is_fourth_order_on_taylor_green(transform_factory, taylor_green_
 
 
 def test_etdrk4_advection_is_stable_to_its_cfl_bound(transform_factory):
-    """Explicit advection at the bound: a uniform flow U carrying a single mode at the
+    """Explicit advection at the bound: a mode must not grow at θ = 2√2 and must grow at 1.05 × 2√2.
+
+    A uniform flow U carrying a single mode at the
     highest kept wavenumber (a pure imaginary eigenvalue, θ = U k Δt, no viscosity).
     The mode's amplitude (1e-10: linear) must not grow over 60 steps at θ = 2√2 and must grow at
-    1.05 × 2√2 (the RK4 interval, :data:`eulerian_vesicle.numerics.timestepping.MAX_CFL`)."""
+    1.05 × 2√2 (the RK4 interval, :data:`eulerian_vesicle.numerics.timestepping.MAX_CFL`).
+    """
     grid = Grid.cube(16)
     T = transform_factory(grid.shape)
     x, y, z = grid.coords

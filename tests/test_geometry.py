@@ -26,7 +26,6 @@ import warnings
 import numpy as np
 import pytest
 
-from eulerian_vesicle.model import shapes
 from eulerian_vesicle.analysis import (
     PROFILES,
     SurfaceMeasures,
@@ -40,6 +39,7 @@ from eulerian_vesicle.analysis import (
     measure_surface,
 )
 from eulerian_vesicle.analysis.mesh import extract_periodic_mesh
+from eulerian_vesicle.model import shapes
 from eulerian_vesicle.numerics.grid import Grid
 
 AREA_VOLUME_TOL = 1e-4
@@ -632,11 +632,14 @@ def test_public_names_have_docstrings():
 
 @pytest.mark.parametrize("n", [64, 128])
 def test_node_just_off_the_level_does_not_collapse_a_triangle(n):
-    """A node 6.7e-8 above the level (outside the old relative shift 1e-7 × 0.26) next to
+    """A node just off the level next to two nodes at −0.1 must not collapse a triangle.
+
+    A node 6.7e-8 above the level (outside the old relative shift 1e-7 × 0.26) next to
     two nodes at −0.1: its crossing vertices sit 6.7e-7 of an edge from it, below the
     float32 spacing at index 20 (1.9e-6), so scikit-image's float32 vertices used to round
     onto the node and weld into a degenerate face (met in a level-set run at 64³).  The
-    cube must mesh closed, one component, χ = 2, with every face of nonzero area."""
+    cube must mesh closed, one component, χ = 2, with every face of nonzero area.
+    """
     f = np.full((n, n, n), -0.1)
     f[20:30, 20:30, 20:30] = 0.26
     f[20, 20, 25] = 6.7e-8
@@ -834,11 +837,14 @@ def test_numpy_reference_quadrature_agrees_with_the_compiled_one():
 
 
 def test_cubes_resolved_with_an_interior_vertex_weld_into_a_closed_mesh():
-    """Lewiner's marching cubes resolves some ambiguous cubes with a vertex inside the
+    """Cubes resolved with an interior vertex weld into a closed, consistently oriented mesh.
+
+    Lewiner's marching cubes resolves some ambiguous cubes with a vertex inside the
     cube (not on an edge): the edge-keyed welding must give it a key of its own.  On
     random periodic fields (every one of them has such cubes) the welded mesh is closed
     and consistently oriented: every edge is used exactly once in each direction.  (A
-    level-set field of the paper's scene at 24³ once failed here with "degenerate face".)"""
+    level-set field of the paper's scene at 24³ once failed here with "degenerate face".)
+    """
     from skimage import measure as skm
 
     from eulerian_vesicle.analysis.mesh import extract_periodic_mesh

@@ -9,8 +9,11 @@ FIXED = ["grid.n=16", "time.t_end=0.04", "time.output_interval=0.02", "numerics.
 
 
 def test_variant_grid_is_the_product():
-    vs = variant_grid("sphere_at_rest", {"grid.n": [16, 24], "time.dt": [0.01, 0.005], "backend.name": ["phasefield"]},
-                      fixed=["time.t_end=0.1"])
+    vs = variant_grid(
+        "sphere_at_rest",
+        {"grid.n": [16, 24], "time.dt": [0.01, 0.005], "backend.name": ["phasefield"]},
+        fixed=["time.t_end=0.1"],
+    )
     assert len(vs) == 4
     assert vs[0].overrides == ("time.t_end=0.1", "grid.n=16", "time.dt=0.01", 'backend.name="phasefield"')
     assert vs[3].label == {"grid.n": 24, "time.dt": 0.005, "backend.name": "phasefield"}
@@ -43,9 +46,11 @@ def test_hash_follows_the_resolved_scene():
 
 
 def test_a_failing_variant_is_recorded_and_the_others_go_on(tmp_path, monkeypatch):
-    """An exception inside one run (a bug, not a blow-up) must not take the study down:
-    its row says "failed" with the error, the other variant completes, and the failed
-    one is tried again (not reused) by the next run of the study."""
+    """An exception inside one run (a bug, not a blow-up) must not take the study down.
+
+    Its row says "failed" with the error, the other variant completes, and the failed
+    one is tried again (not reused) by the next run of the study.
+    """
     from eulerian_vesicle.run import simulation
 
     study = Study(tmp_path / "s", workers=1, quiet=True)
@@ -65,4 +70,7 @@ def test_a_failing_variant_is_recorded_and_the_others_go_on(tmp_path, monkeypatc
     assert "a bug in the measurement" in (bad_dir / "summary.json").read_text()
     monkeypatch.setattr(simulation.Simulation, "run", original)
     again = study.run(vs)
-    assert [r["status"] for r in again] == ["completed", "completed"] and [r["reused"] for r in again] == [False, True]
+    assert (
+        [r["status"] for r in again] == ["completed", "completed"]
+        and [r["reused"] for r in again] == [False, True]
+    )

@@ -13,8 +13,8 @@ import math
 import pytest
 
 from eulerian_vesicle.analysis import measure_surface
-from eulerian_vesicle.numerics.grid import Grid
 from eulerian_vesicle.model.initial import helfrich_shape, initial_distance
+from eulerian_vesicle.numerics.grid import Grid
 from eulerian_vesicle.run.scene import SceneError, load_scene, parse_scene
 
 #: Area of R0 = 1.2 (the study's prolate): fits the 2π box with room to its copy.

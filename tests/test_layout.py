@@ -46,7 +46,7 @@ MODULES = _modules()
 
 
 def _imports(name: str, path: Path) -> list[tuple[str, bool]]:
-    """(imported module, at module level?) for every import in ``path`` that names one of ours."""
+    """Return (imported module, at module level?) for every import in ``path`` that names one of ours."""
     tree = ast.parse(path.read_text(), filename=str(path))
     is_pkg = path.name == "__init__.py"
     package = name if is_pkg else name.rpartition(".")[0]
@@ -102,7 +102,9 @@ def test_core_imports_run_only_downwards(module):
         if target.split(".")[0] != "eulerian_vesicle":
             bad.append(f"{target} (a backend: the core names backends only in the registry)")
         elif target == "eulerian_vesicle":
-            bad.append("eulerian_vesicle (the package top is a facade; import the module that holds the name)")
+            bad.append(
+                "eulerian_vesicle (the package top is a facade; import the module that holds the name)"
+            )
         elif LAYERS[_layer(target)] > own:
             bad.append(f"{target} (layer {_layer(target)} above {_layer(module)})")
     assert not bad, f"{module} imports upwards: {bad}"

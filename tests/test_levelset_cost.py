@@ -19,12 +19,12 @@ import numpy as np
 import pytest
 
 from eulerian_vesicle.model import shapes
-from eulerian_vesicle.numerics import spectral as sp
 from eulerian_vesicle.model.backend import ConstraintSpec, MembranePhysics
 from eulerian_vesicle.model.coupling import Coupling
 from eulerian_vesicle.model.fluid import make_fluid
-from eulerian_vesicle.numerics.grid import Grid
 from eulerian_vesicle.model.initial import velocity_field
+from eulerian_vesicle.numerics import spectral as sp
+from eulerian_vesicle.numerics.grid import Grid
 from levelset.backend import LevelSetBackend
 from levelset.energy import bending_force
 

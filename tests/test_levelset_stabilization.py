@@ -16,10 +16,10 @@ import numpy as np
 import pytest
 
 from eulerian_vesicle.model import shapes
-from eulerian_vesicle.numerics import spectral as sp
 from eulerian_vesicle.model.backend import MembranePhysics
 from eulerian_vesicle.model.coupling import Coupling
 from eulerian_vesicle.model.fluid import make_fluid
+from eulerian_vesicle.numerics import spectral as sp
 from eulerian_vesicle.numerics.grid import Grid
 from levelset.backend import BENDING_STABILITY_CONSTANT, LevelSetBackend
 from levelset.energy import averaged_bending_energy
@@ -122,9 +122,11 @@ def test_stabilization_is_the_identity_below_the_unstabilized_bound(transform_fa
 
 
 def test_stabilized_bound_holds_with_projected_constraints(transform_factory):
-    """With both constraints projected the stabilized bound is capped at
-    ``SMEREKA_PROJECTED_GAIN`` × the unstabilized one (uncapped it was 0.061 at 24³,
-    above the measured limit 0.0275): the relaxation is stable at the reported bound."""
+    """With both constraints projected the stabilized bound is capped, and stable at the reported bound.
+
+    The cap is ``SMEREKA_PROJECTED_GAIN`` × the unstabilized bound (uncapped it was 0.061
+    at 24³, above the measured limit 0.0275): the relaxation is stable at the reported bound.
+    """
     from eulerian_vesicle.model.backend import ConstraintSpec
     from levelset.backend import SMEREKA_PROJECTED_GAIN
 

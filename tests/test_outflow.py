@@ -1,5 +1,7 @@
-"""The outflow zone (the paper's Dirichlet boundary on a periodic box): its window, its
-energy booking and its effect, checked against what each must be."""
+"""The outflow zone: its window, its energy booking and its effect, checked against what each must be.
+
+The outflow zone is the paper's Dirichlet boundary on a periodic box.
+"""
 
 import importlib.util
 import math
@@ -10,11 +12,11 @@ import pytest
 from eulerian_vesicle.model import shapes
 from eulerian_vesicle.model.backend import BACKENDS, MembranePhysics, make_backend
 from eulerian_vesicle.model.coupling import Coupling
-from eulerian_vesicle.model.ledger import EnergyLedger
 from eulerian_vesicle.model.fluid import make_fluid
-from eulerian_vesicle.numerics.grid import Grid
 from eulerian_vesicle.model.initial import velocity_field
+from eulerian_vesicle.model.ledger import EnergyLedger
 from eulerian_vesicle.model.outflow import OutflowZone, seam_window, smooth_step
+from eulerian_vesicle.numerics.grid import Grid
 from eulerian_vesicle.run.scene import SceneError, load_scene
 
 AVAILABLE = [name for name, target in BACKENDS.items() if importlib.util.find_spec(target.split(":")[0])]
@@ -54,7 +56,7 @@ def test_zone_arguments_are_checked():
 
 
 def _jet_spin_up(transform_factory, dt, steps=40, n=16):
-    """A fluid at rest, driven by the zone towards a jet: only the zone puts energy in."""
+    """Run a fluid at rest, driven by the zone towards a jet: only the zone puts energy in."""
     grid = Grid.cube(n)
     T = transform_factory(grid.shape)
     jet = velocity_field("jet", {"amplitude": 2.0, "sharpness": 1.0}, grid)
@@ -75,9 +77,11 @@ def _jet_spin_up(transform_factory, dt, steps=40, n=16):
 
 
 def test_zone_power_closes_the_kinetic_energy_budget(transform_factory):
-    """dEkin/dt = −ν∫|∇u|² + P_zone: the residual falls at second order as Δt halves
-    (the start steps excluded; pre-asymptotic at the largest step, λ_u Δt = 0.05), and
-    the zone did put energy in."""
+    """dEkin/dt = −ν∫|∇u|² + P_zone: the residual falls at second order as Δt halves.
+
+    The start steps are excluded; pre-asymptotic at the largest step, λ_u Δt = 0.05; and
+    the zone did put energy in.
+    """
     T_end = 0.8
     worst = []
     for dt in (0.01, 0.005, 0.0025):
@@ -93,8 +97,10 @@ def test_zone_power_closes_the_kinetic_energy_budget(transform_factory):
 
 @pytest.mark.parametrize("name", AVAILABLE)
 def test_absorb_keeps_the_interior_and_books_the_energy(name, transform_factory):
-    """``retain = 1`` changes nothing; a sphere straddling the seam loses the part in the
-    zone, and the energy it loses is what the coupling books."""
+    """``retain = 1`` changes nothing; a sphere straddling the seam loses the part in the zone.
+
+    The energy it loses is what the coupling books.
+    """
     grid = Grid.cube(24)
     T = transform_factory(grid.shape)
     x, y, z = grid.coords

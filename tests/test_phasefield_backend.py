@@ -20,13 +20,13 @@ import numpy as np
 import pytest
 
 from eulerian_vesicle.model import shapes
-from eulerian_vesicle.numerics import spectral as sp
 from eulerian_vesicle.model.backend import ConstraintSpec, MembranePhysics
 from eulerian_vesicle.model.coupling import Coupling
-from eulerian_vesicle.model.ledger import EnergyLedger
 from eulerian_vesicle.model.fluid import make_fluid
-from eulerian_vesicle.numerics.grid import Grid
 from eulerian_vesicle.model.initial import velocity_field
+from eulerian_vesicle.model.ledger import EnergyLedger
+from eulerian_vesicle.numerics import spectral as sp
+from eulerian_vesicle.numerics.grid import Grid
 from phasefield import functional as pf
 from phasefield.backend import MULTIPLIER_FEEDBACK_LIMIT, PhaseFieldBackend
 
@@ -56,15 +56,16 @@ def _total_energy(backend, state):
 
 @pytest.fixture(scope="module")
 def grid32():
-    """The 32³ grid on [−π, π)³ (ε = 2.5h = 0.49)."""
+    """Return the 32³ grid on [−π, π)³ (ε = 2.5h = 0.49)."""
     return Grid.cube(32)
 
 
 @pytest.fixture(scope="module")
 def relaxed_prolate(grid32, transform_factory):
-    """φ of the prolate spheroid after ``γt = 1`` of relaxation with both multipliers
-    (off the fast initial layer of the tanh profile, so that short runs start on the
-    slow dynamics).
+    """Return φ of the prolate spheroid after ``γt = 1`` of relaxation with both multipliers.
+
+    This is off the fast initial layer of the tanh profile, so that short runs start on the
+    slow dynamics.
     """
     T = transform_factory(grid32.shape)
     b = _etd2_backend(grid32, T, _physics("multipliers"), mobility=1.0)
@@ -80,7 +81,7 @@ def relaxed_prolate(grid32, transform_factory):
 def _weak_flow_run(
     grid, T, phi, mode, fluid, dt, t_end, projection=True, mobility=1e-2, stiffness=100.0, record=True
 ):
-    """A run of ``phi`` in the weak planar strain (rate 1, ν = 0.1) through :class:`Coupling`."""
+    """Run ``phi`` in the weak planar strain (rate 1, ν = 0.1) through :class:`Coupling`."""
     b = _etd2_backend(
         grid, T, _physics(mode, stiffness, stiffness), mobility=mobility, constraint_projection=projection
     )
@@ -101,8 +102,9 @@ def _weak_flow_run(
 
 @pytest.mark.parametrize("fluid", ["none", "navier-stokes"])
 def test_multipliers_hold_area_and_volume(fluid, grid32, transform_factory, relaxed_prolate):
-    """With the projection, S_ε and V hold to 1e-6 relative at every step (measured:
-    ≤ 2e-15, the Newton tolerance is 1e-13), while the run changes the shape (the
+    """With the projection, S_ε and V hold to 1e-6 relative at every step, while the run changes the shape.
+
+    Measured: ≤ 2e-15, the Newton tolerance is 1e-13; the run changes the shape (the
     bending energy moves by more than 1e-3 relative).
     """
     T = transform_factory(grid32.shape)
@@ -119,8 +121,9 @@ def test_multipliers_hold_area_and_volume(fluid, grid32, transform_factory, rela
 
 
 def test_multiplier_drift_without_projection_is_second_order(grid32, transform_factory, relaxed_prolate):
-    """Without the projection the multipliers hold dS_ε/dt = 0 only at each level: the
-    area drifts by the ETD2 truncation error, so halving Δt must divide the drift by 4
+    """Without the projection the multipliers hold dS_ε/dt = 0 only at each level: the drift is second order.
+
+    The area drifts by the ETD2 truncation error, so halving Δt must divide the drift by 4
     (order 2: the velocity in the multipliers is extrapolated to the new level; using
     the old level's velocity would make it first order).  V is held to round-off: the
     mean mode of ETD2 is exact when ⟨ξ⟩ = 0 and ⟨u·∇φ⟩ = 0.
@@ -150,7 +153,8 @@ def test_multiplier_drift_without_projection_is_second_order(grid32, transform_f
 
 
 def test_penalty_error_is_multiplier_over_stiffness(grid32, transform_factory, relaxed_prolate):
-    """Quasi-statically a penalty's slope is the multiplier it replaces:
+    """Quasi-statically a penalty's slope is the multiplier it replaces, so the error falls like ``1/M``.
+
     ``M_A (S_ε − A0) → μ(t)`` and ``M_V (V − V0) → λ(t)`` of a multiplier run from the
     same φ, with an ``O(1/M)`` correction, so the constraint error falls like ``1/M``.
 
@@ -201,7 +205,9 @@ def test_penalty_error_is_multiplier_over_stiffness(grid32, transform_factory, r
 
 
 def test_penalty_energy_enters_the_ledger(grid32, transform_factory, relaxed_prolate):
-    """The penalty energy is ``(M/2)(X − X0)²`` of the functionals of φ, it is part of
+    """The penalty energy ``(M/2)(X − X0)²`` is part of the ledger's energy, which closes only with it.
+
+    The penalty energy is ``(M/2)(X − X0)²`` of the functionals of φ, it is part of
     the ledger's energy, and the ledger closes only with it: without a fluid
     ``dE/dt = −γ∫ξ²`` with ``E = G_ε + penalties``; the residual with the penalty
     energy left out is the penalty's power, orders of magnitude larger (measured:
@@ -247,8 +253,9 @@ LARGEST_MONOTONE_GAMMA_DT = 0.05
 
 @pytest.mark.parametrize("gamma_dt", [0.001, 0.01, 0.03, LARGEST_MONOTONE_GAMMA_DT])
 def test_bending_energy_decreases_at_every_step_with_multipliers(gamma_dt, grid32, transform_factory):
-    """dG_ε/dt = −γ∫ξ² ≤ 0 (2.18 without a fluid): G_ε must not increase at any step, up
-    to the largest step claimed.  80 steps (γt up to 4: past the knee of the relaxation).
+    """dG_ε/dt = −γ∫ξ² ≤ 0 (2.18 without a fluid): G_ε must not increase at any step.
+
+    Up to the largest step claimed.  80 steps (γt up to 4: past the knee of the relaxation).
     """
     T = transform_factory(grid32.shape)
     b = _etd2_backend(grid32, T, _physics("multipliers"), mobility=1.0)
@@ -265,8 +272,9 @@ def test_bending_energy_decreases_at_every_step_with_multipliers(gamma_dt, grid3
 
 @pytest.mark.parametrize("fraction", [0.1, 0.5, 1.0])
 def test_energy_with_penalties_decreases_at_every_step(fraction, grid32, transform_factory):
-    """G_ε + penalties never increases, at steps up to the backend's own bound
-    ``½/(γ M_A ⟨S'²⟩)``.  M_V = 1e4 would need ``Δt < 1/(γ M_V |Ω|) = 4e-7`` if the
+    """G_ε + penalties never increases, at steps up to the backend's own bound ``½/(γ M_A ⟨S'²⟩)``.
+
+    M_V = 1e4 would need ``Δt < 1/(γ M_V |Ω|) = 4e-7`` if the
     volume penalty were explicit; it is in the implicit symbol, so it sets no bound.
     """
     T = transform_factory(grid32.shape)
@@ -290,9 +298,10 @@ def test_energy_with_penalties_decreases_at_every_step(fraction, grid32, transfo
 @pytest.mark.parametrize("mode", ["multipliers", "penalty"])
 @pytest.mark.parametrize("fluid", ["navier-stokes", "stokes"])
 def test_ledger_residual_is_second_order(fluid, mode, grid32, transform_factory, relaxed_prolate):
-    """d/dt (Ekin + G_ε [+ penalties]) = −ν∫|∇u|² − γ∫ξ² (2.18) holds for the
-    semi-discrete system exactly (G_h' is the exact gradient, ⟨ξ∇φ·u⟩ is the same sum
-    for the fluid and the interface), so the ledger residual is the time-stepping
+    """The ledger residual of d/dt (Ekin + G_ε [+ penalties]) = −ν∫|∇u|² − γ∫ξ² (2.18) is O(Δt²).
+
+    The balance holds for the semi-discrete system exactly (G_h' is the exact gradient,
+    ⟨ξ∇φ·u⟩ is the same sum for the fluid and the interface), so the ledger residual is the time-stepping
     error: O(Δt²) for the coupled ETD2/ETD3 step.  The ETD start step (exponential
     Euler, local error O(Δt²), residual O(Δt)) is reported separately.
 
@@ -323,8 +332,9 @@ def test_ledger_residual_is_second_order(fluid, mode, grid32, transform_factory,
 
 
 def test_prolate_spheroid_relaxes_to_constant_chemical_potential(grid32, transform_factory):
-    """With both multipliers and no fluid, the prolate spheroid relaxes to a stationary
-    shape: ξ = G_ε' + λ + μS_ε' becomes constant across the interface.
+    """With both multipliers and no fluid, the prolate spheroid relaxes to a stationary shape.
+
+    ξ = G_ε' + λ + μS_ε' becomes constant across the interface.
 
     Measure (:meth:`PhaseFieldBackend.chemical_potential_spread`): the standard
     deviation of ξ weighted by |∇φ|² (the interface), divided by the same weighted size
@@ -359,8 +369,9 @@ def test_prolate_spheroid_relaxes_to_constant_chemical_potential(grid32, transfo
 
 
 def _zero_crossing_radius(grid, phi):
-    """Where φ = 0 on the positive x axis through the centre, from the exact Fourier
-    interpolant of the line (band-limited in x).
+    """Return where φ = 0 on the positive x axis through the centre.
+
+    Found from the exact Fourier interpolant of the line (band-limited in x).
     """
     n = grid.shape[0]
     line = phi[:, n // 2, n // 2]
@@ -383,8 +394,9 @@ def _zero_crossing_radius(grid, phi):
 
 
 def _relax_sphere(grid, T, fluid, dt, steps):
-    """The tanh sphere (R = 1.5) under both multipliers, γ = 1, in a fluid at rest
-    (``fluid = 'none'``: no fluid).  Returns the first and last states, max|u| over the
+    """Relax the tanh sphere (R = 1.5) under both multipliers, γ = 1, in a fluid at rest.
+
+    ``fluid = 'none'``: no fluid.  Returns the first and last states, max|u| over the
     run and the per-step changes of φ.
     """
     b = _etd2_backend(grid, T, _physics("multipliers"), mobility=1.0)
@@ -404,8 +416,9 @@ def _relax_sphere(grid, T, fluid, dt, steps):
 
 
 def test_sphere_relaxes_to_a_fixed_point_of_etd(grid32, transform_factory):
-    """A sphere under both multipliers at a large step (γΔt = 0.05: ``|c|Δt ≈ 4e3`` at
-    the largest wavenumber).
+    """A sphere under both multipliers relaxes to a fixed point of ETD at a large step.
+
+    The step is γΔt = 0.05: ``|c|Δt ≈ 4e3`` at the largest wavenumber.
 
     The tanh profile is not the discrete equilibrium: it relaxes to it, by
     max|Δφ| = 0.027 at 32³, ε = 2.5h (a profile correction of relative size
@@ -447,7 +460,9 @@ def test_sphere_relaxes_to_a_fixed_point_of_etd(grid32, transform_factory):
 
 @pytest.mark.parametrize("fluid", ["stokes", "navier-stokes"])
 def test_sphere_keeps_the_fluid_at_rest(fluid, grid32, transform_factory):
-    """The same relaxation in a fluid at rest.  At the equilibrium the force
+    """The same relaxation in a fluid at rest keeps the fluid at rest.
+
+    At the equilibrium the force
     ξ∇φ = ∇(ξφ) is a gradient, which the Leray projection removes: max|u| ends at
     round-off (asserted < 1e-12; measured 8e-16).  During the relaxation the transient ξ
     is radial except for the box seams, so the force is a gradient up to them: the
@@ -468,8 +483,10 @@ def test_sphere_keeps_the_fluid_at_rest(fluid, grid32, transform_factory):
 
 
 def test_checkpoint_round_trip_continues_identically(grid32, transform_factory, relaxed_prolate):
-    """``from_arrays(to_arrays(s))`` mid-run (ETD2 history, multiplier velocity history
-    and all) continues as the uninterrupted run to round-off (φ̂ is recomputed from φ).
+    """``from_arrays(to_arrays(s))`` mid-run continues as the uninterrupted run to round-off.
+
+    The round trip carries the ETD2 history, multiplier velocity history and all
+    (φ̂ is recomputed from φ).
     """
     T = transform_factory(grid32.shape)
     b = _etd2_backend(grid32, T, _physics("multipliers"), mobility=1e-2)
@@ -538,7 +555,9 @@ class _CountingTransform:
     "with_flow, mode, expected", [(False, "penalty", 5), (True, "penalty", 8), (True, "multipliers", 10)]
 )
 def test_fft_count_per_step(with_flow, mode, expected, transform_factory):
-    """The documented FFT counts: 1 (explicit term) + 1 (new φ) + 3 (functional) + 3 (∇φ,
+    """The documented FFT counts per step hold.
+
+    1 (explicit term) + 1 (new φ) + 3 (functional) + 3 (∇φ,
     with a flow) + 2 (projection: one Newton iteration when the step's constraint error
     is small, as it is at γ = 0.01; a fresh tanh profile at γ = 1 needs three).
     """
@@ -554,8 +573,9 @@ def test_fft_count_per_step(with_flow, mode, expected, transform_factory):
 
 
 def test_lagged_multiplier_feedback_bound():
-    """The stability limit quoted for the extrapolated multiplier–flow feedback: the
-    fluid's ETD3 (AB3 weights) on ``u' = −Λ m`` with ``m^n = 2u^{n−1} − u^{n−2}`` is
+    """The stability limit quoted for the extrapolated multiplier–flow feedback is ``ΛΔt < 0.2755``.
+
+    The fluid's ETD3 (AB3 weights) on ``u' = −Λ m`` with ``m^n = 2u^{n−1} − u^{n−2}`` is
     stable for ``ΛΔt < 0.2755`` (ETD2's AB2 weights: 0.40).
     """
 
@@ -577,7 +597,9 @@ def test_lagged_multiplier_feedback_bound():
 def test_multiplier_feedback_threshold_is_where_the_run_goes_unstable(
     factor, stable, grid32, transform_factory, relaxed_prolate
 ):
-    """A coupled run (Stokes, ETD3, γ = 1e-4, both multipliers) at ΛΔt = 0.8 and 1.3 times
+    """A coupled run at 0.8 and 1.3 times the predicted limit is bounded below it, unbounded above it.
+
+    A coupled run (Stokes, ETD3, γ = 1e-4, both multipliers) at ΛΔt = 0.8 and 1.3 times
     the predicted limit, Λ = ‖P(S'∇φ)‖²/(γ(⟨S'²⟩ − ⟨S'⟩²/|Ω|)) measured on the state:
     bounded over 300 steps below it, unbounded within 300 steps above it (measured: at
     ΛΔt = 0.25 bounded, at 0.30 blown up at step 280, at 0.35 at step 95).

@@ -247,7 +247,9 @@ def test_sphere_normalization(radius):
     four_ig = 4 * quad(lambda s: (1 - (3 * math.tanh(s) - math.tanh(s) ** 3) / 2) * s, 0, 40)[0]
     assert four_ig == pytest.approx(M2, rel=1e-10)
     v_int = pf.enclosed_volume(grid, phi)  # the default: the interface functional
-    assert v_int - 4 / 3 * math.pi * radius**3 == pytest.approx(four_ig * eps**2 * 4 * math.pi * radius, rel=1e-3)
+    assert v_int - 4 / 3 * math.pi * radius**3 == pytest.approx(
+        four_ig * eps**2 * 4 * math.pi * radius, rel=1e-3
+    )
 
 
 def test_sphere_spontaneous_curvature_enters_as_sqrt2_kappa():
@@ -426,10 +428,13 @@ def test_torus_bending_grows_like_log_n_from_its_axis():
 @pytest.mark.parametrize("kind", ["interface", "bulk"])
 @pytest.mark.parametrize("kappa", [0.0, 0.7])
 def test_compiled_terms_equal_the_numpy_pieces(kind, kappa):
-    """``functional_terms`` (two compiled passes, ``phasefield/_functional_kernels.py``)
+    """``functional_terms`` equals the numpy formulas of the pieces to round-off.
+
+    ``functional_terms`` (two compiled passes, ``phasefield/_functional_kernels.py``)
     equals the numpy formulas of ``_curvature``, ``_area_from_laplacian``,
     ``_bending_from_curvature`` and the volume functional to round-off, on a perturbed
-    tanh profile, with and without a spontaneous curvature, for both volume functionals."""
+    tanh profile, with and without a spontaneous curvature, for both volume functionals.
+    """
     grid = Grid.cube(24)
     T = _transform(24)
     p = pf.PhaseFieldParameters(interface_width=2.5 * grid.spacing[0], spontaneous_curvature=kappa,
@@ -446,7 +451,11 @@ def test_compiled_terms_equal_the_numpy_pieces(kind, kappa):
     assert terms.bending_energy == pytest.approx(energy, rel=1e-13)
     assert terms.area == pytest.approx(area, rel=1e-13)
     assert terms.volume == pytest.approx(pf.volume_functional(grid, phi, kind), rel=1e-13, abs=1e-12)
-    for got, want in ((terms.curvature, w), (terms.bending_variation, bending_var), (terms.area_variation, area_var)):
+    for got, want in (
+        (terms.curvature, w),
+        (terms.bending_variation, bending_var),
+        (terms.area_variation, area_var),
+    ):
         assert np.abs(got - want).max() <= 1e-13 * np.abs(want).max()
     if kind == "interface":
         assert np.abs(terms.volume_variation - pf.volume_variation(grid, phi, kind)).max() <= 1e-15

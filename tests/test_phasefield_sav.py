@@ -18,13 +18,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from eulerian_vesicle.analysis import measure_surface
 from eulerian_vesicle.model import shapes
 from eulerian_vesicle.model.backend import ConstraintSpec, MembranePhysics
 from eulerian_vesicle.model.coupling import Coupling
 from eulerian_vesicle.model.fluid import make_fluid
-from eulerian_vesicle.analysis import measure_surface
-from eulerian_vesicle.numerics.grid import Grid
 from eulerian_vesicle.model.initial import velocity_field
+from eulerian_vesicle.numerics.grid import Grid
 from phasefield.backend import MULTIPLIER_FEEDBACK_LIMIT_SAV, PhaseFieldBackend
 
 #: Largest ``γΔt`` at which ETD2 (σ = 1) keeps ``G_ε`` non-increasing on the 32³ prolate
@@ -337,9 +337,12 @@ def test_sav_fft_count_per_step(with_flow, mode, expected, transform_factory):
 @pytest.mark.parametrize("directions", [1, 2, 3])
 @pytest.mark.parametrize("transport", ["none", "jacobi", "exchange"])
 def test_compiled_solve_equals_the_numpy_solve(directions, transport):
-    """The two compiled passes of the SAV solve (``phasefield/_sav_kernels.py``) give the
-    numpy formulation's step to round-off, for 1–3 directions (``b`` and up to two
-    constraints, one of them compliant) and each kind of transport, on random data."""
+    """The two compiled passes of the SAV solve give the numpy formulation's step to round-off.
+
+    The passes (``phasefield/_sav_kernels.py``) give the numpy formulation's step to
+    round-off, for 1–3 directions (``b`` and up to two constraints, one of them
+    compliant) and each kind of transport, on random data.
+    """
     from phasefield.sav import ExchangeRow, _solve_compiled, _solve_reference
 
     grid = Grid.cube(16)

@@ -14,9 +14,9 @@ import pytest
 import trimesh
 from PIL import Image
 
+from eulerian_vesicle.analysis.plotting import plot_run
 from eulerian_vesicle.model.energy_terms import ENERGY_COLUMNS
 from eulerian_vesicle.run.columns import DIAGNOSTIC_COLUMNS, EVENT_COLUMNS
-from eulerian_vesicle.analysis.plotting import plot_run
 
 LENGTH = 2 * math.pi
 

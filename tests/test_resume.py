@@ -18,42 +18,71 @@ import numpy as np
 import pytest
 
 from eulerian_vesicle.model import coupling
-from eulerian_vesicle.run.cli import main
-from eulerian_vesicle.storage import load_checkpoint
 from eulerian_vesicle.run import Simulation
+from eulerian_vesicle.run.cli import main
 from eulerian_vesicle.run.scene import load_scene
+from eulerian_vesicle.storage import load_checkpoint
 
 FAST = ["numerics.planner=FFTW_ESTIMATE", "output.checkpoint_every=2"]
 
 #: name → (scene, overrides, the step to interrupt at, extension (t1, t2) or None)
 CONFIGS = {
     # phase field, Navier–Stokes, fixed step
-    "pf-ns-fixed": ("sphere_at_rest", ["grid.n=16", "time.t_end=0.2", "time.output_interval=0.02"], 7, (0.1, 0.2)),
+    "pf-ns-fixed": (
+        "sphere_at_rest", ["grid.n=16", "time.t_end=0.2", "time.output_interval=0.02"], 7, (0.1, 0.2)
+    ),
     # level set, Navier–Stokes, adaptive step (the backend's bending bound sets it)
-    "ls-ns-adaptive": ("ellipsoid_relaxation", ["grid.n=16", 'backend.name="levelset"',
-                                                'fluid.model="navier-stokes"', "fluid.viscosity=1.0", "time.cfl=0.2",
-                                                "time.t_end=0.06", "time.output_interval=0.01"], 3, (0.03, 0.06)),
+    "ls-ns-adaptive": (
+        "ellipsoid_relaxation",
+        ["grid.n=16", 'backend.name="levelset"', 'fluid.model="navier-stokes"', "fluid.viscosity=1.0",
+         "time.cfl=0.2", "time.t_end=0.06", "time.output_interval=0.01"],
+        3,
+        (0.03, 0.06),
+    ),
     # phase field in the jet with the outflow zone, adaptive step
-    "pf-jet-outflow": ("disc_in_jet_outflow", ["grid.n=24", "time.t_end=0.003", "time.output_interval=0.0006"], 9,
-                       (0.0012, 0.003)),
+    "pf-jet-outflow": (
+        "disc_in_jet_outflow",
+        ["grid.n=24", "time.t_end=0.003", "time.output_interval=0.0006"],
+        9,
+        (0.0012, 0.003),
+    ),
     # the rest: slow
-    "pf-none-fixed": ("ellipsoid_relaxation", ["grid.n=16", "time.t_end=0.2", "time.output_interval=0.04"], 11,
-                      (0.08, 0.2)),
-    "fluid-only-adaptive": ("taylor_green", ["grid.n=24", "time.t_end=0.4", "time.output_interval=0.08"], 9,
-                            (0.16, 0.4)),
-    "ls-jet-outflow": ("disc_in_jet_outflow", ["grid.n=24", 'backend.name="levelset"', "time.t_end=0.002",
-                                               "time.output_interval=0.0004"], 5, (0.0008, 0.002)),
-    "ls-ns-fixed": ("sphere_at_rest", ["grid.n=16", 'backend.name="levelset"', "time.t_end=0.1",
-                                       "time.output_interval=0.02"], 6, (0.04, 0.1)),
-    "pf-prescribed-adaptive": ("two_spheres_merge", ["grid.n=24", "time.t_end=0.4", "time.output_interval=0.05"], 5,
-                               (0.2, 0.4)),
-    "pf-energy-stable": ("sphere_at_rest", ["grid.n=16", 'time.coupling="energy-stable"', "time.t_end=0.1",
-                                            "time.output_interval=0.02"], 5, (0.04, 0.1)),
+    "pf-none-fixed": (
+        "ellipsoid_relaxation", ["grid.n=16", "time.t_end=0.2", "time.output_interval=0.04"], 11, (0.08, 0.2)
+    ),
+    "fluid-only-adaptive": (
+        "taylor_green", ["grid.n=24", "time.t_end=0.4", "time.output_interval=0.08"], 9, (0.16, 0.4)
+    ),
+    "ls-jet-outflow": (
+        "disc_in_jet_outflow",
+        ["grid.n=24", 'backend.name="levelset"', "time.t_end=0.002", "time.output_interval=0.0004"],
+        5,
+        (0.0008, 0.002),
+    ),
+    "ls-ns-fixed": (
+        "sphere_at_rest",
+        ["grid.n=16", 'backend.name="levelset"', "time.t_end=0.1", "time.output_interval=0.02"],
+        6,
+        (0.04, 0.1),
+    ),
+    "pf-prescribed-adaptive": (
+        "two_spheres_merge", ["grid.n=24", "time.t_end=0.4", "time.output_interval=0.05"], 5, (0.2, 0.4)
+    ),
+    "pf-energy-stable": (
+        "sphere_at_rest",
+        ["grid.n=16", 'time.coupling="energy-stable"', "time.t_end=0.1", "time.output_interval=0.02"],
+        5,
+        (0.04, 0.1),
+    ),
     # phase field with area and volume multipliers in a shear flow, adaptive step: the
     # multiplier-feedback bound sets Δt
-    "pf-multipliers-shear-adaptive": ("sphere_at_rest", ["grid.n=16", "time.cfl=0.2", "time.t_end=1.0",
-                                                         "time.output_interval=0.25", 'flow.kind="shear"',
-                                                         "flow.rate=1.0"], 5, (0.5, 1.0)),
+    "pf-multipliers-shear-adaptive": (
+        "sphere_at_rest",
+        ["grid.n=16", "time.cfl=0.2", "time.t_end=1.0", "time.output_interval=0.25", 'flow.kind="shear"',
+         "flow.rate=1.0"],
+        5,
+        (0.5, 1.0),
+    ),
 }
 DEFAULT = ("pf-ns-fixed", "ls-ns-adaptive", "pf-jet-outflow")
 SLOW = tuple(c for c in CONFIGS if c not in DEFAULT)
@@ -99,7 +128,10 @@ def assert_same_run(a: Path, b: Path) -> None:
         diff = {k: (x[k], y[k]) for k in x if k != "wall_time" and x[k] != y[k]}
         assert not diff, f"step {x['step']}: {diff}"
     assert (a / "events.csv").read_text() == (b / "events.csv").read_text()
-    meshes = [sorted(p.name for p in (d / "meshes").glob("*.ply")) if (d / "meshes").exists() else [] for d in (a, b)]
+    meshes = [
+        sorted(p.name for p in (d / "meshes").glob("*.ply")) if (d / "meshes").exists() else []
+        for d in (a, b)
+    ]
     assert meshes[0] == meshes[1]
     ha, xa = load_checkpoint(a / "checkpoint.npz")
     hb, xb = load_checkpoint(b / "checkpoint.npz")
@@ -113,7 +145,7 @@ def assert_same_run(a: Path, b: Path) -> None:
 
 @pytest.fixture(scope="module")
 def references(tmp_path_factory):
-    """The uninterrupted run of each configuration (computed once, on demand)."""
+    """Return the uninterrupted run of each configuration (computed once, on demand)."""
     cache = {}
 
     def get(name):
@@ -160,7 +192,8 @@ def test_resume_is_bit_identical(name, references, tmp_path, monkeypatch):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", _case(list(CONFIGS), strict=False))  # some points may escape the known faults
+# some points may escape the known faults
+@pytest.mark.parametrize("name", _case(list(CONFIGS), strict=False))
 @pytest.mark.parametrize("where", [1, 2, "last"])
 def test_resume_is_bit_identical_from_any_step(name, where, references, tmp_path, monkeypatch):
     """The first steps (the multistep schemes' cold start) and the last one."""
@@ -188,8 +221,11 @@ def test_a_finished_run_extended_with_t_end_is_the_longer_run(name, tmp_path):
 
 
 def test_only_the_end_time_and_the_output_cadence_change_on_resume(tmp_path, capsys):
-    """A resume may change time.t_end, time.output_interval and [output]; the new values are the
-    run's from then on (scene.toml is rewritten), and every other key is refused (test_bad_input)."""
+    """A resume may change time.t_end, time.output_interval and [output], and nothing else.
+
+    The new values are the run's from then on (scene.toml is rewritten), and every other
+    key is refused (test_bad_input).
+    """
     scene, overrides, _, _ = CONFIGS["pf-ns-fixed"]
     sets = sum((["--set", o] for o in [*overrides, *FAST]), [])
     d = tmp_path / "run"

@@ -61,7 +61,10 @@ def test_courant_number_by_hand():
 
 
 def test_zero_symbol_combination_is_adams_bashforth():
-    """ETD3 of a zero symbol at a fixed step is AB3: weights (23, −16, 5)/12 · h (Hairer, Nørsett & Wanner)."""
+    """ETD3 of a zero symbol at a fixed step is AB3: weights (23, −16, 5)/12 · h.
+
+    See Hairer, Nørsett & Wanner.
+    """
     integ = ExponentialIntegrator(np.zeros(1), scheme="etd3")
     h = 0.01
     n0, n1, n2 = (np.array([v]) for v in (1.0, 10.0, 100.0))
@@ -90,8 +93,11 @@ def test_history_round_trips_through_a_checkpoint(tmp_path):
 
 
 def test_newton_projection_closes_linear_constraints_in_one_step():
-    """Two linear functionals X_i(x) = ⟨a_i, x⟩: one Newton step along any independent
-    directions lands on the targets exactly (to round-off)."""
+    """One Newton step closes two linear functionals X_i(x) = ⟨a_i, x⟩ exactly (to round-off).
+
+    Two linear functionals X_i(x) = ⟨a_i, x⟩: one Newton step along any independent
+    directions lands on the targets exactly (to round-off).
+    """
     from eulerian_vesicle.model.constraints import held_residual, newton_coefficients
 
     rng = np.random.default_rng(7)

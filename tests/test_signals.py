@@ -27,10 +27,10 @@ from pathlib import Path
 
 import pytest
 
-from eulerian_vesicle.run.cli import main
-from eulerian_vesicle.storage import load_checkpoint
 from eulerian_vesicle.run import Simulation
+from eulerian_vesicle.run.cli import main
 from eulerian_vesicle.run.scene import load_scene
+from eulerian_vesicle.storage import load_checkpoint
 
 from .test_resume import assert_same_run
 
@@ -72,10 +72,16 @@ sys.exit(main(sys.argv[1:]))
 '''
 
 SCENES = {
-    "phasefield": ("sphere_at_rest", ["grid.n=16", "numerics.planner=FFTW_ESTIMATE", "time.t_end=0.2",
-                                      "time.output_interval=0.02", "output.checkpoint_every=1"]),
-    "levelset": ("sphere_at_rest", ["grid.n=16", "numerics.planner=FFTW_ESTIMATE", 'backend.name="levelset"',
-                                    "time.t_end=0.1", "time.output_interval=0.02", "output.checkpoint_every=1"]),
+    "phasefield": (
+        "sphere_at_rest",
+        ["grid.n=16", "numerics.planner=FFTW_ESTIMATE", "time.t_end=0.2", "time.output_interval=0.02",
+         "output.checkpoint_every=1"],
+    ),
+    "levelset": (
+        "sphere_at_rest",
+        ["grid.n=16", "numerics.planner=FFTW_ESTIMATE", 'backend.name="levelset"', "time.t_end=0.1",
+         "time.output_interval=0.02", "output.checkpoint_every=1"],
+    ),
 }
 CODES = {signal.SIGINT: 130, signal.SIGTERM: 143, signal.SIGUSR1: 138}
 
@@ -105,7 +111,9 @@ class Child:
             try:
                 line = self._q.get(timeout=max(0.01, deadline - time.monotonic()))
             except queue.Empty:
-                raise AssertionError(f"no {text!r} within {timeout} s; stderr:\n" + "\n".join(self.lines)) from None
+                raise AssertionError(
+                    f"no {text!r} within {timeout} s; stderr:\n" + "\n".join(self.lines)
+                ) from None
             if line is None:
                 raise AssertionError(f"the process ended before {text!r}; stderr:\n" + "\n".join(self.lines))
             self.lines.append(line)
@@ -179,8 +187,11 @@ def _mid_step(sig, backend, tmp_path, reference):
 
 
 def _during_checkpoint(sig, backend, tmp_path, reference):
-    """The first signal while a checkpoint is written, a second in the same write, a third in the
-    stop checkpoint: the writes complete, the later signals are ignored."""
+    """Send signals during checkpoint writes: the writes complete, the later signals are ignored.
+
+    The first signal while a checkpoint is written, a second in the same write, a third in the
+    stop checkpoint: the writes complete, the later signals are ignored.
+    """
     out = tmp_path / "run"
     child = Child(tmp_path, _argv(backend, out), hooks=["slow-checkpoint"])
     child.wait_for("HOOK checkpoint-start", count=2)  # the one before the step from step 2
@@ -208,7 +219,7 @@ def _during_startup(sig, backend, tmp_path):
     assert not out.exists()
 
 
-# --- the default run: one of each -------------------------------------------------------------------------------
+# --- the default run: one of each ---------------------------------------------------------------------------
 def test_sigterm_mid_step_checkpoints_and_resumes(tmp_path, reference):
     _mid_step(signal.SIGTERM, "phasefield", tmp_path, reference)
 
@@ -225,7 +236,7 @@ def test_a_signal_during_start_up_exits_cleanly(tmp_path):
     _during_startup(signal.SIGINT, "phasefield", tmp_path)
 
 
-# --- the matrix --------------------------------------------------------------------------------------------------
+# --- the matrix ---------------------------------------------------------------------------------------------
 SIGNALS = [signal.SIGINT, signal.SIGTERM, signal.SIGUSR1]
 
 
@@ -251,8 +262,11 @@ def test_signal_matrix_during_start_up(sig, tmp_path):
 
 @pytest.mark.slow
 def test_sigkill_at_random_moments_leaves_a_resumable_run(tmp_path, reference):
-    """kill -9 (no handler can run) at several moments: the files are whole (atomic writes), and
-    --resume completes the run to the same result."""
+    """A ``kill -9`` (no handler can run) at several moments leaves a run that ``--resume`` completes.
+
+    kill -9 (no handler can run) at several moments: the files are whole (atomic writes), and
+    --resume completes the run to the same result.
+    """
     out = tmp_path / "run"
     for delay in (2.5, 3.5, 5.0):
         child = Child(tmp_path, _argv("phasefield", out) if not out.exists() else

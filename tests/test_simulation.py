@@ -8,15 +8,15 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pytest
 
-from eulerian_vesicle.run.cli import main
-from eulerian_vesicle.model.ledger import EnergyLedger
 from eulerian_vesicle.analysis import TopologyState, TopologyTracker
-from eulerian_vesicle.run.columns import DIAGNOSTIC_COLUMNS
-from eulerian_vesicle.storage import CheckpointError, load_checkpoint, save_checkpoint
+from eulerian_vesicle.model.ledger import EnergyLedger
 from eulerian_vesicle.run import Simulation, default_observers
 from eulerian_vesicle.run.checkpoint import RunCounters, read_checkpoint
+from eulerian_vesicle.run.cli import main
+from eulerian_vesicle.run.columns import DIAGNOSTIC_COLUMNS
 from eulerian_vesicle.run.observers import Observer
 from eulerian_vesicle.run.scene import load_scene
+from eulerian_vesicle.storage import CheckpointError, load_checkpoint, save_checkpoint
 
 #: A coupled scene (Navier–Stokes, phase field) on 16³: 20 steps, an output every 2
 #: (11 outputs), a checkpoint every 3 outputs, fields every 2, meshes at every output.
@@ -69,9 +69,9 @@ def _raise_on_call(monkeypatch, owner, name, n):
 
 def _stage(name):
     """``(owner, attribute, n)``: where Ctrl-C strikes, at its ``n``-th call."""
-    from eulerian_vesicle.model import coupling
     from eulerian_vesicle import analysis as geometry
     from eulerian_vesicle import storage as outputs
+    from eulerian_vesicle.model import coupling
     from eulerian_vesicle.run import checkpoint, guards, vtk
 
     return {

@@ -1,5 +1,7 @@
-"""Grid, FFT and spectral operators: exact on trigonometric fields, spectrally
-convergent on smooth non-trigonometric periodic fields."""
+"""Grid, FFT and spectral operators: exact on trigonometric fields, spectrally convergent on smooth ones.
+
+Spectrally convergent on smooth non-trigonometric periodic fields.
+"""
 
 import math
 
@@ -21,9 +23,11 @@ GRIDS = [
 
 
 def _trig_field(grid):
-    """``f = Π sin(m_a x_a + a)`` with the lowest nonzero mode per axis, and its
-    exact gradient and Laplacian."""
-    k = [2 * math.pi / l for l in grid.lengths]
+    """Return ``f = Π sin(m_a x_a + a)`` and its exact gradient and Laplacian.
+
+    ``f`` has the lowest nonzero mode per axis.
+    """
+    k = [2 * math.pi / length for length in grid.lengths]
     phases = [0.3 * (a + 1) for a in range(grid.ndim)]
     parts = [np.sin(k[a] * grid.coords[a] + phases[a]) for a in range(grid.ndim)]
     dparts = [k[a] * np.cos(k[a] * grid.coords[a] + phases[a]) for a in range(grid.ndim)]
@@ -80,7 +84,10 @@ def test_leray_projection(grid, transform_factory, rng):
     v_hat = T.forward(v)
     p_hat = sp.leray_project(grid, v_hat)
     scale = np.abs(v_hat).max()
-    assert np.abs(sp.divergence(grid, p_hat)).max() < 1e-13 * scale * max(map(max, ([abs(k).max() for k in grid.k],)))
+    assert (
+        np.abs(sp.divergence(grid, p_hat)).max()
+        < 1e-13 * scale * max(map(max, ([abs(k).max() for k in grid.k],)))
+    )
     assert np.abs(sp.leray_project(grid, p_hat) - p_hat).max() < 1e-13 * scale  # idempotent
     # annihilates gradients (of band-limited fields, Nyquist excluded)
     f_hat = T.forward(random_smooth(grid, T, rng, kmax=3))
@@ -97,7 +104,12 @@ def test_leray_projection(grid, transform_factory, rng):
 @pytest.mark.parametrize("backend", ["pyfftw", "scipy"])
 @pytest.mark.parametrize("shape", [(16, 16, 16), (12, 10, 9), (32, 30)])
 def test_transforms_match_numpy(backend, shape, rng):
-    T = make_transform(shape, backend=backend, threads=2, **({"planner_effort": "FFTW_ESTIMATE"} if backend == "pyfftw" else {}))
+    T = make_transform(
+        shape,
+        backend=backend,
+        threads=2,
+        **({"planner_effort": "FFTW_ESTIMATE"} if backend == "pyfftw" else {}),
+    )
     assert isinstance(T, Transform)
     assert T.spectral_shape == shape[:-1] + (shape[-1] // 2 + 1,)
     for batch in [(), (3,)]:
@@ -122,8 +134,10 @@ def test_transforms_match_numpy(backend, shape, rng):
 
 @pytest.mark.parametrize("batch", [(3,), (2, 3)])
 def test_looped_and_batched_plans_agree(batch, rng):
-    """Vector fields go through one batched plan or component by component (the
-    multithreaded default): both are the same transform."""
+    """Vector fields go through one batched plan or component by component: both are the same transform.
+
+    Component by component is the multithreaded default.
+    """
     shape = (12, 10, 8)
     a = rng.standard_normal(batch + shape)
     ref = np.fft.rfftn(a, axes=(-3, -2, -1))
@@ -171,7 +185,9 @@ def test_bad_grids():
 
 def test_dealias_mask_follows_two_thirds_rule():
     grid = Grid.cube(24)
-    kept = np.unique(np.abs(np.round(grid.k_full[0].ravel() * grid.lengths[0] / (2 * np.pi)))[grid.dealias_mask[:, 0, 0]])
+    kept = np.unique(
+        np.abs(np.round(grid.k_full[0].ravel() * grid.lengths[0] / (2 * np.pi)))[grid.dealias_mask[:, 0, 0]]
+    )
     assert kept.max() == 7  # |n| < 8 = (2/3)(24/2)
     # a product of two fields band-limited to the mask has no alias inside the mask
     T = make_transform(grid.shape, threads=1, planner_effort="FFTW_ESTIMATE")
@@ -182,8 +198,10 @@ def test_dealias_mask_follows_two_thirds_rule():
 
 
 def test_spectral_convergence_on_smooth_periodic_field(transform_factory):
-    """``f = exp(sin x + cos 2y + sin z cos x)`` is smooth and periodic but not a finite
-    trigonometric polynomial: derivative errors must fall exponentially in ``N``."""
+    """Derivative errors must fall exponentially in ``N`` on ``f = exp(sin x + cos 2y + sin z cos x)``.
+
+    ``f`` is smooth and periodic but not a finite trigonometric polynomial.
+    """
     errs = {}
     for n in (8, 16, 24, 32, 40, 48):
         grid = Grid.cube(n)
@@ -193,7 +211,9 @@ def test_spectral_convergence_on_smooth_periodic_field(transform_factory):
         f = np.exp(s)
         dfdx = (np.cos(x) - np.sin(z) * np.sin(x)) * f
         lap_s = -np.sin(x) - 4 * np.cos(2 * y) - 2 * np.sin(z) * np.cos(x)
-        grad_s_sq = (np.cos(x) - np.sin(z) * np.sin(x)) ** 2 + 4 * np.sin(2 * y) ** 2 + (np.cos(z) * np.cos(x)) ** 2
+        grad_s_sq = (
+            (np.cos(x) - np.sin(z) * np.sin(x)) ** 2 + 4 * np.sin(2 * y) ** 2 + (np.cos(z) * np.cos(x)) ** 2
+        )
         lap = (lap_s + grad_s_sq) * f
         f_hat = T.forward(f)
         e_grad = np.abs(T.backward(sp.gradient(grid, f_hat))[0] - dfdx).max() / np.abs(dfdx).max()
@@ -209,8 +229,10 @@ def test_spectral_convergence_on_smooth_periodic_field(transform_factory):
 
 
 def test_fftw_wisdom_is_cached_between_transforms(tmp_path, monkeypatch):
-    """A measured plan leaves wisdom on disk; a new transform of the same size loads it
-    and gives the same result; an empty setting turns the cache off."""
+    """A measured plan leaves wisdom on disk; a new transform of the same size loads it.
+
+    The new transform gives the same result; an empty setting turns the cache off.
+    """
     cache = tmp_path / "wisdom.json"
     monkeypatch.setenv("EULERIAN_VESICLE_FFTW_WISDOM", str(cache))
     a = np.random.default_rng(1).standard_normal((24, 20, 18))

@@ -7,7 +7,9 @@ from eulerian_vesicle.numerics.timestepping import PHI_SERIES_THRESHOLD, Exponen
 
 
 def test_phi_functions_accurate_on_both_sides_of_the_series_switch():
-    z = np.array([-50.0, -1.0, -0.3, -2 * PHI_SERIES_THRESHOLD, -PHI_SERIES_THRESHOLD * 0.999, -1e-5, 0.0, 1e-3])
+    z = np.array(
+        [-50.0, -1.0, -0.3, -2 * PHI_SERIES_THRESHOLD, -PHI_SERIES_THRESHOLD * 0.999, -1e-5, 0.0, 1e-3]
+    )
     e, p1, p2 = phi_functions(z)
     # reference: the defining integrals φ1 = ∫₀¹ e^{z(1-s)} ds, φ2 = ∫₀¹ s e^{z(1-s)} ds
     from scipy.integrate import quad
@@ -41,7 +43,9 @@ def _run(integrator, y0, forcing, t_end, dt):
 def test_constant_forcing_is_integrated_exactly():
     c = np.array([-100.0, -1.0, 0.0, -1e-9])
     y0 = np.array([1.0, 2.0, 3.0, 4.0])
-    exact = np.where(c != 0, np.exp(c * 1.0) * y0 + 0.7 * np.expm1(c * 1.0) / np.where(c != 0, c, 1.0), y0 + 0.7)
+    exact = np.where(
+        c != 0, np.exp(c * 1.0) * y0 + 0.7 * np.expm1(c * 1.0) / np.where(c != 0, c, 1.0), y0 + 0.7
+    )
     for scheme in ("etd1", "etd2", "etd3"):
         y = _run(ExponentialIntegrator(c, scheme), y0, lambda t: 0.7, 1.0, 0.1)
         assert np.abs(y - exact).max() < 1e-13
@@ -49,13 +53,16 @@ def test_constant_forcing_is_integrated_exactly():
 
 @pytest.mark.parametrize("scheme,order", [("etd1", 1), ("etd2", 2), ("etd3", 3)])
 def test_observed_order_on_stiff_oscillatory_forcing(scheme, order):
-    """y' = c y + sin t with a stiff, a moderate and a nearly neutral mode."""
+    """Solve y' = c y + sin t with a stiff, a moderate and a nearly neutral mode."""
     c = np.array([-50.0, -2.0, -0.01])
     y0 = np.array([1.0, -1.0, 0.5])
     t = 2.0
     # ∫₀ᵗ e^{c(t−s)} sin s ds = (e^{ct} − c sin t − cos t)/(1 + c²)
     exact = np.exp(c * t) * y0 + (np.exp(c * t) - c * np.sin(t) - np.cos(t)) / (1 + c**2)
-    errs = [np.abs(_run(ExponentialIntegrator(c, scheme), y0, np.sin, t, dt) - exact).max() for dt in (0.02, 0.01, 0.005)]
+    errs = [
+        np.abs(_run(ExponentialIntegrator(c, scheme), y0, np.sin, t, dt) - exact).max()
+        for dt in (0.02, 0.01, 0.005)
+    ]
     rates = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
     print(scheme, "errors", errs, "rates", rates)
     assert np.all(rates > order - 0.1), rates
@@ -87,9 +94,11 @@ def test_variable_step_keeps_the_order(scheme, order):
 
 
 def test_cold_start_caps_etd3_at_order_two():
-    """From a cold start (etd1, then etd2, then etd3) the start's local O(h²) error
-    makes etd3 second order globally, with a smaller constant than etd2 (documented in
-    :mod:`eulerian_vesicle.numerics.timestepping`)."""
+    """From a cold start (etd1, then etd2, then etd3) etd3 is second order globally.
+
+    The start's local O(h²) error makes etd3 second order globally, with a smaller
+    constant than etd2 (documented in :mod:`eulerian_vesicle.numerics.timestepping`).
+    """
     c = np.array([-50.0, -2.0])
     y0 = np.array([1.0, -1.0])
     t = 2.0
@@ -122,12 +131,16 @@ def imaginary_axis_growth(scheme, theta, steps=400):
 
 
 def test_adams_bashforth_limits_and_imaginary_axis():
-    """With c = 0 the schemes are Adams–Bashforth 1–3; on the imaginary axis (explicit
-    advection) AB2 amplifies every mode while AB3 damps up to θ ≈ 0.72 — the reason
-    etd3 is the default."""
+    """With c = 0 the schemes are Adams–Bashforth 1–3; AB3 damps on the imaginary axis up to θ ≈ 0.72.
+
+    On the imaginary axis (explicit advection) AB2 amplifies every mode while AB3 damps
+    up to θ ≈ 0.72 — the reason etd3 is the default.
+    """
     integ = ExponentialIntegrator(np.zeros(1), "etd3")
     c = integ.coefficients(0.1, 0.1, 0.1)
-    assert [float(x[0]) for x in c.C] == pytest.approx([0.1 * 23 / 12, -0.1 * 16 / 12, 0.1 * 5 / 12], rel=1e-13)
+    assert [float(x[0]) for x in c.C] == pytest.approx(
+        [0.1 * 23 / 12, -0.1 * 16 / 12, 0.1 * 5 / 12], rel=1e-13
+    )
     c2 = ExponentialIntegrator(np.zeros(1), "etd2").coefficients(0.1, 0.1)
     assert [float(x[0]) for x in c2.C] == pytest.approx([0.15, -0.05], rel=1e-13)
 
@@ -143,9 +156,11 @@ def test_unknown_scheme():
 
 @pytest.mark.parametrize("scheme", ["etd1", "etd2", "etd3"])
 def test_coefficients_from_distinct_values_equal_per_entry(scheme):
-    """The φ-functions are evaluated on the symbol's distinct values and spread back:
-    the multipliers equal those of the closed formulas evaluated entry by entry, bit
-    for bit, across the series threshold and for a constant symbol."""
+    """The φ-functions are evaluated on the symbol's distinct values and spread back, bit for bit.
+
+    The multipliers equal those of the closed formulas evaluated entry by entry, bit
+    for bit, across the series threshold and for a constant symbol.
+    """
     rng = np.random.default_rng(3)
     levels = -np.concatenate([[0.0], np.geomspace(1e-6, 1e3, 40)])
     symbol = rng.choice(levels, size=(6, 7, 5))  # repeated values, in any order
