@@ -8,6 +8,12 @@ by a hash of the *resolved* scene, so a changed default or override is a new run
 shows progress, and collects each run's final diagnostics and cost (wall time, peak
 memory, steps) into one table.
 
+Where the runs go: by default a pool of fresh worker processes on this machine; with
+``scheduler="local"`` a ``dask.distributed`` ``LocalCluster`` (the same machinery on
+one machine, for tests); with ``scheduler="tcp://host:8786"`` the workers of a running
+dask cluster (``docs/cluster.md``: the workers must see the study's folder, and each
+run is started as a fresh process on its worker, so its peak memory is its own).
+
 Example
 -------
 >>> study = Study("out/curvature", workers=2)                       # doctest: +SKIP
@@ -34,7 +40,10 @@ from typing import Any, Iterable, Mapping, Sequence
 
 from ..storage import atomic_write_text, read_csv
 
-__all__ = ["Variant", "variant_grid", "Study", "scene_hash"]
+__all__ = ["Variant", "variant_grid", "Study", "scene_hash", "LOCAL_CLUSTER"]
+
+#: The ``scheduler`` that starts a ``dask.distributed.LocalCluster`` on this machine.
+LOCAL_CLUSTER = "local"
 
 
 @dataclass(frozen=True)
@@ -123,12 +132,19 @@ class Study:
         cores; that override is part of the hash.
     quiet : bool
         No progress bar.
+    scheduler : str, optional
+        ``None``: a process pool here.  :data:`LOCAL_CLUSTER` (``"local"``): a dask
+        ``LocalCluster`` of ``workers`` processes.  Any other string: the address of a
+        dask scheduler (``tcp://host:8786``), whose workers run the variants.  Needs the
+        ``cluster`` extra (``pip install ".[cluster]"``).
     """
 
-    def __init__(self, out_dir: str | Path, workers: int | None = None, quiet: bool = False):
+    def __init__(self, out_dir: str | Path, workers: int | None = None, quiet: bool = False,
+                 scheduler: str | None = None):
         self.out_dir = Path(out_dir)
         self.workers = max(1, workers or os.cpu_count() or 1)
         self.quiet = quiet
+        self.scheduler = scheduler
 
     @property
     def extra_overrides(self) -> tuple[str, ...]:
@@ -164,7 +180,12 @@ class Study:
             from tqdm import tqdm
 
             bar = tqdm(total=len(todo), desc=f"{self.out_dir.name}: runs", unit="run")
-        if todo:
+        if todo and self.scheduler is not None:
+            for i, summary in self._run_on_cluster([(variants[i], dirs[i]) for i in todo], todo):
+                summaries[i] = {**summary, "reused": False}
+                if bar is not None:
+                    bar.update()
+        elif todo:
             if self.workers == 1 or len(todo) == 1:
                 for i in todo:
                     summaries[i] = {**_run_one(variants[i], str(dirs[i]), self.extra_overrides),
@@ -196,9 +217,37 @@ class Study:
             bar.close()
         return [self._row(variants[i], dirs[i], summaries[i]) for i in range(len(variants))]
 
+    def _run_on_cluster(self, jobs, keys):
+        """Yield ``(key, summary)`` as the dask workers finish each ``(variant, run_dir)`` job."""
+        try:
+            from distributed import Client, LocalCluster
+            from distributed import as_completed as dask_completed
+        except ImportError:
+            raise RuntimeError('a study on a cluster needs dask.distributed: '
+                               'pip install ".[cluster]"') from None
+        cluster = None
+        if self.scheduler == LOCAL_CLUSTER:
+            cluster = LocalCluster(n_workers=min(self.workers, len(jobs)), threads_per_worker=1,
+                                   processes=True, dashboard_address=None)
+            client = Client(cluster)
+        else:
+            client = Client(self.scheduler)
+        try:
+            extra = list(self.extra_overrides)
+            futures = {client.submit(run_in_fresh_process, _variant_json(v), str(d), extra, pure=False): k
+                       for (v, d), k in zip(jobs, keys)}
+            for fut in dask_completed(futures):
+                yield futures[fut], json.loads(fut.result())
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+
     @staticmethod
     def _row(variant: Variant, run_dir: Path, summary: Mapping[str, Any]) -> dict[str, Any]:
         row: dict[str, Any] = {**{k: v for k, v in variant.label.items()}}
+        # topology events (a run directory from before events had kinds holds only those)
+        topology = [e for e in summary.get("events", []) if e.get("kind", "topology") == "topology"]
         row.update(
             run_dir=str(run_dir), status=summary["status"], steps=summary["steps"], t=summary["t"],
             wall_time_s=summary["wall_time_s"], seconds_per_step=summary["seconds_per_step"],
@@ -206,14 +255,19 @@ class Study:
             measurement_time_s=summary.get("measurement_time_s", math.nan),
             peak_memory_bytes=summary["peak_memory_bytes"],
             max_abs_ledger_residual=summary["max_abs_ledger_residual"],
-            reused=summary.get("reused", False), events=len(summary.get("events", [])),
+            reused=summary.get("reused", False), events=len(topology),
+            under_resolved_events=sum(e.get("kind") == "under-resolved" for e in summary.get("events", [])),
         )
         for k, v in summary.get("final", {}).items():
             row[f"final_{k}"] = v
-        if summary.get("events"):
-            first = summary["events"][0]
+        if topology:
+            first = topology[0]
             row["first_event_t"] = float(first["t"])
             row["first_event_previous_t"] = float(first["previous_t"])
+            # a change the grid may have made: the surface was under-resolved when it was seen
+            if first.get("thinnest_cells") not in (None, ""):
+                row["first_event_under_resolved"] = (float(first["thinnest_cells"])
+                                                     < float(first["resolved_cells"]))
         if "error" in summary:
             row["error"] = summary["error"]
         if "blow_up" in summary:
@@ -239,3 +293,45 @@ class Study:
             w.writerow({k: r.get(k, "") for k in cols})
         atomic_write_text(Path(path), buf.getvalue())
         return Path(path)
+
+
+def _variant_json(variant: Variant) -> str:
+    """Return the variant as JSON (its scene and overrides; the label stays with the study)."""
+    return json.dumps({"scene": variant.scene, "overrides": list(variant.overrides)})
+
+
+def run_in_fresh_process(variant_json: str, run_dir: str, extra: Sequence[str]) -> str:
+    """Run one variant in a new Python process; return its ``summary.json`` text.
+
+    What a cluster worker executes: the run gets a process of its own (its peak memory
+    is its own, as in the local pool's one process per run), and only JSON crosses the
+    process boundary.  The worker must see ``run_dir`` (a shared file system).
+    """
+    import subprocess
+    import sys
+
+    cmd = [sys.executable, "-m", "eulerian_vesicle.run.harness", variant_json, run_dir,
+           json.dumps(list(extra))]
+    done = subprocess.run(cmd, capture_output=True, text=True)
+    path = Path(run_dir) / "summary.json"
+    if done.returncode != 0 or not path.exists():
+        tail = (done.stderr or done.stdout)[-2000:]
+        return json.dumps({"status": "failed", "error": f"worker process exited {done.returncode}: {tail}",
+                           "steps": 0, "t": math.nan, "wall_time_s": math.nan, "seconds_per_step": math.nan,
+                           "peak_memory_bytes": math.nan, "max_abs_ledger_residual": math.nan, "final": {},
+                           "events": []}, default=float)
+    return path.read_text()
+
+
+def _main(argv: Sequence[str]) -> int:
+    """Entry point of :func:`run_in_fresh_process`: ``VARIANT_JSON RUN_DIR EXTRA_JSON``."""
+    variant_json, run_dir, extra_json = argv
+    v = json.loads(variant_json)
+    _run_one(Variant(v["scene"], tuple(v["overrides"])), run_dir, tuple(json.loads(extra_json)))
+    return 0
+
+
+if __name__ == "__main__":
+    import sys
+
+    raise SystemExit(_main(sys.argv[1:]))
