@@ -1,5 +1,8 @@
-"""What every benchmark script shares: one subprocess per grid size (so that peak memory
-belongs to that size alone) and the machine line printed above each table."""
+"""What every benchmark script shares: one subprocess per grid size and the machine line.
+
+One subprocess per grid size, so that peak memory belongs to that size alone, and the machine
+line printed above each table.
+"""
 
 from __future__ import annotations
 
@@ -29,9 +32,11 @@ def measure_in_subprocess(script: str, n: int, repeats: int, threads: int | None
 
 
 def planned_fft_times(transform, repeats: int) -> tuple[float, float]:
-    """Median seconds of one planned scalar forward and one backward FFT (aligned
-    arrays, the backward allowed to destroy its input and unnormalized, as a step uses
-    it: the step folds ``1/N`` into its own passes)."""
+    """Return the median seconds of one planned scalar forward and one backward FFT.
+
+    Aligned arrays, the backward allowed to destroy its input and unnormalized, as a step
+    uses it: the step folds ``1/N`` into its own passes.
+    """
     import time
 
     a = transform.empty_real()

@@ -61,8 +61,14 @@ def _current_rss() -> int:
 
 
 def measure(n: int, repeats: int, threads: int, effort: str) -> dict:
-    from eulerian_vesicle.numerics.fft import make_transform
+    """Time and size one Navier–Stokes step on an ``n``³ grid against its FFTs.
+
+    Returns the timings (seconds per step and per FFT, three ways), the ratios of step
+    time to FFT time, peak memory in float64 ``n``³ fields, the streaming bandwidth
+    (bytes/s), the bytes the elementwise passes move and the floor ratio.
+    """
     from eulerian_vesicle.model.fluid import NavierStokes
+    from eulerian_vesicle.numerics.fft import make_transform
     from eulerian_vesicle.numerics.grid import Grid
 
     grid = Grid.cube(n)
@@ -72,8 +78,10 @@ def measure(n: int, repeats: int, threads: int, effort: str) -> dict:
     for batch in ((), (3,)):
         T.backward(T.forward(np.zeros(batch + grid.shape)))
     x, y, z = grid.coords
-    u0 = np.stack(np.broadcast_arrays(np.sin(x) * np.cos(y) * np.cos(z), -np.cos(x) * np.sin(y) * np.cos(z), 0 * z))
-    force_field = 0.1 * np.stack(np.broadcast_arrays(np.cos(2 * y) + 0 * x, np.sin(z) + 0 * x, 0 * z + np.cos(x)))
+    u0 = np.stack(np.broadcast_arrays(np.sin(x) * np.cos(y) * np.cos(z), -np.cos(x) * np.sin(y) * np.cos(z),
+                                      0 * z))
+    force_field = 0.1 * np.stack(np.broadcast_arrays(np.cos(2 * y) + 0 * x, np.sin(z) + 0 * x,
+                                                     0 * z + np.cos(x)))
     fluid = NavierStokes(grid, T, viscosity=0.01)
     _ = grid.k2, grid.k2_odd, grid.dealias_mask, grid.rfft_weights
     # Load the compiled kernels (code, not fields) before the baseline, as the plans.
@@ -158,9 +166,11 @@ def measure(n: int, repeats: int, threads: int, effort: str) -> dict:
 
 
 class _FFTPairs:
-    """``count`` (real, spectral) array pairs to time one planned scalar FFT on,
-    cycling: the forward into the pair's spectral array, the backward (destroying its
-    input, unnormalized, as the step uses it) from a scratch array into a real one."""
+    """``count`` (real, spectral) array pairs to time one planned scalar FFT on, cycling.
+
+    The forward goes into the pair's spectral array, the backward (destroying its input,
+    unnormalized, as the step uses it) from a scratch array into a real one.
+    """
 
     def __init__(self, T, count: int, rng) -> None:
         self.T = T
@@ -182,7 +192,6 @@ class _FFTPairs:
             m = (k + count // 2) % count  # the backward uses the pair touched longest ago
             t0 = time.perf_counter()
             T.forward(self.real[k], out=self.spec[k])
-            t1 = time.perf_counter()
             T.backward(self.scratch[m], out=self.real[m], overwrite_input=True, normalized=False)
             t2 = time.perf_counter()
             out.append(0.5 * (t2 - t0))
@@ -190,9 +199,11 @@ class _FFTPairs:
 
 
 def _fft_only_step(fluid, steps: int) -> float:
-    """Seconds per step of the step's own 9 FFTs on its own arrays, without any of its
-    elementwise passes: the floor in the step's conditions.  (The backward FFTs read
-    what the previous one destroyed; the values do not change the cost.)"""
+    """Return the seconds per step of the step's own 9 FFTs on its own arrays, without its passes.
+
+    Without any of its elementwise passes: the floor in the step's conditions.  (The
+    backward FFTs read what the previous one destroyed; the values do not change the cost.)
+    """
     T, work = fluid.transform, fluid._w_hat
     n_hat, u_new = fluid._spectral_pool.take(), fluid._real_pool.take()
     t0 = time.perf_counter()
@@ -204,8 +215,9 @@ def _fft_only_step(fluid, steps: int) -> float:
 
 
 def elementwise_bytes(grid) -> int:
-    """Bytes that the three compiled passes of one ETD3 step read and write
-    (:mod:`eulerian_vesicle.model.fluid_kernels`), outside the FFTs.
+    """Return the bytes that the three compiled passes of one ETD3 step read and write, outside the FFTs.
+
+    The passes are those of :mod:`eulerian_vesicle.model.fluid_kernels`.
 
     ``ik×û``: reads the 3 complex components of ``û`` inside the 2/3 box (``û`` is
     zero outside it), writes 3 whole ones (the backward FFT reads everything).
@@ -222,8 +234,11 @@ def elementwise_bytes(grid) -> int:
 
 
 def _stream_bandwidth(T, repeats: int) -> float:
-    """Streaming memory bandwidth (bytes/s) of a threaded triad ``a = b + s c`` over
-    three-component spectral arrays: the kind of pass the step's kernels make."""
+    """Return the streaming memory bandwidth (bytes/s) of a threaded triad ``a = b + s c``.
+
+    The triad runs over three-component spectral arrays: the kind of pass the step's
+    kernels make.
+    """
     import numba as nb
 
     @nb.njit(parallel=True)
@@ -245,6 +260,7 @@ def _stream_bandwidth(T, repeats: int) -> float:
 
 
 def main() -> None:
+    """Print the table of step and FFT costs per grid size (or, with ``--one``, one size's JSON)."""
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--sizes", type=int, nargs="+", default=[32, 64, 128])
     p.add_argument("--repeats", type=int, default=9)
@@ -256,18 +272,22 @@ def main() -> None:
 
     threads = args.threads  # None: default_threads(N³) per size
     if args.one:
-        print(json.dumps(measure(args.one, args.repeats, threads or default_threads(args.one**3), args.effort)))
+        print(json.dumps(measure(args.one, args.repeats, threads or default_threads(args.one**3),
+                                 args.effort)))
         return
     print(machine_line(threads, args.effort))
-    print(f"{'N':>5} {'thr':>4} {'s/step':>10} {'FFTs':>5} {'s/FFT in step':>14} {'ratio':>6} {'(min-max)':>11}"
+    print(f"{'N':>5} {'thr':>4} {'s/step':>10} {'FFTs':>5} {'s/FFT in step':>14} {'ratio':>6}"
+          f" {'(min-max)':>11}"
           f" {'s/FFT cached':>13} {'ratio':>6} {'s/FFT memory':>13} {'ratio':>6}"
           f" {'peak [N³ fields]':>17} {'GB/s':>6} {'MB moved':>9} {'floor ratio':>12} {'s/step, new Δt':>15}")
     for n in args.sizes:
         r = measure_in_subprocess(__file__, n, args.repeats, threads, args.effort)
         print(f"{r['N']:>5} {r['threads']:>4} {r['step_s']:>10.4g} {r['fft_count']:>5} {r['fft_s']:>14.4g}"
               f" {r['ratio']:>6.2f} {r['ratio_min']:>5.2f}-{r['ratio_max']:<5.2f}"
-              f" {r['fft_cache_s']:>13.4g} {r['ratio_cache']:>6.2f} {r['fft_memory_s']:>13.4g} {r['ratio_memory']:>6.2f}"
-              f" {r['peak_fields']:>17.1f} {r['bandwidth_Bps'] / 1e9:>6.2f} {r['elementwise_bytes'] / 1e6:>9.0f}"
+              f" {r['fft_cache_s']:>13.4g} {r['ratio_cache']:>6.2f}"
+              f" {r['fft_memory_s']:>13.4g} {r['ratio_memory']:>6.2f}"
+              f" {r['peak_fields']:>17.1f} {r['bandwidth_Bps'] / 1e9:>6.2f}"
+              f" {r['elementwise_bytes'] / 1e6:>9.0f}"
               f" {r['floor_ratio']:>12.2f} {r['adaptive_step_s']:>15.4g}")
 
 

@@ -70,8 +70,8 @@ def main() -> None:
     p.add_argument("--effort", default="FFTW_MEASURE")
     args = p.parse_args()
 
-    from eulerian_vesicle.numerics.fft import default_threads, make_transform
     from eulerian_vesicle.model.fluid import NavierStokes
+    from eulerian_vesicle.numerics.fft import default_threads, make_transform
     from eulerian_vesicle.numerics.grid import Grid
 
     grid = Grid.cube(args.n)

@@ -32,14 +32,18 @@ from pathlib import Path
 #: name → (scene, overrides); the grid size is added per run.
 CONFIGS = {
     "tg": ("taylor_green", ["time.t_end=0.04", "time.output_interval=0.02"]),
-    "tg-stokes": ("taylor_green", ["time.t_end=0.04", "time.output_interval=0.02", 'fluid.model="stokes"']),
+    "tg-stokes": ("taylor_green", ["time.t_end=0.04", "time.output_interval=0.02",
+                                   'fluid.model="stokes"']),
     "pf-none": ("ellipsoid_relaxation", ["time.t_end=0.04", "time.output_interval=0.02"]),
     "pf-ns": ("sphere_at_rest", ["time.t_end=0.04", "time.output_interval=0.02"]),
-    "pf-ns-es": ("sphere_at_rest", ["time.t_end=0.04", "time.output_interval=0.02", 'time.coupling="energy-stable"']),
-    "pf-ns-fields": ("sphere_at_rest", ["time.t_end=0.04", "time.output_interval=0.02", "output.fields_every=1"]),
+    "pf-ns-es": ("sphere_at_rest", ["time.t_end=0.04", "time.output_interval=0.02",
+                                    'time.coupling="energy-stable"']),
+    "pf-ns-fields": ("sphere_at_rest", ["time.t_end=0.04", "time.output_interval=0.02",
+                                        "output.fields_every=1"]),
     "pf-jet-out": ("disc_in_jet_outflow", ["time.t_end=0.0008", "time.output_interval=0.0004"]),
     "pf-prescribed": ("two_spheres_merge", ["time.t_end=0.1", "time.output_interval=0.05"]),
-    "ls-none": ("ellipsoid_relaxation", ["time.t_end=0.04", "time.output_interval=0.02", 'backend.name="levelset"']),
+    "ls-none": ("ellipsoid_relaxation", ["time.t_end=0.04", "time.output_interval=0.02",
+                                         'backend.name="levelset"']),
     "ls-ns": ("sphere_at_rest", ["time.t_end=0.04", "time.output_interval=0.02", 'backend.name="levelset"']),
     "ls-jet-out": ("disc_in_jet_outflow", ["time.t_end=0.003", "time.output_interval=0.001",
                                            'backend.name="levelset"']),
@@ -79,6 +83,10 @@ def measure(name: str, n: int, workdir: Path) -> dict:
 
 
 def main(argv=None) -> int:
+    """Print measured against estimated peak memory per configuration and size.
+
+    Returns the exit status: 0 when every error is within the 20 % acceptance, else 1.
+    """
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[32, 64])
     parser.add_argument("--configs", nargs="+", default=list(DEFAULT), choices=list(CONFIGS))
@@ -91,7 +99,8 @@ def main(argv=None) -> int:
             for name in args.configs:
                 r = measure(name, n, Path(tmp))
                 rows.append(r)
-                print(f"{name:16s} {n:4d} {r['measured_bytes'] / 2**20:8.1f}Mi {r['estimated_bytes'] / 2**20:8.1f}Mi "
+                print(f"{name:16s} {n:4d} {r['measured_bytes'] / 2**20:8.1f}Mi "
+                      f"{r['estimated_bytes'] / 2**20:8.1f}Mi "
                       f"{r['fields']:7.1f} {100 * r['error']:+6.1f}%", flush=True)
     worst = max(abs(r["error"]) for r in rows)
     print(f"largest |error|: {100 * worst:.1f} % (acceptance: 20 %)")

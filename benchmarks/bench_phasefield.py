@@ -60,8 +60,8 @@ def _setup(n, mode, transform):
     from eulerian_vesicle.model.backend import ConstraintSpec, MembranePhysics
     from eulerian_vesicle.model.coupling import Coupling
     from eulerian_vesicle.model.fluid import make_fluid
-    from eulerian_vesicle.numerics.grid import Grid
     from eulerian_vesicle.model.initial import velocity_field
+    from eulerian_vesicle.numerics.grid import Grid
     from phasefield.backend import PhaseFieldBackend
 
     grid = Grid.cube(n)

@@ -46,8 +46,10 @@ SCHEMES = ("etd2", "etd3", "etdrk4", "rk4")
 
 
 class PlainRK4:
-    """Pseudo-spectral Navier–Stokes with classical RK4, pyfftw's numpy interface and
-    numpy only: ``dû/dt = P M F[u×ω] − ν|k|²û`` (velocity/time units)."""
+    """Pseudo-spectral Navier–Stokes with classical RK4, pyfftw's numpy interface and numpy only.
+
+    ``dû/dt = P M F[u×ω] − ν|k|²û`` (velocity/time units).
+    """
 
     def __init__(self, n: int, threads: int) -> None:
         import pyfftw
@@ -64,12 +66,15 @@ class PlainRK4:
         self.mask = (np.abs(kk[0]) < n / 3) & (np.abs(kk[1]) < n / 3) & (np.abs(kk[2]) < n / 3)
 
     def rfft(self, a):
+        """Return the real-to-spectral FFT of the three-component field ``a`` (unnormalized)."""
         return self.fft.rfftn(a, axes=(1, 2, 3), threads=self.threads)
 
     def irfft(self, a):
+        """Return the real field of the three-component spectral field ``a`` (inverse of :meth:`rfft`)."""
         return self.fft.irfftn(a, s=(self.n,) * 3, axes=(1, 2, 3), threads=self.threads)
 
     def rhs(self, u_hat):
+        """Return ``dû/dt = P M F[u×ω] − ν|k|²û``: projected, dealiased nonlinear term minus viscosity."""
         k = self.k
         u = self.irfft(u_hat)
         w = self.irfft(1j * np.cross(k, u_hat, axis=0))
@@ -91,8 +96,11 @@ class PlainRK4:
 
 
 def time_to(level: float, points: list[tuple[float, float]]) -> float:
-    """Wall time at which the error reaches ``level``, log–log interpolated between the
-    two runs that bracket it (``nan`` if none does); ``points`` are (error, wall)."""
+    """Return the wall time at which the error reaches ``level``, log–log interpolated.
+
+    Interpolated between the two runs that bracket it (``nan`` if none does); ``points``
+    are (error, wall).
+    """
     pts = sorted((e, w) for e, w in points if math.isfinite(e) and e > 0)
     for (e_lo, w_lo), (e_hi, w_hi) in zip(pts, pts[1:]):
         if e_lo <= level <= e_hi:
@@ -104,15 +112,21 @@ def time_to(level: float, points: list[tuple[float, float]]) -> float:
 
 
 def measure(n: int, repeats: int, threads: int | None, effort: str, dt_max: float) -> None:
-    from eulerian_vesicle.numerics.fft import default_threads, make_transform
+    """Print each scheme's error and wall time per step on Taylor–Green at ``n``³, and its time to each level.
+
+    The step is halved from ``dt_max`` until the error is below :data:`FLOOR`; wall times are
+    medians of ``repeats`` runs.
+    """
     from eulerian_vesicle.model.fluid import NavierStokes
+    from eulerian_vesicle.numerics.fft import default_threads, make_transform
     from eulerian_vesicle.numerics.grid import Grid
 
     grid = Grid.cube(n)
     threads = threads or default_threads(n**3)
     T = make_transform(grid.shape, threads=threads, planner_effort=effort)
     x, y, z = grid.coords
-    u0 = np.stack(np.broadcast_arrays(np.sin(x) * np.cos(y) * np.cos(z), -np.cos(x) * np.sin(y) * np.cos(z), 0 * z))
+    u0 = np.stack(np.broadcast_arrays(np.sin(x) * np.cos(y) * np.cos(z), -np.cos(x) * np.sin(y) * np.cos(z),
+                                      0 * z))
     plain = PlainRK4(n, threads)
     t0 = time.perf_counter()
     e_ref = plain.run(u0, T_END / REFERENCE_STEPS)
@@ -177,6 +191,7 @@ def measure(n: int, repeats: int, threads: int | None, effort: str, dt_max: floa
 
 
 def main() -> None:
+    """Print the machine line, then the time-to-accuracy tables for each grid size."""
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--sizes", type=int, nargs="+", default=[64, 128])
     p.add_argument("--repeats", type=int, default=3)

@@ -44,6 +44,9 @@ def parse_args(description: str, default_out: str | Callable[[argparse.Namespace
     p.add_argument("--out", default=None, help="output folder (CSV, PNG, summary.md, runs/)")
     p.add_argument("--quick", action="store_true", help="tiny sizes: about a minute, same outputs")
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="parallel runs")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="run the variants on a dask cluster: its scheduler's address (tcp://host:8786), "
+                        "or 'local' for a LocalCluster here (docs/cluster.md; needs the 'cluster' extra)")
     args = p.parse_args(argv)
     if args.out is None:
         args.out = default_out(args) if callable(default_out) else default_out
@@ -291,10 +294,10 @@ def _snapshots_of(scene, d: Path, times: Sequence[float]) -> dict:
     import time as _time
 
     from eulerian_vesicle.model.energy_terms import term_columns
-    from eulerian_vesicle.storage import CsvLog
     from eulerian_vesicle.run import BlowUp, Simulation
     from eulerian_vesicle.run.observers import Output, SurfaceObserver, field_arrays
     from eulerian_vesicle.run.vtk import PvdCollection, write_vti
+    from eulerian_vesicle.storage import CsvLog
 
     sim = Simulation(scene, d, quiet=True)
     a = sim.assembly

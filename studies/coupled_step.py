@@ -33,7 +33,7 @@ REFERENCE_CFL = 0.05
 
 
 def bending_at(row, t_compare: float) -> float:
-    """The mesh bending energy at the output nearest ``t_compare``."""
+    """Return the mesh bending energy at the output nearest ``t_compare``."""
     d = Study.diagnostics(row)
     t, e = floats(d, "t"), floats(d, "mesh_bending_energy")
     k = min(range(len(t)), key=lambda i: abs(t[i] - t_compare))
@@ -41,16 +41,20 @@ def bending_at(row, t_compare: float) -> float:
 
 
 def ledger_share(row) -> float:
-    """max |ledger residual| over the peak total dissipation plus zone power (a power
-    ratio; the phase field's standard is a few per cent)."""
+    """Return max |ledger residual| over the peak total dissipation plus zone power.
+
+    A power ratio; the phase field's standard is a few per cent.
+    """
     d = Study.diagnostics(row)
-    power = [v + i + abs(z) for v, i, z in zip(floats(d, "viscous_dissipation"), floats(d, "interface_dissipation"),
+    power = [v + i + abs(z) for v, i, z in zip(floats(d, "viscous_dissipation"),
+                                               floats(d, "interface_dissipation"),
                                                floats(d, "zone_power"))]
     residual = [abs(r) for r in floats(d, "ledger_residual") if math.isfinite(r)]
     return max(residual, default=math.nan) / max(power)
 
 
 def main() -> None:
+    """Run both couplings over the CFL numbers and the reference; write the table, figure and summary."""
     args = parse_args(__doc__.splitlines()[0], "studies/results/coupled_step",
                       extra=[("--n", {"type": int, "default": 48, "help": "grid (default 48)"}),
                              ("--t-compare", {"type": float, "default": 0.0139,
@@ -66,7 +70,7 @@ def main() -> None:
         variants += variant_grid(scene, {"time.coupling": [coupling], "time.cfl": list(cfls)}, fixed=base)
     ref = Variant(scene, (*base, 'time.coupling="jacobi"', f"time.cfl={REFERENCE_CFL}"),
                   {"time.coupling": "jacobi", "time.cfl": REFERENCE_CFL})
-    study = Study(args.out, workers=args.workers)
+    study = Study(args.out, workers=args.workers, scheduler=args.scheduler)
     rows = study.run([*variants, ref])
     ref_row = rows[-1]
     e_ref = bending_at(ref_row, t_cmp)
@@ -103,18 +107,20 @@ def main() -> None:
         ax.legend(fontsize=7)
     save_figure(fig, args.out / "coupled_step.png")
     sections = [
-        f"The phase field on `{scene}` at {n}³; reference: the Jacobi step at CFL {REFERENCE_CFL} on the same "
-        f"grid (bending {e_ref:.6g} at t = {t_cmp:g}, hole at t = {hole_ref:.6g}; one output interval = "
+        f"The phase field on `{scene}` at {n}³; reference: the Jacobi step at CFL {REFERENCE_CFL} on the "
+        f"same grid (bending {e_ref:.6g} at t = {t_cmp:g}, hole at t = {hole_ref:.6g}; one output interval = "
         f"{interval:.4g}). 'ledger share': max |ledger residual| over the peak of viscous + interface "
         "dissipation + |zone power|.",
-        markdown_table(table, ["coupling", "cfl", "status", "steps", "bending error", "hole t", "hole shift [outputs]",
-                               "ledger share", "stepping_s"],
+        markdown_table(table, ["coupling", "cfl", "status", "steps", "bending error", "hole t",
+                               "hole shift [outputs]", "ledger share", "stepping_s"],
                        {"bending error": ".3g", "hole t": ".5g", "hole shift [outputs]": ".2f",
                         "ledger share": ".3g", "stepping_s": ".1f"}),
         "![bending error against CFL and stepping time](coupled_step.png)",
     ]
     write_summary(args.out, "The energy-stable coupled step against the Jacobi step",
-                  "python studies/coupled_step.py --out " + str(args.out) + (" --quick" if args.quick else ""), sections)
+                  "python studies/coupled_step.py --out " + str(args.out)
+                  + (" --quick" if args.quick else ""),
+                  sections)
 
 
 if __name__ == "__main__":

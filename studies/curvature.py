@@ -25,30 +25,45 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _common import available_backends, figure, markdown_table, parse_args, save_figure, write_summary  # noqa: E402
+from _common import (  # noqa: E402
+    available_backends,
+    figure,
+    markdown_table,
+    parse_args,
+    save_figure,
+    write_summary,
+)
 
+from eulerian_vesicle.analysis import measure_surface  # noqa: E402
 from eulerian_vesicle.model import shapes  # noqa: E402
 from eulerian_vesicle.model.backend import MembranePhysics, make_backend  # noqa: E402
 from eulerian_vesicle.numerics.fft import make_transform  # noqa: E402
-from eulerian_vesicle.analysis import measure_surface  # noqa: E402
 from eulerian_vesicle.numerics.grid import Grid  # noqa: E402
 from eulerian_vesicle.storage import atomic_write_text  # noqa: E402
 
 SHAPES = {
     "sphere": (lambda x, y, z: shapes.sphere(x, y, z, 1.5), shapes.sphere_reference(1.5)),
-    "clifford_torus": (lambda x, y, z: shapes.torus(x, y, z, math.sqrt(2.0), 1.0), shapes.torus_reference(math.sqrt(2.0), 1.0)),
+    "clifford_torus": (lambda x, y, z: shapes.torus(x, y, z, math.sqrt(2.0), 1.0),
+                       shapes.torus_reference(math.sqrt(2.0), 1.0)),
     "prolate": (lambda x, y, z: shapes.spheroid(x, y, z, 1.2, 2.0), shapes.spheroid_reference(1.2, 2.0)),
     "oblate": (lambda x, y, z: shapes.spheroid(x, y, z, 2.0, 1.0), shapes.spheroid_reference(2.0, 1.0)),
 }
 
 
 def field_bending(backend, state) -> float:
+    """Return the backend's own bending energy ``E = ∫½H²`` of ``state`` (the level set's halved)."""
     e = backend.energy(state)["bending"]
     # The level set's F counts ∫H² = 2E per level (levelset.energy): report E.
     return 0.5 * e if backend.name == "levelset" else e
 
 
 def measure(shape: str, n: int, backend_name: str, params: dict) -> dict:
+    """Initialize ``backend_name`` on ``shape`` at ``n``³ and measure its field and mesh energies.
+
+    Returns the energies, their relative errors against the exact value, the mesh's area
+    and volume errors, its Euler characteristic beside the exact one and the seconds each
+    measurement took.
+    """
     grid = Grid.cube(n)
     T = make_transform(grid.shape, planner_effort="FFTW_ESTIMATE")
     d = SHAPES[shape][0](*grid.coords)
@@ -59,20 +74,24 @@ def measure(shape: str, n: int, backend_name: str, params: dict) -> dict:
     e_field = field_bending(backend, state)
     t_field = time.perf_counter() - t0
     t0 = time.perf_counter()
-    m = measure_surface(backend.indicator(state), grid.spacing, grid.origin, profile=backend.indicator_profile)
+    m = measure_surface(backend.indicator(state), grid.spacing, grid.origin,
+                        profile=backend.indicator_profile)
     t_mesh = time.perf_counter() - t0
     return {
-        "shape": shape, "backend": backend_name, "N": n, "eps_over_h": params.get("interface_width_cells", float("nan")),
+        "shape": shape, "backend": backend_name, "N": n,
+        "eps_over_h": params.get("interface_width_cells", float("nan")),
         "exact": ref.bending_energy, "field_energy": e_field, "mesh_energy": m.bending_energy,
         "field_error": (e_field - ref.bending_energy) / ref.bending_energy,
         "mesh_error": (m.bending_energy - ref.bending_energy) / ref.bending_energy,
-        "mesh_area_error": (m.area - ref.area) / ref.area, "mesh_volume_error": (m.volume - ref.volume) / ref.volume,
+        "mesh_area_error": (m.area - ref.area) / ref.area,
+        "mesh_volume_error": (m.volume - ref.volume) / ref.volume,
         "chi": m.euler_characteristic, "chi_exact": ref.euler_characteristic,
         "field_seconds": t_field, "mesh_seconds": t_mesh,
     }
 
 
 def main() -> None:
+    """Measure every backend, shape and grid size; write the CSV, figure and summary."""
     args = parse_args(__doc__.splitlines()[0], "studies/results/curvature")
     sizes = [24, 32] if args.quick else [32, 48, 64, 96]
     widths = [2.5] if args.quick else [1.5, 2.5, 3.5]
@@ -85,20 +104,28 @@ def main() -> None:
                 for n in sizes:
                     rows.append(measure(shape, n, backend, params))
                     r = rows[-1]
-                    print(f"{backend:10s} {shape:15s} N={n:3d} eps/h={r['eps_over_h']:.3g} field {r['field_error']:+.3e} "
+                    print(f"{backend:10s} {shape:15s} N={n:3d} eps/h={r['eps_over_h']:.3g} "
+                          f"field {r['field_error']:+.3e} "
                           f"mesh {r['mesh_error']:+.3e}", flush=True)
     cols = list(rows[0])
-    atomic_write_text(args.out / "curvature.csv", ",".join(cols) + "\n" + "\n".join(",".join(repr(r[c]) if isinstance(r[c], float) else str(r[c]) for c in cols) for r in rows) + "\n")
+    atomic_write_text(args.out / "curvature.csv",
+                      ",".join(cols) + "\n"
+                      + "\n".join(",".join(repr(r[c]) if isinstance(r[c], float) else str(r[c]) for c in cols)
+                                  for r in rows)
+                      + "\n")
 
     fig, axes = figure(1, len(shape_names), size=(4.2, 3.6))
     for ax, shape in zip(axes[0], shape_names):
         for backend in available_backends():
             sub = [r for r in rows if r["shape"] == shape and r["backend"] == backend]
             for w in sorted({r["eps_over_h"] for r in sub}, key=lambda v: (math.isnan(v), v)):
-                ss = [r for r in sub if (r["eps_over_h"] == w) or (math.isnan(w) and math.isnan(r["eps_over_h"]))]
+                ss = [r for r in sub
+                      if (r["eps_over_h"] == w) or (math.isnan(w) and math.isnan(r["eps_over_h"]))]
                 lab = backend if math.isnan(w) else f"{backend} ε/h={w:g}"
-                ax.loglog([r["N"] for r in ss], [abs(r["field_error"]) + 1e-16 for r in ss], "o-", label=f"{lab}: field")
-                ax.loglog([r["N"] for r in ss], [abs(r["mesh_error"]) + 1e-16 for r in ss], "s--", label=f"{lab}: mesh")
+                ax.loglog([r["N"] for r in ss], [abs(r["field_error"]) + 1e-16 for r in ss], "o-",
+                          label=f"{lab}: field")
+                ax.loglog([r["N"] for r in ss], [abs(r["mesh_error"]) + 1e-16 for r in ss], "s--",
+                          label=f"{lab}: mesh")
         ax.set_title(shape)
         ax.set_xlabel("N")
         ax.set_ylabel("|relative error of ∫½H²|")
@@ -119,15 +146,20 @@ def main() -> None:
         "Field-based energy (the backend's own functional) against the mesh-extracted energy "
         "(common ruler) against the exact ∫½H².  Relative errors.",
         f"## At N = {n_tab} (phase field at ε/h = 2.5)\n\n" + markdown_table(
-            tab, ["shape", "backend", "field_error", "mesh_error", "mesh_area_error", "chi", "field_seconds", "mesh_seconds"],
-            {"field_error": "+.3e", "mesh_error": "+.3e", "mesh_area_error": "+.2e", "field_seconds": ".3f", "mesh_seconds": ".3f"}),
-        "## Equal cost (same N)\n\n" + markdown_table(best, list(best[0]) if best else ["shape"], {"its mesh error (abs)": ".2e"}),
+            tab, ["shape", "backend", "field_error", "mesh_error", "mesh_area_error", "chi", "field_seconds",
+                  "mesh_seconds"],
+            {"field_error": "+.3e", "mesh_error": "+.3e", "mesh_area_error": "+.2e", "field_seconds": ".3f",
+             "mesh_seconds": ".3f"}),
+        "## Equal cost (same N)\n\n" + markdown_table(best, list(best[0]) if best else ["shape"],
+                                                       {"its mesh error (abs)": ".2e"}),
         "The phase field's *field* energy carries the diffuse-interface bias O(ε²) by design "
         "(phasefield.functional; the table's field_error column), while its zero level is "
         "the sharp surface to the accuracy of the profile: the mesh energy measures that surface.",
         "Figure: `curvature.png`; data: `curvature.csv`.",
     ]
-    write_summary(args.out, "Curvature: field vs mesh vs exact", f"python studies/curvature.py --out {args.out}" + (" --quick" if args.quick else ""), sections)
+    write_summary(args.out, "Curvature: field vs mesh vs exact",
+                  f"python studies/curvature.py --out {args.out}" + (" --quick" if args.quick else ""),
+                  sections)
 
 
 if __name__ == "__main__":

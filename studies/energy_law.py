@@ -20,19 +20,30 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import numpy as np  # noqa: E402
-from _common import available_backends, figure, floats, markdown_table, parse_args, save_figure, write_summary  # noqa: E402
+from _common import (  # noqa: E402
+    available_backends,
+    figure,
+    floats,
+    markdown_table,
+    parse_args,
+    save_figure,
+    write_summary,
+)
 
 from eulerian_vesicle.run.harness import Study, variant_grid  # noqa: E402
 
 
 def main() -> None:
+    """Run the paper's scene and the relaxation's Δt series per backend; write figures, tables, summary."""
     args = parse_args(__doc__.splitlines()[0], "studies/results/energy_law",
-                      extra=[("--paper-t-end", {"type": float, "help": "end time of the paper's scene (default 0.0257)"}),
+                      extra=[("--paper-t-end", {"type": float,
+                                                "help": "end time of the paper's scene (default 0.0257)"}),
                              ("--scene", {"default": "disc_in_jet_outflow",
-                                          "help": "the paper's scene: disc_in_jet_outflow (default, its z boundary as "
-                                                  "an outflow zone, booked in the ledger) or disc_in_jet (periodic)"})])
+                                          "help": "the paper's scene: disc_in_jet_outflow (default, its z "
+                                                  "boundary as an outflow zone, booked in the ledger) or "
+                                                  "disc_in_jet (periodic)"})])
     backends = available_backends()
-    study = Study(args.out, workers=args.workers)
+    study = Study(args.out, workers=args.workers, scheduler=args.scheduler)
     if args.quick:
         paper_fixed = ["grid.n=24", "time.t_end=0.003", "time.output_interval=0.0005", "output.ply=false"]
         relax_fixed = ["grid.n=16", "time.t_end=0.08", "time.output_interval=0.02"]
@@ -41,18 +52,21 @@ def main() -> None:
         paper_fixed = ["output.ply=false"] + ([f"time.t_end={args.paper_t_end}"] if args.paper_t_end else [])
         relax_fixed = ["grid.n=32", "time.t_end=0.4", "time.output_interval=0.05"]
         dts = [0.01, 0.005, 0.0025, 0.00125]
-    # the mobility the recorded results used (the shipped scene's own is set for its no-fluid relaxation)
-    relax_fixed += ['fluid.model="navier-stokes"', "fluid.viscosity=1.0", "numerics.planner=\"FFTW_ESTIMATE\"",
-                    "phasefield.mobility=0.01"]
+    # the mobility the recorded results used (the shipped scene's own is set for its no-fluid
+    # relaxation)
+    relax_fixed += ['fluid.model="navier-stokes"', "fluid.viscosity=1.0",
+                    "numerics.planner=\"FFTW_ESTIMATE\"", "phasefield.mobility=0.01"]
     paper = study.run(variant_grid(args.scene, {"backend.name": backends}, fixed=paper_fixed))
-    relax = study.run(variant_grid("ellipsoid_relaxation", {"backend.name": backends, "time.dt": dts}, fixed=relax_fixed))
+    relax = study.run(variant_grid("ellipsoid_relaxation", {"backend.name": backends, "time.dt": dts},
+                                   fixed=relax_fixed))
     if "levelset" in backends:
         # The level set's upkeep (reinitialization, and the projection that holds its
         # "multipliers" constraints) moves ρ without flow; booked exactly, but at the
         # corrected level.  Off, the ledger shows the order of the step alone.
         off = study.run(variant_grid("ellipsoid_relaxation", {"backend.name": ["levelset"], "time.dt": dts},
                                      fixed=[*relax_fixed, "levelset.reinitialize_every=0",
-                                            'membrane.area.constraint="off"', 'membrane.volume.constraint="off"']))
+                                            'membrane.area.constraint="off"',
+                                            'membrane.volume.constraint="off"']))
         relax += [{**r, "backend.name": "levelset, upkeep off"} for r in off]
 
     # 1. time series on the paper's scene
@@ -97,13 +111,15 @@ def main() -> None:
             worst.append(float(np.nanmax(res)) if res.size else math.nan)
         rates = [math.log2(a / c) if a > 0 and c > 0 else math.nan for a, c in zip(worst, worst[1:])]
         for r, w in zip(sub, worst):
-            order_rows.append({"backend": b, "dt": r["time.dt"], "max abs residual": w, "status": r["status"]})
+            order_rows.append({"backend": b, "dt": r["time.dt"], "max abs residual": w,
+                               "status": r["status"]})
         for k, rate in enumerate(rates):
             order_rows[-len(sub) + k + 1]["rate"] = rate
         axes2[0][0].loglog([r["time.dt"] for r in sub], worst, "o-", label=b)
     dt_arr = np.array(dts)
     if order_rows and np.isfinite(order_rows[0]["max abs residual"]):
-        axes2[0][0].loglog(dt_arr, order_rows[0]["max abs residual"] * (dt_arr / dt_arr[0]) ** 2, "k:", label="Δt²")
+        axes2[0][0].loglog(dt_arr, order_rows[0]["max abs residual"] * (dt_arr / dt_arr[0]) ** 2, "k:",
+                           label="Δt²")
     axes2[0][0].set_xlabel("Δt")
     axes2[0][0].set_ylabel("max |ledger residual| after start-up")
     axes2[0][0].legend()
@@ -112,18 +128,22 @@ def main() -> None:
     Study.write_table(paper + relax, args.out / "energy_law.csv")
     Study.write_table(order_rows, args.out / "residual_order.csv")
     sections = [
-        "## The paper's scene\n\n" + markdown_table(series_rows, list(series_rows[0]), {"max abs residual": ".3e", "max dissipation": ".3e",
-                                                                                        "max zone power": ".3e"}),
+        "## The paper's scene\n\n" + markdown_table(series_rows, list(series_rows[0]),
+                                                     {"max abs residual": ".3e", "max dissipation": ".3e",
+                                                      "max zone power": ".3e"}),
         "## Ledger residual against Δt (relaxation in a viscous fluid)\n\n" + markdown_table(
-            order_rows, ["backend", "dt", "max abs residual", "rate", "status"], {"max abs residual": ".3e", "rate": ".2f"}),
+            order_rows, ["backend", "dt", "max abs residual", "rate", "status"],
+            {"max abs residual": ".3e", "rate": ".2f"}),
         "The residual of each step is O(Δt²) for the coupled ETD step with the trapezoidal ledger; "
-        "the start-up steps (exponential Euler, then ETD2) are excluded from the order.  The level set's "
-        "upkeep — reinitialization every 5 steps and the projection that holds its 'multipliers' constraints — "
-        "is booked exactly but at the corrected level; 'levelset, upkeep off' is the same relaxation with no "
-        "reinitialization and no constraints: the order of the coupled step alone.",
-        "Figures: `energy_paper_scene.png`, `residual_order.png`; data: `energy_law.csv`, `residual_order.csv`.",
+        "the start-up steps (exponential Euler, then ETD2) are excluded from the order.  The level "
+        "set's upkeep — reinitialization every 5 steps and the projection that holds its 'multipliers' "
+        "constraints — is booked exactly but at the corrected level; 'levelset, upkeep off' is the same "
+        "relaxation with no reinitialization and no constraints: the order of the coupled step alone.",
+        "Figures: `energy_paper_scene.png`, `residual_order.png`; data: `energy_law.csv`, "
+        "`residual_order.csv`.",
     ]
-    write_summary(args.out, "Energy laws of both backends", "python studies/energy_law.py " + " ".join(sys.argv[1:]), sections)
+    write_summary(args.out, "Energy laws of both backends",
+                  "python studies/energy_law.py " + " ".join(sys.argv[1:]), sections)
 
 
 if __name__ == "__main__":

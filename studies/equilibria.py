@@ -42,11 +42,11 @@ import numpy as np  # noqa: E402
 from _common import figure, floats, markdown_table, parse_args, save_figure, write_summary  # noqa: E402
 from scipy import optimize  # noqa: E402
 
-from eulerian_vesicle.model import axisymmetric  # noqa: E402
 from eulerian_vesicle.analysis import measure_surface  # noqa: E402
+from eulerian_vesicle.model import axisymmetric  # noqa: E402
+from eulerian_vesicle.model.initial import disc_semi_axes  # noqa: E402
 from eulerian_vesicle.numerics.grid import Grid  # noqa: E402
 from eulerian_vesicle.run.harness import Study, Variant  # noqa: E402
-from eulerian_vesicle.model.initial import disc_semi_axes  # noqa: E402
 
 SCENE = "helfrich_relaxation"
 
@@ -278,7 +278,7 @@ def main() -> None:
         spheroid_sizes = tuple(args.spheroid_sizes or sizes)
     fixed = (f"time.dt={DT!r}", f"time.t_end={t_end!r}", f"time.output_interval={out_int!r}",
              "output.ply=false")
-    study = Study(args.out, workers=args.workers)
+    study = Study(args.out, workers=args.workers, scheduler=args.scheduler)
     if args.quick:
         fixed_spheroid = fixed
     else:

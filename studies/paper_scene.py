@@ -185,6 +185,10 @@ def main() -> None:
                              ("--backends", {"nargs": "+", "help": "default: every available backend"}),
                              ("--n", {"type": int, "help": "grid (default: the scene's 64)"}),
                              ("--t-end", {"type": float, "help": "end time (default: the scene's 0.0257)"})])
+    if args.scheduler:
+        # two runs with snapshots (one per backend), stepped here: nothing to spread
+        raise SystemExit("paper_scene.py: --scheduler is for the studies of many variants; this one runs "
+                         "its two backends on this machine (--workers 2)")
     backends = args.backends or available_backends()
     fixed = []
     if args.quick:
@@ -229,12 +233,22 @@ def main() -> None:
         info_path = Path(r["run_dir"]) / "snapshots.json"
         info = json.loads(info_path.read_text()) if info_path.exists() else {}
         bounds = ", ".join(f"{k} {v:.3g}" for k, v in info.get("step_bounds_t0_cfl1", {}).items())
-        events = r["events"]
+        events = [e for e in r["events"] if e.get("kind", "topology") == "topology"]
+        under = [e for e in r["events"] if e.get("kind") == "under-resolved"]
         changes = "\n".join(
             f"- between t = {float(e['previous_t']):.4f} and {float(e['t']):.4f}: χ {e['chi_before']} → "
-            f"{e['chi_after']}, components {e['components_before']} → {e['components_after']}" for e in events
+            f"{e['chi_after']}, components {e['components_before']} → {e['components_after']}"
+            + (" (under-resolved: thinnest feature "
+               f"{float(e['thinnest_cells']):.2g} cells < {float(e['resolved_cells']):.2g})"
+               if e.get("thinnest_cells") and float(e["thinnest_cells"]) < float(e["resolved_cells"]) else "")
+            for e in events
         ) or (f"None: χ = {table[-1]['chi']} with {table[-1]['components']} component(s) at every output."
               if table else "None measured.")
+        if under:
+            u = under[0]
+            changes = (f"- under-resolved from t = {float(u['t']):.4f}: thinnest feature "
+                       f"{float(u['thinnest_cells']):.2g} cells < {float(u['resolved_cells']):.2g}\n"
+                       + changes)
         sections.append(
             f"## {b}\n\n"
             f"{_parameters(scene, b)}.  Step bounds at t = 0 (advection at CFL 1): "

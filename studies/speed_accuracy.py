@@ -29,7 +29,15 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _common import available_backends, figure, floats, markdown_table, parse_args, save_figure, write_summary  # noqa: E402
+from _common import (  # noqa: E402
+    available_backends,
+    figure,
+    floats,
+    markdown_table,
+    parse_args,
+    save_figure,
+    write_summary,
+)
 from topology import hole_opening  # noqa: E402
 
 from eulerian_vesicle.run.harness import Study, Variant, variant_grid  # noqa: E402
@@ -41,8 +49,10 @@ MEMORY_PROBE_OUTPUTS = 3
 
 
 def at_time(t, values, t_compare: float) -> float:
-    """``values`` interpolated linearly to ``t_compare`` over its finite samples (NaN when
-    the run did not reach it)."""
+    """Return ``values`` interpolated linearly to ``t_compare`` over its finite samples.
+
+    NaN when the run did not reach it.
+    """
     pts = [(a, b) for a, b in zip(t, values) if math.isfinite(a) and math.isfinite(b)]
     if not pts or pts[-1][0] < t_compare - 1e-12 or pts[0][0] > t_compare:
         return math.nan
@@ -51,6 +61,11 @@ def at_time(t, values, t_compare: float) -> float:
 
 
 def end_metrics(row, t_compare: float) -> dict:
+    """Return a run's mesh bending energy at ``t_compare``, its area and volume drifts, its hole time.
+
+    The drifts are relative, from t = 0 to ``t_compare``; the hole time is that of
+    :func:`topology.hole_opening`.
+    """
     d = Study.diagnostics(row)
     t = floats(d, "t")
     eb = at_time(t, floats(d, "mesh_bending_energy"), t_compare)
@@ -65,23 +80,29 @@ def end_metrics(row, t_compare: float) -> dict:
 
 
 def hole_time_error(t_run: float, t_ref: float) -> float:
-    """Relative error of the opening time; ∞ when only one of the two runs opens the hole
-    (the run got the topology wrong), NaN when neither does (nothing to compare)."""
+    """Return the relative error of the opening time (∞ or NaN when a run does not open the hole).
+
+    ∞ when only one of the two runs opens the hole (the run got the topology wrong), NaN
+    when neither does (nothing to compare).
+    """
     if math.isfinite(t_run) and math.isfinite(t_ref):
         return abs(t_run - t_ref) / t_ref
     return math.inf if math.isfinite(t_run) or math.isfinite(t_ref) else math.nan
 
 
 def cheapest_per_level(table, backend: str, key: str) -> list[dict]:
-    """For each of :data:`LEVELS`, the run of ``backend`` with the least stepping time
-    whose ``key`` error is at most that level ("not reached" when none is)."""
+    """Return, for each of :data:`LEVELS`, the cheapest run of ``backend`` that reaches it.
+
+    The cheapest is the run with the least stepping time whose ``key`` error is at most
+    that level ("not reached" when none is).
+    """
     out = []
     for level in LEVELS:
         ok = [t for t in table if t["backend"] == backend and t[key] <= level]
         c = min(ok, key=lambda t: t["stepping_s"]) if ok else None
         out.append({"backend": backend, "error ≤": f"{level:.0%}", **(
-            {"N": c["N"], "eps/h": c["eps/h"], "cfl": c["cfl"], "stepping_s": c["stepping_s"], "wall_s": c["wall_s"],
-             "error": c[key]} if c else {"N": "not reached"})})
+            {"N": c["N"], "eps/h": c["eps/h"], "cfl": c["cfl"], "stepping_s": c["stepping_s"],
+             "wall_s": c["wall_s"], "error": c[key]} if c else {"N": "not reached"})})
     return out
 
 
@@ -96,15 +117,20 @@ def pareto(points):
 
 
 def main() -> None:
+    """Run every backend's variants, references and memory probes; write the table, figure, summary."""
     args = parse_args(__doc__.splitlines()[0], "studies/results/speed_accuracy",
                       extra=[("--backends", {"nargs": "+", "help": "default: every available backend"}),
                              ("--t-compare", {"type": float, "default": 0.0139,
-                                              "help": "time of the energy and drift comparison (default 0.0139)"}),
+                                              "help": "time of the energy and drift comparison "
+                                                      "(default 0.0139)"}),
                              ("--t-end", {"type": float, "help": "end time (default the scene's 0.0257)"}),
                              ("--sizes", {"type": int, "nargs": "+", "help": "grids (default 32 48 64)"}),
-                             ("--levelset-sizes", {"type": int, "nargs": "+", "help": "the level set's grids (default --sizes)"}),
+                             ("--levelset-sizes", {"type": int, "nargs": "+",
+                                                   "help": "the level set's grids (default --sizes)"}),
                              ("--finest", {"type": int, "help": "the reference grid (default 96)"}),
-                             ("--levelset-finest", {"type": int, "help": "the level set's reference grid (default --finest)"}),
+                             ("--levelset-finest", {"type": int,
+                                                    "help": "the level set's reference grid "
+                                                            "(default --finest)"}),
                              ("--scene", {"default": "disc_in_jet_outflow",
                                           "help": "the scene (default: the paper's, with its z boundary)"})])
     backends = args.backends or available_backends()
@@ -113,10 +139,11 @@ def main() -> None:
         fixed = ["time.t_end=0.003", "time.output_interval=0.0005", "output.ply=false"]
         t_cmp = 0.0025
     else:
-        sizes, finest, widths, cfls = args.sizes or [32, 48, 64], args.finest or 96, [2.0, 2.5, 3.0], [0.1, 0.2]
+        sizes, finest, widths, cfls = (args.sizes or [32, 48, 64], args.finest or 96, [2.0, 2.5, 3.0],
+                                       [0.1, 0.2])
         fixed = ["output.ply=false"] + ([f"time.t_end={args.t_end}"] if args.t_end else [])
         t_cmp = args.t_compare
-    study = Study(args.out, workers=args.workers)
+    study = Study(args.out, workers=args.workers, scheduler=args.scheduler)
     variants: list[Variant] = []
     for b in backends:
         ns = args.levelset_sizes if (b == "levelset" and args.levelset_sizes and not args.quick) else sizes
@@ -124,9 +151,11 @@ def main() -> None:
         if b == "phasefield":
             axes["phasefield.interface_width_cells"] = widths
         variants += variant_grid(args.scene, axes, fixed=fixed)
-    finest_of = {b: (args.levelset_finest if b == "levelset" and args.levelset_finest and not args.quick else finest)
+    finest_of = {b: (args.levelset_finest if b == "levelset" and args.levelset_finest and not args.quick
+                     else finest)
                  for b in backends}
-    refs = {b: Variant(args.scene, tuple(fixed) + (f'backend.name="{b}"', f"grid.n={finest_of[b]}", "time.cfl=0.1"),
+    refs = {b: Variant(args.scene,
+                       tuple(fixed) + (f'backend.name="{b}"', f"grid.n={finest_of[b]}", "time.cfl=0.1"),
                        {"backend.name": b, "grid.n": finest_of[b], "time.cfl": 0.1}) for b in backends}
     rows = study.run(variants + list(refs.values()))
     ref_rows = {b: rows[len(variants) + k] for k, b in enumerate(backends)}
@@ -135,21 +164,25 @@ def main() -> None:
     # its own (a long run's figure can carry the heap an earlier run left in its worker).
     probe = Study(args.out / "memory_probe", workers=args.workers, quiet=True)
     probe_t = MEMORY_PROBE_OUTPUTS * load_scene(args.scene, overrides=list(fixed)).time.output_interval
-    probe_rows = probe.run([Variant(v.scene, (*v.overrides, f"time.t_end={probe_t!r}"), v.label) for v in variants])
+    probe_rows = probe.run([Variant(v.scene, (*v.overrides, f"time.t_end={probe_t!r}"), v.label)
+                            for v in variants])
     table = []
     for r, pr in zip(rows[: len(variants)], probe_rows):
         b = r["backend.name"]
         m, ref = end_metrics(r, t_cmp), end_metrics(ref_rows[b], t_cmp)
-        err_e = abs(m["bending_end"] - ref["bending_end"]) / abs(ref["bending_end"]) if r["status"] == "completed" else math.inf
+        err_e = (abs(m["bending_end"] - ref["bending_end"]) / abs(ref["bending_end"])
+                 if r["status"] == "completed" else math.inf)
         err_t = hole_time_error(m["hole_t"], ref["hole_t"])
-        err_shape = max(err_e, abs(m["area_drift"] - ref["area_drift"]), abs(m["volume_drift"] - ref["volume_drift"]))
+        err_shape = max(err_e, abs(m["area_drift"] - ref["area_drift"]),
+                        abs(m["volume_drift"] - ref["volume_drift"]))
         err = max(err_shape, 0.0 if math.isnan(err_t) else err_t)
         table.append({"backend": b, "N": r["grid.n"], "eps/h": r.get("phasefield.interface_width_cells", ""),
                       "cfl": r["time.cfl"], "status": r["status"], "bending error": err_e,
                       "area drift": m["area_drift"], "volume drift": m["volume_drift"], "hole t": m["hole_t"],
                       "hole t error": err_t,
                       "error": err if r["status"] == "completed" else math.inf,
-                      "shape error": err_shape if r["status"] == "completed" else math.inf, "wall_s": r["wall_time_s"],
+                      "shape error": err_shape if r["status"] == "completed" else math.inf,
+                      "wall_s": r["wall_time_s"],
                       "stepping_s": r["stepping_time_s"],
                       "peak MiB": pr["peak_memory_bytes"] / 2**20})
     Study.write_table(table, args.out / "speed_accuracy.csv")
@@ -158,7 +191,8 @@ def main() -> None:
     for b in backends:
         cheapest += cheapest_per_level(table, b, "error")
         cheapest_shape += cheapest_per_level(table, b, "shape error")
-        pts = [(t["stepping_s"], t["error"], t) for t in table if t["backend"] == b and math.isfinite(t["error"])]
+        pts = [(t["stepping_s"], t["error"], t) for t in table
+               if t["backend"] == b and math.isfinite(t["error"])]
         if not pts:
             continue
         color = f"C{backends.index(b)}"
@@ -166,7 +200,8 @@ def main() -> None:
         front = pareto(pts)
         axes[0][0].loglog([p[0] for p in front], [max(p[1], 1e-12) for p in front], "-", lw=2, color=color,
                           label=f"{b}: Pareto front")
-        axes[0][1].loglog([p[2]["peak MiB"] for p in pts], [max(p[1], 1e-12) for p in pts], "o", color=color, label=b)
+        axes[0][1].loglog([p[2]["peak MiB"] for p in pts], [max(p[1], 1e-12) for p in pts], "o", color=color,
+                          label=b)
     for ax, xl in ((axes[0][0], "time stepping [s]"), (axes[0][1], "peak memory [MiB]")):
         ax.set_xlabel(xl)
         ax.set_ylabel("error against the finest run")
@@ -174,28 +209,36 @@ def main() -> None:
         ax.legend(fontsize=7)
     save_figure(fig, args.out / "pareto.png")
     sections = [
-        "Reference: the finest run of each backend (" + ", ".join(f"{b} N = {n}" for b, n in finest_of.items())
-        + f", CFL 0.1).  Error = the largest of the bending-energy error and the area and volume drift differences "
-        f"at t = {t_cmp:g}, and the hole-time error.  Cost: the wall time of the time stepping "
-        "(`stepping_s`; the surface measurements, the same ruler for both backends, are in `wall_s` only), "
-        + (f"{args.workers} runs side by side, one FFT thread each." if args.workers > 1 else "one run at a time.")
-        + f"  Peak memory: the peak resident set of the same variant run for its first {MEMORY_PROBE_OUTPUTS} "
-        "outputs (surface measurements included) in a fresh process, interpreter and libraries included.",
-        "## Cheapest setting per error level\n\n" + markdown_table(cheapest, ["backend", "error ≤", "N", "eps/h", "cfl", "stepping_s", "wall_s",
-                                                                              "error"],
-                                                                   {"stepping_s": ".1f", "wall_s": ".1f", "error": ".2e"}),
-        "## Cheapest setting per error level, shape only (bending energy, area and volume drift; no hole time)\n\n"
-        + markdown_table(cheapest_shape, ["backend", "error ≤", "N", "eps/h", "cfl", "stepping_s", "wall_s", "error"],
+        "Reference: the finest run of each backend ("
+        + ", ".join(f"{b} N = {n}" for b, n in finest_of.items())
+        + f", CFL 0.1).  Error = the largest of the bending-energy error and the area and volume drift "
+        f"differences at t = {t_cmp:g}, and the hole-time error.  Cost: the wall time of the time stepping "
+        "(`stepping_s`; the surface measurements, the same ruler for both backends, are in `wall_s` "
+        "only), "
+        + (f"{args.workers} runs side by side, one FFT thread each." if args.workers > 1
+           else "one run at a time.")
+        + "  Peak memory: the peak resident set of the same variant run for its first "
+        f"{MEMORY_PROBE_OUTPUTS} outputs (surface measurements included) in a fresh process, "
+        "interpreter and libraries included.",
+        "## Cheapest setting per error level\n\n"
+        + markdown_table(cheapest, ["backend", "error ≤", "N", "eps/h", "cfl", "stepping_s", "wall_s",
+                                    "error"],
                          {"stepping_s": ".1f", "wall_s": ".1f", "error": ".2e"}),
-        "## All runs\n\n" + markdown_table(table, ["backend", "N", "eps/h", "cfl", "status", "bending error", "area drift",
-                                                    "volume drift", "hole t", "hole t error", "stepping_s", "wall_s",
-                                                    "peak MiB"],
-                                           {"bending error": ".2e", "area drift": "+.2e", "volume drift": "+.2e", "hole t": ".5f",
-                                            "hole t error": ".2e", "stepping_s": ".1f", "wall_s": ".1f",
-                                            "peak MiB": ".0f"}),
+        "## Cheapest setting per error level, shape only (bending energy, area and volume drift; no hole "
+        "time)\n\n"
+        + markdown_table(cheapest_shape, ["backend", "error ≤", "N", "eps/h", "cfl", "stepping_s", "wall_s",
+                                          "error"],
+                         {"stepping_s": ".1f", "wall_s": ".1f", "error": ".2e"}),
+        "## All runs\n\n" + markdown_table(table, ["backend", "N", "eps/h", "cfl", "status", "bending error",
+                                                    "area drift", "volume drift", "hole t", "hole t error",
+                                                    "stepping_s", "wall_s", "peak MiB"],
+                                           {"bending error": ".2e", "area drift": "+.2e",
+                                            "volume drift": "+.2e", "hole t": ".5f", "hole t error": ".2e",
+                                            "stepping_s": ".1f", "wall_s": ".1f", "peak MiB": ".0f"}),
         "Figure: `pareto.png`; data: `speed_accuracy.csv`.",
     ]
-    write_summary(args.out, "Speed against accuracy", "python studies/speed_accuracy.py " + " ".join(sys.argv[1:]), sections)
+    write_summary(args.out, "Speed against accuracy",
+                  "python studies/speed_accuracy.py " + " ".join(sys.argv[1:]), sections)
 
 
 if __name__ == "__main__":

@@ -20,7 +20,15 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import numpy as np  # noqa: E402
-from _common import available_backends, figure, floats, markdown_table, parse_args, save_figure, write_summary  # noqa: E402
+from _common import (  # noqa: E402
+    available_backends,
+    figure,
+    floats,
+    markdown_table,
+    parse_args,
+    save_figure,
+    write_summary,
+)
 
 from eulerian_vesicle.run.harness import Study, variant_grid  # noqa: E402
 
@@ -42,9 +50,11 @@ CODES = {"stable": 0, "inaccurate": 1, "unstable": 2, "collapsed": 2}
 
 
 def energy_rise(row) -> float:
-    """Largest rise of the total energy (kinetic + interface) between outputs, relative
-    to the initial energy: a relaxation in a viscous fluid dissipates, so by the energy
-    law (2.18) / (5.4) the total may only fall (upkeep and penalties included)."""
+    """Return the largest rise of the total energy (kinetic + interface) between outputs.
+
+    Relative to the initial energy: a relaxation in a viscous fluid dissipates, so by the
+    energy law (2.18) / (5.4) the total may only fall (upkeep and penalties included).
+    """
     d = Study.diagnostics(row)
     e = [a + b for a, b in zip(floats(d, "kinetic_energy"), floats(d, "interface_energy"))]
     rises = [b - a for a, b in zip(e, e[1:]) if math.isfinite(a + b)]
@@ -52,22 +62,32 @@ def energy_rise(row) -> float:
 
 
 def classify(row, ref_energy: float | None, dissipative: bool = False) -> str:
+    """Return a run's class: "stable", "inaccurate", "unstable" or "collapsed".
+
+    Unstable when the run did not complete or, with ``dissipative``, its total energy rose
+    by more than :data:`ENERGY_RISE_TOLERANCE`; inaccurate when its final interface energy
+    is off ``ref_energy`` by more than :data:`INACCURATE` (relative).
+    """
     if row["status"] == "step-collapsed":
         return "collapsed"
     if row["status"] != "completed":
         return "unstable"
     if dissipative and not energy_rise(row) <= ENERGY_RISE_TOLERANCE:
-        return "unstable"  # it completed, but it made energy: an instability the guard has not caught yet
+        # it completed, but it made energy: an instability the guard has not caught yet
+        return "unstable"
     e = float(row.get("final_interface_energy", "nan"))
-    if ref_energy is not None and math.isfinite(ref_energy) and abs(e - ref_energy) > INACCURATE * abs(ref_energy):
+    if (ref_energy is not None and math.isfinite(ref_energy)
+            and abs(e - ref_energy) > INACCURATE * abs(ref_energy)):
         return "inaccurate"
     return "stable"
 
 
 def draw(ax, grid, xs, ys, xlabel, ylabel, title):
+    """Draw a stability map on ``ax``: ``grid[ix][iy]`` holds the class codes of :data:`CODES`."""
     from matplotlib.colors import ListedColormap
 
-    ax.imshow(np.array(grid, dtype=float).T, origin="lower", cmap=ListedColormap(["#4caf50", "#ffb300", "#e53935"]),
+    ax.imshow(np.array(grid, dtype=float).T, origin="lower",
+              cmap=ListedColormap(["#4caf50", "#ffb300", "#e53935"]),
               vmin=0, vmax=2, aspect="auto")
     ax.set_xticks(range(len(xs)), [f"{x:.3g}" for x in xs], rotation=45, fontsize=7)
     ax.set_yticks(range(len(ys)), [f"{y:.3g}" for y in ys], fontsize=7)
@@ -86,32 +106,37 @@ def jet_variants(backend: str, nus, speeds, fixed):
     for s in speeds:
         amp = s * 50 * math.pi
         dt_min = COLLAPSE_FRACTION * base.time.cfl * h / amp
-        out += variant_grid("disc_in_jet", {"backend.name": [backend], "fluid.viscosity": nus, "flow.amplitude": [amp]},
+        out += variant_grid("disc_in_jet",
+                            {"backend.name": [backend], "fluid.viscosity": nus, "flow.amplitude": [amp]},
                             fixed=[*fixed, f"time.dt_min={dt_min!r}"])
     return out
 
 
 def main() -> None:
+    """Run both stability maps for each backend; write the figure, table and summary."""
     args = parse_args(__doc__.splitlines()[0], "studies/results/stability",
                       extra=[("--backends", {"nargs": "+", "help": "default: every available backend"}),
                              ("--paper-n", {"type": int, "help": "grid of map 2 (default: the scene's 64)"}),
                              ("--coupling", {"choices": ["jacobi", "energy-stable"],
                                              "help": "time.coupling of every run (default: the scenes')"})])
     backends = args.backends or available_backends()
-    study = Study(args.out, workers=args.workers)
+    study = Study(args.out, workers=args.workers, scheduler=args.scheduler)
     if args.quick:
-        n, dts, widths = 16, [0.002, 0.008, 0.032, 0.128], [1.5, 2.5]
+        dts, widths = [0.002, 0.008, 0.032, 0.128], [1.5, 2.5]
         relax_fixed = ["grid.n=16", "time.t_end=0.256", "time.output_interval=0.128", "output.ply=false",
                        "phasefield.mobility=0.01"]
         nus, speeds = [1.0, 1e-3], [0.5, 2.0]
-        paper_fixed = ["grid.n=24", "time.t_end=0.002", "time.output_interval=0.001", "output.ply=false", "output.mesh_every=0"]
+        paper_fixed = ["grid.n=24", "time.t_end=0.002", "time.output_interval=0.001", "output.ply=false",
+                       "output.mesh_every=0"]
     else:
-        n, dts, widths = 32, [0.00125, 0.0025, 0.005, 0.01, 0.02, 0.04, 0.08], [1.5, 2.0, 2.5, 3.0, 4.0]
-        # the mobility of the recorded map (the shipped scene's own is set for its no-fluid relaxation)
+        dts, widths = [0.00125, 0.0025, 0.005, 0.01, 0.02, 0.04, 0.08], [1.5, 2.0, 2.5, 3.0, 4.0]
+        # the mobility of the recorded map (the shipped scene's own is set for its no-fluid
+        # relaxation)
         relax_fixed = ["grid.n=32", "time.t_end=0.64", "time.output_interval=0.16", "output.ply=false",
                        "phasefield.mobility=0.01"]
         nus, speeds = [1.0, 0.1, 0.01, 1e-3, 1e-5], [0.25, 0.5, 1.0, 2.0, 4.0]
-        paper_fixed = ["time.t_end=0.01", "time.output_interval=0.001", "output.ply=false", "output.mesh_every=0"]
+        paper_fixed = ["time.t_end=0.01", "time.output_interval=0.001", "output.ply=false",
+                       "output.mesh_every=0"]
         if args.paper_n:
             paper_fixed.append(f"grid.n={args.paper_n}")
     relax_fixed += ['fluid.model="navier-stokes"', "fluid.viscosity=1.0"]
@@ -124,7 +149,8 @@ def main() -> None:
         ax_names = {"time.dt": dts}
         if b == "phasefield":
             ax_names["phasefield.interface_width_cells"] = widths
-        rows = study.run(variant_grid("ellipsoid_relaxation", {"backend.name": [b], **ax_names}, fixed=relax_fixed))
+        rows = study.run(variant_grid("ellipsoid_relaxation", {"backend.name": [b], **ax_names},
+                                      fixed=relax_fixed))
         ys = widths if b == "phasefield" else [float("nan")]
         grid = [[0] * len(ys) for _ in dts]
         for iy, w in enumerate(ys):
@@ -133,21 +159,27 @@ def main() -> None:
             for ix, r in enumerate(col):
                 c = classify(r, ref, dissipative=True)
                 grid[ix][iy] = CODES[c]
-                table.append({"map": "dt x eps/h", "backend": b, "dt": r["time.dt"], "eps/h": w, "class": c,
+                table.append({"map": "dt x eps/h", "backend": b, "dt": r["time.dt"], "eps/h": w,
+                              "class": c,
                               "energy rise": energy_rise(r) if r["status"] == "completed" else math.nan,
-                              "reported": r.get("blow_up_quantity", ""), "at step": r.get("blow_up_step", "")})
-        draw(axes[0][j], grid, dts, ys, "Δt", "ε/h" if b == "phasefield" else "", f"{b}: relaxation, fixed Δt")
+                              "reported": r.get("blow_up_quantity", ""),
+                              "at step": r.get("blow_up_step", "")})
+        draw(axes[0][j], grid, dts, ys, "Δt", "ε/h" if b == "phasefield" else "",
+             f"{b}: relaxation, fixed Δt")
         prow = study.run(jet_variants(b, nus, speeds, paper_fixed))
         grid2 = [[0] * len(speeds) for _ in nus]
         for r in prow:
             c = classify(r, None)
-            energy = float(r.get("final_kinetic_energy", "nan")) + float(r.get("final_interface_energy", 0) or 0)
+            energy = (float(r.get("final_kinetic_energy", "nan"))
+                      + float(r.get("final_interface_energy", 0) or 0))
             ledger = r["max_abs_ledger_residual"] * r["t"] / abs(energy) if energy else math.nan
             if c == "stable" and not ledger <= LEDGER_TOLERANCE:
                 c = "inaccurate"
-            ix, iy = nus.index(r["fluid.viscosity"]), [round(s * 50 * math.pi, 9) for s in speeds].index(round(r["flow.amplitude"], 9))
+            ix, iy = (nus.index(r["fluid.viscosity"]),
+                      [round(s * 50 * math.pi, 9) for s in speeds].index(round(r["flow.amplitude"], 9)))
             grid2[ix][iy] = CODES[c]
-            table.append({"map": "nu x jet", "backend": b, "nu": r["fluid.viscosity"], "jet / 50π": r["flow.amplitude"] / (50 * math.pi),
+            table.append({"map": "nu x jet", "backend": b, "nu": r["fluid.viscosity"],
+                          "jet / 50π": r["flow.amplitude"] / (50 * math.pi),
                           "class": c, "ledger / E": ledger, "reported": r.get("blow_up_quantity", ""),
                           "at step": r.get("blow_up_step", "")})
         draw(axes[1][j], grid2, nus, speeds, "ν", "jet speed / 50π", f"{b}: disc in a jet, CFL step")
@@ -157,32 +189,40 @@ def main() -> None:
     for b in backends:
         m1 = [t for t in table if t["map"] == "dt x eps/h" and t["backend"] == b]
         for w in dict.fromkeys(t["eps/h"] for t in m1):
-            col = sorted((t for t in m1 if t["eps/h"] == w or (w != w and t["eps/h"] != t["eps/h"])), key=lambda t: t["dt"])
-            ok = [t["dt"] for t in col[: next((k for k, t in enumerate(col) if t["class"] != "stable"), len(col))]]
+            col = sorted((t for t in m1 if t["eps/h"] == w or (w != w and t["eps/h"] != t["eps/h"])),
+                         key=lambda t: t["dt"])
+            ok = [t["dt"] for t in col[: next((k for k, t in enumerate(col) if t["class"] != "stable"),
+                                              len(col))]]
             label = f"ε/h = {w:g}" if w == w else "relaxation"
-            findings.append(f"- **{b}**, {label}: stable for Δt ≤ {ok[-1]:g}" if ok else f"- **{b}**, {label}: no stable Δt")
+            findings.append(f"- **{b}**, {label}: stable for Δt ≤ {ok[-1]:g}" if ok
+                            else f"- **{b}**, {label}: no stable Δt")
         m2 = [t for t in table if t["map"] == "nu x jet" and t["backend"] == b]
         bad = [t for t in m2 if t["class"] != "stable"]
-        findings.append(f"- **{b}**, disc in a jet: " + ("stable and accurate at every ν and jet speed of the map" if not bad else
-                        f"{len(bad)} of {len(m2)} cells not stable: " + ", ".join(
-                            f"ν = {t['nu']:g} jet {t['jet / 50π']:g}×: {t['class']}" for t in bad)))
+        findings.append(f"- **{b}**, disc in a jet: "
+                        + ("stable and accurate at every ν and jet speed of the map" if not bad else
+                           f"{len(bad)} of {len(m2)} cells not stable: " + ", ".join(
+                               f"ν = {t['nu']:g} jet {t['jet / 50π']:g}×: {t['class']}" for t in bad)))
     sections.append("## Findings\n\n" + "\n".join(findings))
-    sections.append(f"Unstable (map 1) also when a completed relaxation's total energy rises between outputs by more than "
-                    f"{ENERGY_RISE_TOLERANCE:g} of its initial value (the energy law forbids it; the blow-up guard trips "
-                    "later, or, with few steps, never).  "
-                    f"Inaccurate: final interface energy more than {INACCURATE:.0%} off the smallest-Δt run (map 1); "
-                    f"max|ledger residual| × t_end above {LEDGER_TOLERANCE:.0%} of the energy (map 2).  Collapsed (red, map 2): the adaptive step "
-                    f"fell below {COLLAPSE_FRACTION:g} of the jet's initial advective step and the run stopped "
+    sections.append(f"Unstable (map 1) also when a completed relaxation's total energy rises between "
+                    f"outputs by more than {ENERGY_RISE_TOLERANCE:g} of its initial value (the energy law "
+                    "forbids it; the blow-up guard trips later, or, with few steps, never).  "
+                    f"Inaccurate: final interface energy more than {INACCURATE:.0%} off the smallest-Δt "
+                    f"run (map 1); max|ledger residual| × t_end above {LEDGER_TOLERANCE:.0%} of the "
+                    "energy (map 2).  Collapsed (red, map 2): the adaptive step "
+                    f"fell below {COLLAPSE_FRACTION:g} of the jet's initial advective step and the run "
+                    "stopped "
                     "(`time.dt_min`).  'reported' is what the run's blow-up guard "
                     "named when it stopped the run (see `eulerian_vesicle.run.guards.BlowUp`).")
     sections.append("## Δt × ε/h\n\n" + markdown_table([t for t in table if t["map"] == "dt x eps/h"],
-                                                        ["backend", "dt", "eps/h", "class", "energy rise", "reported",
-                                                         "at step"], {"energy rise": ".1e"}))
+                                                        ["backend", "dt", "eps/h", "class", "energy rise",
+                                                         "reported", "at step"], {"energy rise": ".1e"}))
     sections.append("## ν × jet speed\n\n" + markdown_table([t for t in table if t["map"] == "nu x jet"],
-                                                             ["backend", "nu", "jet / 50π", "class", "ledger / E", "reported",
-                                                              "at step"], {"ledger / E": ".2e"}))
+                                                             ["backend", "nu", "jet / 50π", "class",
+                                                              "ledger / E", "reported", "at step"],
+                                                             {"ledger / E": ".2e"}))
     sections.append("Figure: `stability_maps.png`; data: `stability.csv`.")
-    write_summary(args.out, "Stability maps", "python studies/stability.py " + " ".join(sys.argv[1:]), sections)
+    write_summary(args.out, "Stability maps", "python studies/stability.py " + " ".join(sys.argv[1:]),
+                  sections)
 
 
 if __name__ == "__main__":

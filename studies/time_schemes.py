@@ -33,8 +33,8 @@ import numpy as np  # noqa: E402
 from _common import bisect, figure, floats, markdown_table, parse_args, save_figure, write_summary  # noqa: E402
 from topology import hole_opening  # noqa: E402
 
-from eulerian_vesicle.run.harness import Study, Variant  # noqa: E402
 from eulerian_vesicle.numerics.timestepping import MAX_CFL  # noqa: E402
+from eulerian_vesicle.run.harness import Study, Variant  # noqa: E402
 
 #: The compositions of the coupled step compared on the paper's scene: label → overrides.
 COMPOSITIONS = {
@@ -60,14 +60,16 @@ REFERENCE_FRACTION = 0.25
 
 
 def fixed_step_scene(name: str, out: Path) -> Path:
-    """The shipped scene ``name`` without its ``time.cfl`` (a fixed-step scene: the
-    overrides then give ``time.dt``), written beside the study's results."""
+    """Write the shipped scene ``name`` without its ``time.cfl`` beside the study's results; return its path.
+
+    A fixed-step scene: the overrides then give ``time.dt``.
+    """
     import tomllib
 
     import tomli_w
 
-    from eulerian_vesicle.storage import atomic_write_text
     from eulerian_vesicle.run.scene import resolve_scene_path
+    from eulerian_vesicle.storage import atomic_write_text
 
     doc = tomllib.loads(resolve_scene_path(name).read_text())
     doc["time"].pop("cfl", None)
@@ -79,15 +81,16 @@ def fixed_step_scene(name: str, out: Path) -> Path:
 
 
 def taylor_green_limit(scheme: str, n: int, quick: bool) -> float:
-    """Largest stable fixed step (CFL number) of the fluid alone on Taylor–Green."""
-    from eulerian_vesicle.numerics.fft import make_transform
+    """Return the largest stable fixed step (CFL number) of the fluid alone on Taylor–Green."""
     from eulerian_vesicle.model.fluid import NavierStokes
+    from eulerian_vesicle.numerics.fft import make_transform
     from eulerian_vesicle.numerics.grid import Grid
 
     grid = Grid.cube(n)
     T = make_transform(grid.shape, threads=1, planner_effort="FFTW_ESTIMATE")
     x, y, z = grid.coords
-    u0 = np.stack(np.broadcast_arrays(np.sin(x) * np.cos(y) * np.cos(z), -np.cos(x) * np.sin(y) * np.cos(z), 0 * z))
+    u0 = np.stack(np.broadcast_arrays(np.sin(x) * np.cos(y) * np.cos(z), -np.cos(x) * np.sin(y) * np.cos(z),
+                                      0 * z))
     h = grid.spacing[0]
     # a perturbation at every resolved mode (1e-6 of the flow) for an instability to grow from
     noise = 1e-6 * np.random.default_rng(0).standard_normal(u0.shape)
@@ -108,8 +111,13 @@ def taylor_green_limit(scheme: str, n: int, quick: bool) -> float:
 
 
 def main() -> None:
+    """Run the three parts: Taylor–Green, stability and cost against accuracy on the paper's scene.
+
+    Writes the table, the figure and the summary under ``--out``.
+    """
     args = parse_args(__doc__.splitlines()[0], "studies/results/time_schemes",
-                      extra=[("--n", {"type": int, "default": 32, "help": "grid of parts 2 and 3 (default 32)"}),
+                      extra=[("--n", {"type": int, "default": 32,
+                                      "help": "grid of parts 2 and 3 (default 32)"}),
                              ("--t-stable", {"type": float, "default": 0.01,
                                              "help": "length of the stability runs (default 0.01)"}),
                              ("--t-compare", {"type": float, "default": 0.0139,
@@ -128,12 +136,12 @@ def main() -> None:
     tg_rows = []
     for scheme in ("etd3", "etdrk4"):
         cfl = taylor_green_limit(scheme, 16 if args.quick else 32, args.quick)
-        tg_rows.append({"scheme": scheme, "largest stable CFL": cfl, "imaginary-axis bound": MAX_CFL[scheme],
-                        "ratio": cfl / MAX_CFL[scheme]})
+        tg_rows.append({"scheme": scheme, "largest stable CFL": cfl,
+                        "imaginary-axis bound": MAX_CFL[scheme], "ratio": cfl / MAX_CFL[scheme]})
     # 2. the paper's scene: largest stable fixed step per composition
     probe = Study(args.out / "stability", workers=1, quiet=True)
-    base = [f"grid.n={n}", f"time.t_end={t_stable!r}", f"time.output_interval={t_stable!r}", "output.mesh_every=0",
-            "output.ply=false"]
+    base = [f"grid.n={n}", f"time.t_end={t_stable!r}", f"time.output_interval={t_stable!r}",
+            "output.mesh_every=0", "output.ply=false"]
 
     def runs(label: str, steps: int) -> dict:
         dt = t_stable / steps
@@ -150,17 +158,18 @@ def main() -> None:
         limits[label] = math.nan if good is None else t_stable / max(1, math.ceil(t_stable / good))
         capped[label] = bad is None
     stab_rows = [{"composition": k, "largest stable dt": v, "CFL": v * JET_SPEED / h,
-                  "limit": "≥ (stable at every step probed)" if capped[k] else "bisected"} for k, v in limits.items()]
+                  "limit": "≥ (stable at every step probed)" if capped[k] else "bisected"}
+                 for k, v in limits.items()]
     # 3. cost against accuracy at STEP_FRACTION of each limit
-    study = Study(args.out, workers=args.workers)
+    study = Study(args.out, workers=args.workers, scheduler=args.scheduler)
     out_every = (t_end / 60) if not args.quick else 0.0005
 
     def variant(label: str, dt: float, tag: str) -> Variant:
         steps = max(1, math.ceil(t_end / dt))
         dt = t_end / steps
         k = max(1, round(out_every / dt))
-        ov = [f"grid.n={n}", "output.ply=false", *compositions[label], f"time.t_end={t_end!r}", f"time.dt={dt!r}",
-              f"time.output_interval={k * dt!r}"]
+        ov = [f"grid.n={n}", "output.ply=false", *compositions[label], f"time.t_end={t_end!r}",
+              f"time.dt={dt!r}", f"time.output_interval={k * dt!r}"]
         return Variant(scene, tuple(ov), {"composition": label, "tag": tag, "dt": dt})
 
     default = next(iter(COMPOSITIONS))
@@ -180,7 +189,8 @@ def main() -> None:
         dd = Study.diagnostics(r)
         e = float(np.interp(t_cmp, floats(dd, "t"), floats(dd, "mesh_bending_energy"))) if ok else math.nan
         hole, _ = hole_opening(r) if ok else (math.nan, 0)
-        acc_rows.append({"composition": r["composition"], "dt": r["dt"], "status": r["status"], "steps": r["steps"],
+        acc_rows.append({"composition": r["composition"], "dt": r["dt"], "status": r["status"],
+                         "steps": r["steps"],
                          "bending error": abs(e - e_ref) / abs(e_ref) if ok else math.inf, "hole t": hole,
                          "hole t error": abs(hole - hole_ref) if ok else math.nan,
                          "stepping_s": r["stepping_time_s"]})
@@ -204,13 +214,15 @@ def main() -> None:
         f"## Cost against accuracy at {STEP_FRACTION} × each largest stable step (to t = {t_end:g})\n\n"
         f"Reference: the default composition at {REFERENCE_FRACTION} × its largest stable step "
         f"(bending {e_ref:.6g} at t = {t_cmp:g}; hole at t = {hole_ref:.6g}).\n\n"
-        + markdown_table(acc_rows, ["composition", "dt", "status", "steps", "bending error", "hole t", "hole t error",
-                                    "stepping_s"], {"dt": ".3g", "bending error": ".3g", "hole t": ".5g",
-                                                    "hole t error": ".3g", "stepping_s": ".1f"}),
+        + markdown_table(acc_rows, ["composition", "dt", "status", "steps", "bending error", "hole t",
+                                    "hole t error", "stepping_s"],
+                         {"dt": ".3g", "bending error": ".3g", "hole t": ".5g",
+                          "hole t error": ".3g", "stepping_s": ".1f"}),
         "![bending error against stepping time](time_schemes.png)",
     ]
     write_summary(args.out, "The time schemes: largest stable step and cost against accuracy",
-                  "python studies/time_schemes.py --out " + str(args.out) + (" --quick" if args.quick else ""), sections)
+                  "python studies/time_schemes.py --out " + str(args.out)
+                  + (" --quick" if args.quick else ""), sections)
 
 
 if __name__ == "__main__":

@@ -1,5 +1,6 @@
-"""Topology study: the paper's disc in a jet on both backends; χ and genus over time and
-the time at which the jet opens the hole (χ: 2 → 0), over N.
+"""Topology study: the paper's disc in a jet on both backends, its χ, genus and hole opening over N.
+
+χ and genus over time and the time at which the jet opens the hole (χ: 2 → 0), over N.
 
 The event time is bracketed by two outputs (``previous_t``, ``t``]; the study reports
 the bracket's midpoint and half-width, and the differences between successive grids,
@@ -22,9 +23,22 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _common import available_backends, figure, floats, markdown_table, parse_args, save_figure, write_summary  # noqa: E402
+from _common import (  # noqa: E402
+    available_backends,
+    figure,
+    floats,
+    markdown_table,
+    parse_args,
+    save_figure,
+    write_summary,
+)
 
 from eulerian_vesicle.run.harness import Study, variant_grid  # noqa: E402
+from eulerian_vesicle.storage import read_csv  # noqa: E402
+
+#: The table's column of χ changes; ``*`` marks a change seen while the surface was
+#: thinner than its backend resolves (``docs/run_directory.md``, ``events.csv``).
+CHANGES = "χ changes (t: before→after; * under-resolved)"
 
 
 def hole_opening(row) -> tuple[float, float]:
@@ -38,16 +52,32 @@ def hole_opening(row) -> tuple[float, float]:
     return math.nan, math.nan
 
 
-def chi_changes(row) -> list[tuple[float, int, int]]:
-    """Every change of χ between successive outputs: (t, χ before, χ after)."""
+def resolved_cells(row) -> float:
+    """Return the backend's resolved width in cells (from ``events.csv``; NaN if never reported)."""
+    path = Path(row["run_dir"]) / "events.csv"
+    events = read_csv(path) if path.exists() else []
+    return next((float(e["resolved_cells"]) for e in events if e.get("resolved_cells")), math.nan)
+
+
+def chi_changes(row) -> list[tuple[float, int, int, bool]]:
+    """Return every change of χ between successive outputs: (t, χ before, χ after, under-resolved).
+
+    A change is *under-resolved* when the thinnest feature (inside or outside) at the
+    output that shows it is below the backend's resolved width: a change the grid, not
+    the membrane, may have made.
+    """
     d = Study.diagnostics(row)
     chi = floats(d, "euler_characteristic")
     t = floats(d, "t")
-    return [(t[k], int(chi[k - 1]), int(chi[k])) for k in range(1, len(chi))
+    thin = [min(a, b) for a, b in zip(floats(d, "thinnest_inside_cells"),
+                                      floats(d, "thinnest_outside_cells"))]
+    width = resolved_cells(row)
+    return [(t[k], int(chi[k - 1]), int(chi[k]), bool(thin[k] < width)) for k in range(1, len(chi))
             if math.isfinite(chi[k - 1] + chi[k]) and chi[k] != chi[k - 1]]
 
 
 def main() -> None:
+    """Run the disc in a jet per backend and grid; write the χ/genus figure, the tables and the summary."""
     args = parse_args(__doc__.splitlines()[0], "studies/results/topology",
                       extra=[("--sizes", {"type": int, "nargs": "+", "help": "grids (default 64 96 128)"}),
                              ("--t-end", {"type": float, "help": "end time (default the scene's 0.0257)"}),
@@ -56,17 +86,18 @@ def main() -> None:
                                                    "help": "grids for the level set (default: --sizes); its "
                                                            "fragmenting runs slow to Δt ~ 1e-5"}),
                              ("--fixed-eps", {"action": "store_true",
-                                              "help": "keep the phase field's ε = 0.2454 (ε/h = 2.5 N/64) instead of "
-                                                      "ε/h = 2.5: the same diffuse model on every grid"}),
+                                              "help": "keep the phase field's ε = 0.2454 (ε/h = 2.5 N/64) "
+                                                      "instead of ε/h = 2.5: the same diffuse model on every "
+                                                      "grid"}),
                              ("--scene", {"default": "disc_in_jet_outflow",
-                                          "help": "disc_in_jet_outflow (default: the paper's z boundary, the hole "
-                                                  "opens) or disc_in_jet (fully periodic)"})])
+                                          "help": "disc_in_jet_outflow (default: the paper's z boundary, the "
+                                                  "hole opens) or disc_in_jet (fully periodic)"})])
     backends = args.backends or available_backends()
     sizes = [24, 32] if args.quick else (args.sizes or [64, 96, 128])
     fixed = ["output.ply=false"] + (["time.t_end=0.004", "time.output_interval=0.0005"] if args.quick else [])
     if args.t_end and not args.quick:
         fixed.append(f"time.t_end={args.t_end}")
-    study = Study(args.out, workers=args.workers)
+    study = Study(args.out, workers=args.workers, scheduler=args.scheduler)
     variants = []
     for b in backends:
         ns = args.levelset_sizes if (b == "levelset" and args.levelset_sizes and not args.quick) else sizes
@@ -87,13 +118,16 @@ def main() -> None:
         mid, half = hole_opening(r)
         area = [v for v in floats(d, "mesh_area") if math.isfinite(v)]
         vol = [v for v in floats(d, "mesh_volume") if math.isfinite(v)]
-        eps_h = (2.5 * r["grid.n"] / 64 if args.fixed_eps else 2.5) if r["backend.name"] == "phasefield" else ""
+        eps_h = ((2.5 * r["grid.n"] / 64 if args.fixed_eps else 2.5) if r["backend.name"] == "phasefield"
+                 else "")
         changes = chi_changes(r)
-        table.append({"backend": r["backend.name"], "N": r["grid.n"], "eps/h": eps_h, "status": r["status"], "steps": r["steps"],
-                      "χ changes (t: before→after)": ("; ".join(f"{t:.4f}: {a}→{b}" for t, a, b in changes[:4])
-                                                      + (f"; … ({len(changes)} in all)" if len(changes) > 4 else ""))
-                      or "none",
+        table.append({"backend": r["backend.name"], "N": r["grid.n"], "eps/h": eps_h, "status": r["status"],
+                      "steps": r["steps"],
+                      CHANGES: ("; ".join(f"{t:.4f}: {a}→{b}{'*' if u else ''}" for t, a, b, u in changes[:4])
+                                + (f"; … ({len(changes)} in all)" if len(changes) > 4 else "")) or "none",
                       "hole opens at t": mid, "± (output spacing)": half,
+                      "under-resolved when it opens": next((u for t, a, b, u in changes
+                                                            if a == 2 and b <= 0), ""),
                       "mesh area drift": (area[-1] - area[0]) / area[0] if area else math.nan,
                       "mesh volume drift": (vol[-1] - vol[0]) / vol[0] if vol else math.nan,
                       "wall_s": r["wall_time_s"]})
@@ -116,7 +150,8 @@ def main() -> None:
         sub = [x for x in table if x["backend"] == b]
         if not sub:
             continue
-        times = ", ".join(f"N = {x['N']}: " + (f"{x['hole opens at t']:.5f}" if math.isfinite(x["hole opens at t"])
+        times = ", ".join(f"N = {x['N']}: " + (f"{x['hole opens at t']:.5f}"
+                                                if math.isfinite(x["hole opens at t"])
                                                 else "none by the end") for x in sub)
         verdict = ""
         if len(sub) >= 2:
@@ -125,7 +160,8 @@ def main() -> None:
                 spacing = 2 * max(last["± (output spacing)"], prev["± (output spacing)"])
                 change = abs(last["hole opens at t"] - prev["hole opens at t"])
                 verdict = (f"; the finest two grids differ by {change:.1e}, "
-                           + ("within one output spacing: converged to the output resolution" if change <= spacing * 1.001
+                           + ("within one output spacing: converged to the output resolution"
+                              if change <= spacing * 1.001
                               else f"more than the output spacing {spacing:.1e}: not converged"))
             else:
                 verdict = "; the finest grids do not both open the hole by the end: no convergence shown"
@@ -138,13 +174,16 @@ def main() -> None:
         "change of the mesh-measured area and enclosed volume from t = 0 to the end of the run.",
         "## Hole opening (first χ 2 → 0)\n\n" + markdown_table(
             table, ["backend", "N", "eps/h", "status", "steps", "hole opens at t", "± (output spacing)",
+                    "under-resolved when it opens",
                     "change from previous N", "mesh area drift", "mesh volume drift", "wall_s"],
             {"hole opens at t": ".5f", "± (output spacing)": ".1e", "change from previous N": "+.2e",
              "mesh area drift": "+.3f", "mesh volume drift": "+.2e", "wall_s": ".0f"}),
-        "## Every change of χ\n\n" + markdown_table(table, ["backend", "N", "eps/h", "χ changes (t: before→after)"]),
+        "## Every change of χ\n\n" + markdown_table(
+            table, ["backend", "N", "eps/h", CHANGES]),
         "Figure: `topology.png`; data: `hole_opening.csv`, `topology_runs.csv`.",
     ]
-    write_summary(args.out, "Topology of the disc in a jet", "python studies/topology.py " + " ".join(sys.argv[1:]), sections)
+    write_summary(args.out, "Topology of the disc in a jet",
+                  "python studies/topology.py " + " ".join(sys.argv[1:]), sections)
 
 
 if __name__ == "__main__":

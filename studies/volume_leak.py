@@ -183,7 +183,7 @@ def main() -> None:
     args = parse_args(__doc__.splitlines()[0], "studies/results/volume_leak")
     cfg = QUICK if args.quick else dict(n_eps=N_EPS_SCAN, eps_cells=EPS_CELLS, n_scan=N_SCAN, box_n=BOX_N,
                                         gamma_t=GAMMA_T_END, gamma_dt=GAMMA_DT, outputs=OUTPUTS)
-    study = Study(args.out, workers=args.workers)
+    study = Study(args.out, workers=args.workers, scheduler=args.scheduler)
     rows = study.run(variants(cfg))
     table = [measure(r) for r in rows]
     add_pairs(table)

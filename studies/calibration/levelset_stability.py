@@ -62,10 +62,10 @@ from _common import (  # noqa: E402
 
 from eulerian_vesicle.model import shapes  # noqa: E402
 from eulerian_vesicle.numerics.grid import Grid  # noqa: E402
-from eulerian_vesicle.run.harness import Study, Variant  # noqa: E402
-from eulerian_vesicle.storage import atomic_write_text  # noqa: E402
 from eulerian_vesicle.run import Simulation  # noqa: E402
+from eulerian_vesicle.run.harness import Study, Variant  # noqa: E402
 from eulerian_vesicle.run.scene import SceneWarning  # noqa: E402
+from eulerian_vesicle.storage import atomic_write_text  # noqa: E402
 
 #: AB3's reach on the imaginary axis: the root of ``|g(iθ)| = 1`` (Hairer–Wanner).
 AB3_IMAGINARY_LIMIT = 0.7236

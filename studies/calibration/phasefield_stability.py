@@ -59,8 +59,8 @@ from _common import (  # noqa: E402
     write_summary,
 )
 
-from eulerian_vesicle.run.harness import Study, Variant  # noqa: E402
 from eulerian_vesicle.run import Simulation  # noqa: E402
+from eulerian_vesicle.run.harness import Study, Variant  # noqa: E402
 from eulerian_vesicle.run.scene import SceneWarning  # noqa: E402
 
 #: Steps of each no-fluid run (γt up to 80 γΔt: the relaxation's knee is at γt ≈ 2).
