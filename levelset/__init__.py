@@ -5,30 +5,33 @@ the fluid.  ρ is positive inside (docs/conventions.md).
 
 The backend (:class:`LevelSetBackend`) transports ρ spectrally and books its upkeep
 (reinitialization, :mod:`levelset.reinit`, imported on use).
+
+The names below are imported on first use, so that importing the light
+:mod:`levelset.config` (a scene's validation) loads none of the numerics (the
+backend's compiled kernels in particular).
 """
 
-from .backend import LevelSetBackend, LevelSetState
-from .energy import BendingForce, averaged_bending_energy, bending_force, helfrich_potential
-from .geometry import (
-    LevelSetGeometry,
-    LevelSetParameters,
-    LocalizationWindow,
-    level_set_geometry,
-    surface_laplacian,
-    weighted_surface_laplacian,
-)
+from __future__ import annotations
 
-__all__ = [
-    "LevelSetBackend",
-    "LevelSetState",
-    "LevelSetParameters",
-    "LocalizationWindow",
-    "LevelSetGeometry",
-    "level_set_geometry",
-    "surface_laplacian",
-    "weighted_surface_laplacian",
-    "BendingForce",
-    "averaged_bending_energy",
-    "bending_force",
-    "helfrich_potential",
-]
+from eulerian_vesicle._lazy import lazy_exports
+
+#: Public name → the submodule that defines it.
+_PUBLIC = {
+    "LevelSetBackend": ".backend",
+    "LevelSetState": ".backend",
+    "BendingForce": ".energy",
+    "averaged_bending_energy": ".energy",
+    "bending_force": ".energy",
+    "helfrich_potential": ".energy",
+    "LevelSetGeometry": ".geometry",
+    "LevelSetParameters": ".geometry",
+    "LocalizationWindow": ".geometry",
+    "level_set_geometry": ".geometry",
+    "surface_laplacian": ".geometry",
+    "weighted_surface_laplacian": ".geometry",
+}
+
+__all__ = sorted(_PUBLIC)
+
+
+__getattr__, __dir__ = lazy_exports(__name__, _PUBLIC, globals())

@@ -122,6 +122,18 @@ from eulerian_vesicle.numerics.timestepping import (
 )
 
 from . import kernels
+from .config import (
+    BENDING_STABILIZATIONS,
+    DEFAULT_CFL,
+    DEFAULT_FILTER_ORDER,
+    DEFAULT_LOCALIZATION_HALF_WIDTH_CELLS,
+    DEFAULT_LOCALIZATION_POWER,
+    DEFAULT_PROFILE_WIDTH_CELLS,
+    DEFAULT_REINITIALIZE_EVERY,
+    ENERGIES,
+    REINITIALIZATION_METHODS,
+    REINITIALIZATION_TOLERANCE,
+)
 from .geometry import LevelSetParameters, LocalizationWindow, filter_symbol
 
 __all__ = [
@@ -142,63 +154,12 @@ __all__ = [
     "window_heaviside",
 ]
 
-#: The averaged energies the backend offers (:mod:`levelset.energy`).
-ENERGIES = ("localized", "all-levels")
-
-#: Reinitialization methods (:mod:`levelset.reinit`).
-REINITIALIZATION_METHODS = ("closest-point",)
-
-#: Bending stabilizations (module docstring, docs/levelset.md).
-BENDING_STABILIZATIONS = ("smereka", "none")
-
 #: With projected constraints (area or volume multipliers) the stabilized bending bound
 #: is capped at this multiple of the unstabilized one.  Measured (ellipsoid relaxation,
 #: ν = 1, both projected, 300 fixed steps): the largest stable step is 3.6× the
 #: unstabilized bound at 24³ (0.0275 against 0.0077) and 14.7× at 32³; without the cap
 #: the reported bound (0.061 at 24³) was above the measured limit.
 SMEREKA_PROJECTED_GAIN = 3.0
-
-#: ``a/h`` of the window ``|ρ| < a`` by default.  The localized force differentiates
-#: ``w(ρ)`` spectrally, so the window should span many cells; but the levels it averages
-#: are offsets of ``Σ``, which turn singular at the focal distance (``0.27`` inside the
-#: rim of the paper's disc, 2.7 cells at 64³).  3 cells (6 across) is the compromise: on
-#: that disc at 64³, ``F/2`` is within 1.5 % (0.948-thick disc) and 4 % (0.809-thick) of
-#: the exact ``E``.
-DEFAULT_LOCALIZATION_HALF_WIDTH_CELLS = 3.0
-
-#: Power ``p`` of the window ``cos^{2p}`` (:class:`~levelset.geometry.LocalizationWindow`).
-DEFAULT_LOCALIZATION_POWER = 3
-
-#: ``λ/h`` of the indicator profile ``g(d) = λ(√π/2) erf(d/λ)``.  At ``λ = 5h`` the window
-#: ``|ρ| < 3h`` lies where ``g' > 0.69`` (levels still spaced like distances), and a kink
-#: of ``d`` at the distance ``D`` is damped by ``e^{−D²/λ²}`` (1.3e-3 at 13 cells).
-DEFAULT_PROFILE_WIDTH_CELLS = 5.0
-
-#: Order ``p`` of the default exponential filter ``exp(−36 (|n|/(N/2))^p)`` of the energy.
-#: ``p = 8`` keeps ``σ > 0.87`` below half the Nyquist wavenumber and ``σ = 0.25`` at the
-#: fluid's 2/3 cutoff (modes the fluid never sees), and removes what aliasing and Gibbs
-#: put above it.  Measured (erf profile, window 3 cells): the bending force on a sphere
-#: (zero in the continuum) falls from max 11 to 0.26 at 64³ (6.6 to 0.055 at 32³) while
-#: ``F/2E − 1`` stays −5.7e-5; the spurious currents around a sphere at rest fall 2–6×
-#: (``tests/test_levelset_backend.py``); and the paper's disc in the jet runs to
-#: ``t = 0.0257`` at 48³ and 64³, where without the filter it blows up at ``t ≈ 0.019``.
-DEFAULT_FILTER_ORDER = 8
-
-#: Reinitialize every this many steps by default (when the spacing has left the
-#: tolerance).  The paper's jet shears the levels around the membrane by
-#: ``|∂_r u_z| Δt ≈ 0.04`` per step at CFL 0.2, so ``|∇ρ|`` departs from 1 by ≈ 20 %
-#: between reinitializations; without them the window collapses in the shear layer and
-#: the run blows up (``t ≈ 0.012`` at 64³, ``t ≈ 0.019`` at 48³ with the filter).  Cost at
-#: 64³: one reinitialization ≈ 2–4 s against ≈ 0.04 s per coupled step.
-DEFAULT_REINITIALIZE_EVERY = 5
-
-#: Reinitialize when the level spacing ``s = |∇Sρ|/g'(g⁻¹(Sρ))`` departs from the
-#: profile's (``s = 1``) by more than this anywhere within :data:`SPACING_BAND_CELLS`
-#: of the membrane.  The paper's jet shears the levels by ``|∂_r u_z|Δt ≈ 0.04``
-#: a step at CFL 0.2, so 0.1 reinitializes every 2–3 steps there, well before the window
-#: collapses (the old fixed cadence of 5 steps let ``s`` reach 1.2); a relaxation, whose
-#: levels strain slowly, rarely reaches it.  ``0`` reinitializes at every check.
-REINITIALIZATION_TOLERANCE = 0.1
 
 #: The level spacing ``s`` (the reinitialization's trigger, the stabilization's cutoff)
 #: is measured where ``|Sρ| < SPACING_BAND_CELLS·h``: within a cell of the membrane,
@@ -212,9 +173,6 @@ SPACING_BAND_CELLS = 1.0
 #: differentiates the peaks ``|Δρ|/(2δ)`` of ``H_δ`` there and needs ``δ ≳ |∇²ρ| h``.
 DEFAULT_GRADIENT_REGULARIZATION = {"localized": 1e-2, "all-levels": 0.1}
 
-#: Advective bound ``Δt Σ_a max|u_a|/h_a ≤ cfl``: AB3 (ETD3 with the zero symbol) damps
-#: spectral advection up to ``θ = π·cfl = 0.72`` (cfl 0.23); 0.2 keeps a margin.
-DEFAULT_CFL = 0.2
 #: The Courant number's form of the level set's advective bound
 #: (:data:`eulerian_vesicle.numerics.timestepping.COURANT_FORMS`): the sum over axes, which
 #: bounds ``θ`` for every direction of the flow (the transport has no damping).
@@ -236,6 +194,11 @@ PROFILE_SPECTRUM_CUTOFF = 4.0
 
 #: The level-set bending modulus ``κ`` (``F`` per level is ``∫H² = ∫¼(Δζ)²``).
 LEVEL_SET_BENDING_MODULUS = 0.5
+
+#: The narrowest region the level set resolves, in grid spacings
+#: (:meth:`LevelSetBackend.resolved_width`): across a thinner one the zero level of
+#: the sampled field reconnects on the grid scale.
+RESOLVED_CELLS = 2.0
 
 #: Newton iterations and relative tolerance of the constraint projection.
 PROJECTION_MAX_ITERATIONS = 8
@@ -1071,6 +1034,11 @@ class LevelSetBackend:
         )
 
     # -- what the run's blow-up guard says of the resolution -------------------------
+    def resolved_width(self, state: LevelSetState) -> float:
+        """Return :data:`RESOLVED_CELLS` grid spacings (length): a sharp surface needs a
+        node on each side of each wall to keep two walls apart on the grid."""
+        return RESOLVED_CELLS * min(self.grid.spacing)
+
     def resolution_hint(self, state: LevelSetState) -> str | None:
         """Name the resolution a blow-up may come from: nothing beyond the step bound.
 

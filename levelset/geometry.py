@@ -79,6 +79,8 @@ from eulerian_vesicle.numerics import spectral
 from eulerian_vesicle.numerics.fft import Transform
 from eulerian_vesicle.numerics.grid import Grid
 
+from .config import FILTERS
+
 __all__ = [
     "LocalizationWindow",
     "LevelSetParameters",
@@ -91,9 +93,6 @@ __all__ = [
     "surface_laplacian",
     "weighted_surface_laplacian",
 ]
-
-#: Spectral filters accepted by :attr:`LevelSetParameters.filter`.
-FILTERS = ("none", "exponential")
 
 
 @dataclass(frozen=True)

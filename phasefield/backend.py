@@ -136,6 +136,15 @@ from eulerian_vesicle.numerics.timestepping import (
 
 from . import functional as _functional
 from . import sav as _sav
+from .config import (
+    DEFAULT_CFL,
+    DEFAULT_INTERFACE_WIDTH_CELLS,
+    DEFAULT_MOBILITY,
+    DEFAULT_SAV_RELAXATION,
+    DEFAULT_SCHEME,
+    DEFAULT_STABILIZATION,
+    PHASEFIELD_SCHEMES,
+)
 from .functional import BENDING_NORMALIZATION, FunctionalTerms, PhaseFieldParameters, functional_terms
 
 __all__ = [
@@ -150,43 +159,9 @@ __all__ = [
     "DEFAULT_CFL",
 ]
 
-#: ``ε/h`` by default: the paper's ``ε = 0.2454`` at ``64³`` on ``[−π, π)³``; the
-#: discretization error of ``G_h`` is ``≲ 1e-9`` there (:mod:`phasefield.functional`).
-DEFAULT_INTERFACE_WIDTH_CELLS = 2.5
-
-#: Default mobility ``γ`` (length⁴ per energy·time).  The paper's asymptotics (§4) need
-#: ``γ ≪ ε³`` (``ε³ = 0.0148`` at the paper's ``ε``) so that the relaxation does not
-#: compete with transport; ``1e-3`` is ``ε³/15`` there, while the profile still relaxes
-#: at the rate ``γ·4/(c0 ε³) ≈ 0.07`` per unit time.  Scenes with strong flows need a
-#: larger ``γ`` to keep the profile resolved (``studies/paper_scene.py``).
-DEFAULT_MOBILITY = 1e-3
-
-#: Default ``σ``: 1, the exact bulk Hessian (module docstring: no bulk remainder, no
-#: large-step overshoot; the largest step with a monotone ``G_ε`` is largest there).
-DEFAULT_STABILIZATION = 1.0
-
-#: Default advective CFL number of the explicit transport ``u·∇φ``.  ETD2 treats it like
-#: Adams–Bashforth 2, which amplifies the eigenvalues ``iθ`` (``θ = π·CFL``) by
-#: ``≈ 1 + θ⁴/4`` per step unless ``c`` damps them (only for large ``γ``).  Measured on
-#: the paper's jet (64³, γ = 1e-3, prescribed flow): blow-up within 36 steps at CFL 0.3
-#: and 11 at 0.5; at 0.2, ``G_ε`` agrees with CFL 0.05 to 1e-4 over 1000 steps (32³) and
-#: the coupled scene with a quarter step to 0.2 % (``studies/calibration/phasefield_stability.py``).
-DEFAULT_CFL = 0.2
-
-#: The phase field's time schemes: ``"sav"`` (relaxed scalar auxiliary variable,
-#: :mod:`phasefield.sav`: a modified energy decreases at every ``Δt``), ``"etd2"`` and
-#: ``"etd1"`` (exponential time differencing, stable for a bounded ``Δt``).
-PHASEFIELD_SCHEMES = ("sav", "etd2", "etd1")
-
-#: Default scheme: the energy-stable one (``docs/phasefield.md`` compares them).
-DEFAULT_SCHEME = "sav"
-
-#: ``η`` of the SAV relaxation: the fraction of the physical dissipation ``γΔt‖μ‖²``
-#: that relaxing ``r`` towards the true energy may give back (besides all of the
-#: numerical dissipation).  ``Ẽ`` then still falls by ``(1 − η)γΔt‖μ‖²`` a step.
-#: Jiang, Zhang & Zhao (2022) use values in ``[0, 1)``; 0.5 lets the modified energy
-#: track the true one even when a large step's linearization is poor.
-DEFAULT_SAV_RELAXATION = 0.5
+#: The largest shortfall of the field from its bulk value ``±1`` between two walls of
+#: the membrane at which they still count as separate (:meth:`PhaseFieldBackend.resolved_width`).
+PROFILE_OVERLAP = 0.05
 
 #: Newton iterations and tolerance of the constraint projection (relative to the
 #: target); the correction is O(Δt³) per step, so one iteration reaches it.
@@ -1061,6 +1036,17 @@ class PhaseFieldBackend:
         return history_from_arrays(arrays, "transport")
 
     # -- what the run's blow-up guard says of the resolution -------------------------
+    def resolved_width(self, state: PhaseFieldState) -> float:
+        """Return the separation below which two walls of the membrane overlap (length).
+
+        Two profiles ``φ = tanh(d/(√2 ε))`` a distance ``s`` apart leave the field
+        between them short of the bulk value by ``1 − tanh(s/(2√2 ε)) ≈ 2 e^{−s/(√2 ε)}``;
+        that stays below :data:`PROFILE_OVERLAP` for ``s ≥ √2 ε ln(2/PROFILE_OVERLAP)``
+        (5.2 ε).  Closer walls feel each other through the diffuse energy: the sharp
+        membrane they stand for has no such interaction.
+        """
+        return math.sqrt(2.0) * self.interface_width * math.log(2.0 / PROFILE_OVERLAP)
+
     def resolution_hint(self, state: PhaseFieldState) -> str | None:
         """Name the resolution a blow-up may come from: ``ε`` against the grid."""
         eps, h = self.interface_width, min(self.grid.spacing)

@@ -91,6 +91,8 @@ from eulerian_vesicle.numerics import spectral
 from eulerian_vesicle.numerics.fft import Transform
 from eulerian_vesicle.numerics.grid import Grid
 
+from .config import VOLUME_FUNCTIONALS
+
 __all__ = [
     "BENDING_NORMALIZATION",
     "AREA_NORMALIZATION",
@@ -114,10 +116,6 @@ BENDING_NORMALIZATION = 8.0 * math.sqrt(2.0) / 3.0
 
 #: ``c1 = 2√2/3``: makes ``S_ε → area`` for the tanh profile (docs/phasefield.md).
 AREA_NORMALIZATION = 2.0 * math.sqrt(2.0) / 3.0
-
-#: The volume functionals ``V = ∫ g(φ)``: ``"interface"``, ``g = (3φ − φ³)/2`` (the
-#: default: ``g'(±1) = 0``), and ``"bulk"``, ``g = φ`` (the paper's ``∫φ``).
-VOLUME_FUNCTIONALS = ("interface", "bulk")
 
 
 @dataclass(frozen=True, eq=False)

@@ -590,21 +590,24 @@ def test_backend_values_are_typed_at_load(changes, fragments):
 # --- Part C: the remaining semantic checks (and the load-time checks that keep bad input fast) ------------------
 
 
-def test_backend_defaults_are_read_without_importing_the_backend():
-    """The keywords read from the backends' source equal their signatures (so validating a scene
-    imports no numerics, and a backend that adds a keyword makes it allowed)."""
+def test_backend_configs_declare_the_constructors_keywords():
+    """Each backend's configuration class declares exactly its constructor's keywords, with the
+    same defaults (a scene's table is validated from the declaration, before the backend is
+    imported, and a keyword the constructor adds must be declared)."""
+    import dataclasses
     import importlib
     import inspect
 
-    from eulerian_vesicle.model.backend import BACKENDS
-    from eulerian_vesicle.run.scene import _static_defaults
+    from eulerian_vesicle.model.backend import BACKENDS, backend_spec
 
-    for name, target in BACKENDS.items():
-        module, cls = target.split(":")
+    for name in BACKENDS:
+        spec = backend_spec(name)
+        module, cls = spec.target.split(":")
         real = getattr(importlib.import_module(module), cls)
         expected = {p: v.default for p, v in inspect.signature(real.__init__).parameters.items()
                     if p not in ("self", "grid", "transform", "physics")}
-        assert _static_defaults(target) == expected, name
+        declared = {f.name: f.default for f in dataclasses.fields(spec.config)}
+        assert declared == expected, name
 
 
 #: (backend, key, a value the rule refuses, the value at the rule's edge that it accepts)
@@ -631,7 +634,8 @@ RANGE_CASES = [
 
 @pytest.mark.parametrize("backend, key, bad, good", RANGE_CASES, ids=[f"{c[0]}.{c[1]}" for c in RANGE_CASES])
 def test_backend_ranges_at_load_agree_with_the_backends(backend, key, bad, good, transform_factory):
-    """Each load-time rule (scene.BACKEND_RANGES) refuses what the backend refuses and accepts its edge."""
+    """Each load-time rule (the backend's configuration class) refuses what the backend refuses and
+    accepts its edge."""
     from eulerian_vesicle.model.backend import BackendConfigError, make_backend
 
     doc = base(backend__name=backend, **{f"{backend}__{key}": bad})
@@ -657,6 +661,10 @@ def test_backend_ranges_at_load_agree_with_the_backends(backend, key, bad, good,
     ({"numerics__threads": 5000}, ["'numerics.threads' = 5000", "<= 1024"]),
     ({"membrane__spontaneous_curvature": 3.0}, ["'membrane.spontaneous_curvature' = 3.0", "|κ| h < 1"]),
     ({"phasefield__cfl": 0.25}, ["'phasefield.cfl' = 0.25", "0.2303", "Adams-Bashforth 3"]),
+    ({"backend__name": "levelset", "membrane__spontaneous_curvature": 0.5},
+     ["'membrane.spontaneous_curvature' = 0.5", "must be 0 with the level set"]),
+    ({"backend__name": "levelset", "fluid__model": "prescribed", "flow__kind": "shear", "levelset__cfl": 1.5},
+     ["'levelset.cfl' = 1.5", "must be > 0 and <= 1"]),
 ])
 def test_values_a_run_cannot_use(changes, fragments):
     check_rejects(base(**changes), *fragments)

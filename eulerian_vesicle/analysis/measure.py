@@ -179,6 +179,7 @@ def measure_surface(
     order: int = DEFAULT_ORDER,
     quadrature_degree: int = QUADRATURE_DEGREE,
     timings: dict | None = None,
+    thickness_cap: float | None = None,
 ) -> SurfaceMeasures:
     """Measure the surface ``field = level`` of a periodic field.
 
@@ -214,6 +215,9 @@ def measure_surface(
     timings : dict, optional
         If given, filled with the wall time in seconds of each stage (keys of
         :data:`STAGES`; ``benchmarks/bench_geometry.py`` prints them).
+    thickness_cap : float, optional
+        The widest feature the thinnest-feature figure measures (length; at least
+        :data:`THICKNESS_CAP_CELLS` grid spacings, the default).
 
     Returns
     -------
@@ -300,7 +304,7 @@ def measure_surface(
     gauss = float(2.0 * math.pi * mesh.n_vertices - math.fsum(quad.angle_sum))
     clock("sums")
     thick = thinnest_feature(projected, mesh.faces, mesh.lengths, mesh.origin, normals=vertex_normal,
-                             cap=THICKNESS_CAP_CELLS * hmin)
+                             cap=max(THICKNESS_CAP_CELLS * hmin, thickness_cap or 0.0))
     clock("thickness")
     exported = _export_mesh(mesh, lifted, bool(wraps.any()))
     clock("sums")

@@ -137,7 +137,7 @@ def _shrink(tree, points: np.ndarray, directions: np.ndarray, lengths: np.ndarra
 
 
 def _stopping_vertex(tree, centres, radii, m, directions, rows) -> np.ndarray:
-    """The vertex nearest each ball's centre that lies in the ball and faces back, or −1.
+    """Return the vertex nearest each ball's centre that lies in it and faces back (or −1).
 
     A vertex faces back when its own direction into the region points against ``m``.
     The :data:`NEIGHBOURS` nearest vertices are examined first; where all of them lie

@@ -205,6 +205,15 @@ class InterfaceBackend(Protocol[S]):
         ``None``: nothing beyond its step bound."""
         ...
 
+    def resolved_width(self, state: S) -> float:
+        """The narrowest feature the backend represents faithfully (length).
+
+        A region on either side of the membrane narrower than this (the ruler's
+        thinnest feature, :mod:`eulerian_vesicle.analysis.thickness`) is under-resolved:
+        the run writes an ``under-resolved`` event (``docs/run_directory.md``).
+        """
+        ...
+
     def to_arrays(self, state: S) -> dict[str, np.ndarray]:
         """The state as named arrays (scalars as 0-d arrays) for a pickle-free checkpoint."""
         ...
@@ -214,16 +223,69 @@ class InterfaceBackend(Protocol[S]):
         ...
 
 
-#: Backend name → "module:Class".  Resolved lazily, so the core never imports a
-#: backend by name and a third backend costs one line.
+#: Backend name → ``"module:SPEC"``: where the backend's declaration (a
+#: :class:`~eulerian_vesicle.model.config.BackendSpec`) lives, in a light module that
+#: loads no numerics.  Resolved lazily (:func:`backend_spec`), so the core never
+#: imports a backend by name; a third backend costs one line here, or one call of
+#: :func:`register_backend` at run time.
 BACKENDS = {
-    "phasefield": "phasefield.backend:PhaseFieldBackend",
-    "levelset": "levelset.backend:LevelSetBackend",
+    "phasefield": "phasefield.config:SPEC",
+    "levelset": "levelset.config:SPEC",
 }
+
+__all__ += ["backend_spec", "register_backend"]
 
 
 class BackendConfigError(ValueError):
     """A backend refused its numerical parameters (the message names the table and why)."""
+
+
+def register_backend(name: str, target: str) -> None:
+    """Register the backend ``name``, declared by the ``BackendSpec`` at ``target`` (``"module:SPEC"``).
+
+    The same as ``BACKENDS[name] = target``; the declaration is imported (and checked)
+    when a scene names the backend or holds its table.
+
+    Raises
+    ------
+    ValueError
+        ``name`` is ``"none"`` (a scene's fluid-only run), not an identifier, or
+        ``target`` is not ``"module:attribute"``.
+    """
+    if not (isinstance(name, str) and name.isidentifier() and name != "none"):
+        raise ValueError(f"backend name {name!r} must be an identifier other than 'none'")
+    if not isinstance(target, str) or target.count(":") != 1:
+        raise ValueError(f"backend {name!r}: target {target!r} must be 'module:SPEC'")
+    BACKENDS[name] = target
+
+
+def backend_spec(name: str):
+    """Return the :class:`~eulerian_vesicle.model.config.BackendSpec` registered as ``name``.
+
+    Imports only the module of the declaration (a light one: no numerics).
+
+    Raises
+    ------
+    ValueError
+        ``name`` is not registered.
+    ImportError
+        The declaration's module cannot be imported (the backend is not installed).
+    TypeError
+        What the registry names is not a ``BackendSpec``, or declares another name.
+    """
+    from .config import BackendSpec
+
+    try:
+        target = BACKENDS[name]
+    except KeyError:
+        raise ValueError(f"backend {name!r} is not one of {', '.join(BACKENDS)}") from None
+    module, attribute = target.split(":")
+    spec = getattr(importlib.import_module(module), attribute)
+    if not isinstance(spec, BackendSpec):
+        raise TypeError(f"backend {name!r}: {target} is a {type(spec).__name__}, not a BackendSpec")
+    if spec.name != name:
+        raise TypeError(f"backend {name!r}: {target} declares the backend {spec.name!r}")
+    return spec
 
 
 def make_backend(
@@ -231,18 +293,43 @@ def make_backend(
     grid: Grid,
     transform: Transform,
     physics: MembranePhysics,
-    params: Mapping[str, Any] | None = None,
+    config: Any = None,
 ) -> InterfaceBackend:
-    """Build the backend registered as ``name`` with its own numerical ``params``."""
-    try:
-        target = BACKENDS[name]
-    except KeyError:
-        raise ValueError(f"backend {name!r} is not one of {', '.join(BACKENDS)}") from None
-    module, cls = target.split(":")
+    """Build the backend registered as ``name`` with its own numerical configuration.
+
+    Parameters
+    ----------
+    name : str
+        A key of :data:`BACKENDS`.
+    grid, transform, physics
+        The shared grid and FFT, and the membrane physics.
+    config : dataclass instance, mapping or None
+        The backend's configuration (an instance of its spec's ``config`` class, as a
+        scene holds it), or a mapping of some of its keywords (the rest take the
+        backend's defaults), or ``None`` (every default).
+
+    Raises
+    ------
+    BackendConfigError
+        The backend refused a value (the message names its table).
+    """
+    import dataclasses
+
+    spec = backend_spec(name)
+    if config is None:
+        kwargs: dict[str, Any] = {}
+    elif isinstance(config, Mapping):
+        kwargs = dict(config)
+    elif isinstance(config, spec.config):
+        kwargs = dataclasses.asdict(config)
+    else:
+        raise BackendConfigError(f"scene table [{name}]: the configuration is a {type(config).__name__}, "
+                                 f"not a {spec.config.__name__} or a mapping of its keywords")
+    module, cls = spec.target.split(":")
     backend_cls = getattr(importlib.import_module(module), cls)
     try:
-        return backend_cls(grid, transform, physics, **dict(params or {}))
+        return backend_cls(grid, transform, physics, **kwargs)
     except (ValueError, TypeError) as exc:
-        # a value the scene's type check let through but the backend's range check did
-        # not: reported as bad input, naming the table, before anything is written
+        # a value the scene's checks let through but the backend's own did not:
+        # reported as bad input, naming the table, before anything is written
         raise BackendConfigError(f"scene table [{name}]: {exc}") from None

@@ -97,7 +97,7 @@ def assemble(scene: Scene) -> Assembly:
             flow_u = velocity_field(scene.flow.kind, scene.flow.params, grid)
     backend = None
     if scene.backend.name != "none":
-        backend = make_backend(scene.backend.name, grid, transform, scene.membrane, scene.backend.params)
+        backend = make_backend(scene.backend.name, grid, transform, scene.membrane, scene.backend.config)
     zone = None
     if scene.outflow is not None:
         z = scene.outflow

@@ -482,6 +482,7 @@ def _float(text: str) -> float:
 
 def _parser() -> argparse.ArgumentParser:
     from .._version import __version__
+    from ..model.backend import BACKENDS  # the registry: its names, no backend imported
 
     parser = _Parser(prog="eulerian-vesicle", description=__doc__.splitlines()[0], epilog=_EPILOG,
                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -494,7 +495,7 @@ def _parser() -> argparse.ArgumentParser:
     p = sub.add_parser("run", help="run a scene (or resume or extend a run)", epilog=_EPILOG,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("scene", nargs="?", help="a scene file or the name of a shipped scene")
-    p.add_argument("--backend", choices=["phasefield", "levelset", "none"], help="swap the interface model")
+    p.add_argument("--backend", choices=[*BACKENDS, "none"], help="swap the interface model")
     p.add_argument("--out", help="run directory (default runs/<scene>-<backend>); must be new or empty")
     p.add_argument("--overwrite", action="store_true",
                    help="clear an existing run directory first (only a run's files; anything else is refused)")

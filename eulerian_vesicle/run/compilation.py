@@ -21,8 +21,14 @@ numba, an edited kernel, a deleted ``__pycache__`` (the stamp goes with it) or a
 killed while compiling says so again next time.  A wrong answer costs only the
 message (the kernels compile, or load, either way).
 
-The seconds quoted (:data:`COMPILE_SECONDS`) were measured with an empty
-``NUMBA_CACHE_DIR`` on 2 shared cores (a whole first run minus a cached one).
+The seconds quoted (:data:`COMPILE_SECONDS`, and each backend's in its declaration,
+``BackendSpec.kernel_modules``) were measured with an empty ``NUMBA_CACHE_DIR`` on 2
+shared cores (a whole first run minus a cached one).
+
+A kernel module is named by a key: the core's are :data:`KERNEL_MODULES`' keys; a
+backend's is the backend's name where it declares one module, else
+``<backend>.<stem>`` with the file's stem stripped of a leading ``_`` and a trailing
+``_kernels`` (:func:`kernel_modules`).
 """
 
 from __future__ import annotations
@@ -35,21 +41,47 @@ import sys
 from pathlib import Path
 from typing import Iterable
 
-__all__ = ["KERNEL_MODULES", "COMPILE_SECONDS", "modules_of", "pending", "mark_compiled", "notice",
-           "stamp_path"]
+__all__ = ["KERNEL_MODULES", "COMPILE_SECONDS", "kernel_modules", "modules_of", "pending", "mark_compiled",
+           "notice", "stamp_path"]
 
-#: Kernel modules, by the part of a run that uses them: (package, file in it).
+#: The core's kernel modules, by the part of a run that uses them: (package, file in it).
+#: A backend declares its own (``BackendSpec.kernel_modules``; :func:`kernel_modules`).
 KERNEL_MODULES = {
     "fluid": ("eulerian_vesicle", "model/fluid_kernels.py"),
     "geometry": ("eulerian_vesicle", "analysis/_kernels.py"),
-    "phasefield.sav": ("phasefield", "_sav_kernels.py"),
-    "phasefield.functional": ("phasefield", "_functional_kernels.py"),
-    "levelset": ("levelset", "kernels.py"),
 }
 
-#: Seconds to compile each module's kernels (measured: ``NUMBA_CACHE_DIR`` empty, 32³).
-COMPILE_SECONDS = {"fluid": 5, "geometry": 30, "phasefield.sav": 3, "phasefield.functional": 3,
-                   "levelset": 10}
+#: Seconds to compile each core module's kernels (measured: ``NUMBA_CACHE_DIR`` empty, 32³).
+COMPILE_SECONDS = {"fluid": 5, "geometry": 30}
+
+
+def _backend_modules(spec) -> dict[str, tuple[str, str, float]]:
+    """Key → (package, file, seconds) of a backend's declared kernel modules."""
+    entries = list(spec.kernel_modules)
+    if len(entries) == 1:
+        return {spec.name: tuple(entries[0])}
+    out = {}
+    for package, relative, seconds in entries:
+        stem = Path(relative).stem.lstrip("_").removesuffix("_kernels")
+        out[f"{spec.name}.{stem}"] = (package, relative, seconds)
+    return out
+
+
+def kernel_modules() -> dict[str, tuple[str, str, float]]:
+    """Return every kernel module a run may compile: key → (package, file in it, compile seconds).
+
+    The core's (:data:`KERNEL_MODULES`) and each registered backend's whose declaration
+    can be imported (a light import: no numerics).
+    """
+    from ..model.backend import BACKENDS, backend_spec
+
+    out = {k: (*v, COMPILE_SECONDS.get(k, 5)) for k, v in KERNEL_MODULES.items()}
+    for name in list(BACKENDS):
+        try:
+            out.update(_backend_modules(backend_spec(name)))
+        except (ImportError, TypeError, ValueError):  # not installed, or not a declaration
+            continue
+    return out
 
 
 def _source(package: str, relative: str) -> Path | None:
@@ -69,15 +101,16 @@ def _source(package: str, relative: str) -> Path | None:
 
 def modules_of(scene) -> list[str]:
     """Return the kernel modules (keys of :data:`KERNEL_MODULES`) a run of ``scene`` uses."""
+    from ..model.backend import backend_spec
+
     out = []
     if scene.fluid.model.value in ("navier-stokes", "stokes"):
         out.append("fluid")
-    if scene.backend.name == "phasefield":
-        out += ["phasefield.sav", "phasefield.functional"]
-    elif scene.backend.name == "levelset":
-        out.append("levelset")
-    if scene.backend.name != "none" and (scene.output.mesh_every > 0 or scene.backend.name == "levelset"):
-        out.append("geometry")  # the ruler, and the level set's reinitialization
+    if scene.backend.name != "none":
+        spec = backend_spec(scene.backend.name)
+        out += list(_backend_modules(spec))
+        if scene.output.mesh_every > 0 or spec.uses_ruler_kernels:
+            out.append("geometry")  # the ruler (measuring the surface, or inside the backend's step)
     return out
 
 
@@ -111,7 +144,7 @@ def _fallback_dir() -> Path:
 
 def stamp_path(module: str) -> Path | None:
     """Return the stamp of ``module`` (:data:`KERNEL_MODULES` key), ``None`` if its source is missing."""
-    package, relative = KERNEL_MODULES[module]
+    package, relative, _ = kernel_modules()[module]
     source = _source(package, relative)
     if source is None:
         return None
@@ -151,7 +184,8 @@ def mark_compiled(modules: Iterable[str]) -> None:
             if p is None or p.exists():
                 continue
             p.parent.mkdir(parents=True, exist_ok=True)
-            p.write_text(f"numba kernels of {KERNEL_MODULES[m][0]}/{KERNEL_MODULES[m][1]} compiled and cached\n")
+            package, relative, _ = kernel_modules()[m]
+            p.write_text(f"numba kernels of {package}/{relative} compiled and cached\n")
         except OSError:
             pass
 
@@ -161,6 +195,7 @@ def notice(modules: Iterable[str]) -> str | None:
     modules = list(modules)
     if not modules:
         return None
-    seconds = sum(COMPILE_SECONDS.get(m, 5) for m in modules)
+    known = kernel_modules()
+    seconds = sum(known[m][2] if m in known else 5 for m in modules)
     seconds = max(5, int(5 * round(seconds / 5)))
     return f"compiling numerical kernels, once per machine, about {seconds} s"

@@ -4,7 +4,8 @@ A run's peak resident memory is the libraries it loads plus a number of arrays t
 size of the grid: ``estimate = libraries + fields · 8 N³ (+ constants)``, ``N³`` the
 number of grid nodes, a "field" one float64 array on the grid (a complex half
 spectrum of one component counts as one).  The counts are per component of the scene
-(:data:`FIELDS`) and were measured (``peak_memory_bytes`` of ``summary.json``, the
+(:data:`FIELDS` for the shared parts, each backend's own in its declaration:
+``BackendSpec.memory``, :mod:`eulerian_vesicle.model.config`) and were measured (``peak_memory_bytes`` of ``summary.json``, the
 peak resident set of the run) at 32³, 48³, 64³ and 96³ on 13 configurations
 (``benchmarks/bench_memory.py`` prints the table and the error of the estimate;
 ``tests/test_run.py`` checks it at 32³ and, marked slow, 64³).  They include what a
@@ -24,6 +25,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Mapping
 
+from ..model.backend import backend_spec
+from .scene import backend_context
+
 __all__ = ["MemoryEstimate", "estimate", "available_bytes", "format_bytes", "components", "reinitializes",
            "FIELDS", "LIBRARIES", "COMPILE_BYTES", "REINITIALIZATION_BYTES"]
 
@@ -34,30 +38,26 @@ MiB = 2**20
 #: ``measurement`` (scikit-image and trimesh, loaded by the surface measurement).
 LIBRARIES = {"core": 193 * MiB, "measurement": 33 * MiB}
 
-#: The level set's reinitialization (when a flow carries the surface, so that its
-#: profile drifts and is rebuilt) evaluates its interpolant on chunks of
-#: ``geometry.interpolation.CHUNK_POINTS`` points, inside the step: a working set of
-#: this many bytes on top of the step's fields, whatever the grid.
+#: A backend's reinitialization (when a flow carries the surface, so that its profile
+#: drifts and is rebuilt; ``BackendSpec.reinitializes``, the level set's) evaluates the
+#: ruler's interpolant on chunks of ``geometry.interpolation.CHUNK_POINTS`` points,
+#: inside the step: a working set of this many bytes on top of the step's fields,
+#: whatever the grid.
 REINITIALIZATION_BYTES = 116 * MiB
 
 #: Extra resident memory while numba compiles the kernels (a first run on a machine;
 #: measured 50 MiB for the fluid alone, 150–230 MiB with a backend and the ruler).
 COMPILE_BYTES = 200 * MiB
 
-#: Grid fields (float64 arrays of ``N³``) at the peak, per component (fitted to the
-#: measured peaks; ``benchmarks/bench_memory.py``).
+#: Grid fields (float64 arrays of ``N³``) at the peak, per shared component (fitted to
+#: the measured peaks with the backends' own, ``BackendSpec.memory``;
+#: ``benchmarks/bench_memory.py``).
 FIELDS = {
     "grid_and_fft": 5.0,            # wavenumbers, masks, the FFT plans' aligned buffers
     "fluid.navier-stokes": 39.0,    # û, u, the ETD history, the step's work arrays and recycling pools
     "fluid.stokes": 29.0,
     "fluid.prescribed": 7.0,        # the flow and the copies the coupling keeps
-    "backend.phasefield": 23.0,     # φ, φ̂, ∇φ, the functional's terms, the SAV step
-    "backend.phasefield.etd": 24.0,
-    "backend.levelset": 54.0,       # ρ̂, ρ, the curvature terms, the localized energy's arrays
-    "coupled.phasefield": 27.0,     # the force, the transport history (with a dynamic fluid)
-    "coupled.phasefield.energy-stable": 11.0,
-    "coupled.levelset": 37.0,       # the velocities of the transport history, the force
-    "coupled.prescribed": 13.0,
+    "coupled.prescribed": 13.0,     # a membrane in a prescribed flow (any backend)
     "outflow": 1.5,                 # the zone's masks and target flow
     "observer.surface": 6.5,        # marching cubes and the field's curvature
     "observer.fields": 4.0,         # the VTK writer's copy
@@ -106,7 +106,7 @@ class MemoryEstimate:
             lines.append(f"  {name:34s} {n:6g} fields  {format_bytes(n * self.field_bytes):>10s}")
         lines.append(f"  {'libraries':34s} {'':6s}         {format_bytes(self.libraries_bytes):>10s}")
         if self.constant_bytes:
-            lines.append(f"  {'level-set reinitialization':34s} {'':6s}         "
+            lines.append(f"  {'reinitialization':34s} {'':6s}         "
                          f"{format_bytes(self.constant_bytes):>10s}")
         if self.compile_bytes:
             lines.append(f"  {'compiling the kernels (once)':34s} {'':6s}         {format_bytes(self.compile_bytes):>10s}")
@@ -131,19 +131,11 @@ def components(scene) -> dict[str, float]:
     if model != "none":
         parts[f"fluid.{model}"] = FIELDS[f"fluid.{model}"]
     backend = scene.backend.name
-    if backend == "phasefield":
-        scheme = scene.backend.params.get("scheme", "sav")
-        key = "backend.phasefield" if scheme == "sav" else "backend.phasefield.etd"
-        parts[key] = FIELDS[key]
-    elif backend == "levelset":
-        parts["backend.levelset"] = FIELDS["backend.levelset"]
-    if backend != "none" and dynamic:
-        key = f"coupled.{backend}"
-        if backend == "phasefield" and scene.time.coupling == "energy-stable":
-            key = "coupled.phasefield.energy-stable"
-        parts[key] = FIELDS[key]
-    elif backend != "none" and model == "prescribed":
-        parts["coupled.prescribed"] = FIELDS["coupled.prescribed"]
+    if backend != "none":
+        # the backend's own state and, with a dynamic fluid, what the coupling keeps for it
+        parts.update(_spec(scene).memory(scene.backend.config, backend_context(scene)))
+        if not dynamic and model == "prescribed":
+            parts["coupled.prescribed"] = FIELDS["coupled.prescribed"]
     if scene.outflow is not None:
         parts["outflow"] = FIELDS["outflow"]
     if backend != "none" and scene.output.mesh_every > 0:
@@ -153,17 +145,22 @@ def components(scene) -> dict[str, float]:
     return parts
 
 
+def _spec(scene):
+    return backend_spec(scene.backend.name)
+
+
 def reinitializes(scene) -> bool:
-    """Return whether the run's level set is carried by a flow (its reinitialization then runs)."""
-    return (scene.backend.name == "levelset" and scene.fluid.model.value != "none"
-            and scene.flow.kind != "zero")
+    """Return whether the run's backend rebuilds its indicator in the step (``BackendSpec.reinitializes``)."""
+    if scene.backend.name == "none":
+        return False
+    return bool(_spec(scene).reinitializes(scene.backend.config, backend_context(scene)))
 
 
 def estimate(scene, *, compiling: bool = False) -> MemoryEstimate:
     """Return the estimated peak memory of a run of ``scene`` (nothing is allocated).
 
-    ``libraries + fields · 8N³``, plus :data:`REINITIALIZATION_BYTES` for a level set
-    carried by a flow (:func:`reinitializes`) and :data:`COMPILE_BYTES` when the run
+    ``libraries + fields · 8N³``, plus :data:`REINITIALIZATION_BYTES` for a backend
+    that reinitializes (:func:`reinitializes`) and :data:`COMPILE_BYTES` when the run
     compiles the kernels.
 
     Parameters

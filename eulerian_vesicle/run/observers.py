@@ -24,6 +24,7 @@ that asks for it.
 
 from __future__ import annotations
 
+import math
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -100,8 +101,10 @@ class Output:
             from .. import analysis as geometry
 
             b, g = self.assembly.backend, self.assembly.grid
+            # the thinnest-feature figure must reach past the backend's resolved width
+            cap = 1.25 * b.resolved_width(self.state.interface)
             self._surface = geometry.measure_surface(b.indicator(self.state.interface), g.spacing, g.origin,
-                                                     profile=b.indicator_profile)
+                                                     profile=b.indicator_profile, thickness_cap=cap)
         return self._surface
 
 
@@ -152,7 +155,7 @@ class Observer:
 
 
 class SurfaceObserver(Observer):
-    """The mesh columns: area, volume, ``∫½H²``, ``∫K``, χ, genus, components."""
+    """The mesh columns: area, volume, ``∫½H²``, ``∫K``, χ, genus, components, thinnest feature."""
 
     name = "surface"
 
@@ -163,14 +166,27 @@ class SurfaceObserver(Observer):
     def observe(self, out: Output) -> Mapping[str, Any]:
         """Return the mesh columns of the output's surface."""
         m = out.surface()
+        h = min(out.assembly.grid.spacing)
         return {"mesh_area": m.area, "mesh_volume": m.volume, "mesh_bending_energy": m.bending_energy,
                 "mesh_gauss_integral": m.gauss_integral, "euler_characteristic": m.euler_characteristic,
-                "genus": m.genus, "components": m.components}
+                "genus": m.genus, "components": m.components,
+                "thinnest_inside_cells": _cells(m.thinnest_inside, h),
+                "thinnest_outside_cells": _cells(m.thinnest_outside, h)}
+
+
+def _cells(length: float, h: float) -> float | None:
+    """Return a length in grid spacings (``None``, an empty cell, where there is no surface)."""
+    return None if math.isinf(length) else length / h
 
 
 class TopologyObserver(Observer):
-    """Topology events: each change of (χ, genus, components) between outputs, in ``events.csv``.
+    """Events in ``events.csv``: changes of topology, and of resolution.
 
+    A topology event is a change of (χ, genus, components) between outputs.  A surface
+    is under-resolved when the thinner of its inside and outside features is below the
+    backend's :meth:`~eulerian_vesicle.model.backend.InterfaceBackend.resolved_width`;
+    the first output that is (after one that was not, or at the start) writes an
+    ``under-resolved`` event, the first one back above it a ``resolved`` event.
     ``events.csv`` is written (its header at least) whenever the observer is in the
     run, also without an interface.
     """
@@ -180,6 +196,7 @@ class TopologyObserver(Observer):
     def __init__(self, every: int = 1) -> None:
         super().__init__(every)
         self._log: CsvLog | None = None
+        self._under = False  # under-resolved at the last measured output (read back on resume)
 
     def applies(self, assembly: Assembly) -> bool:
         """Return whether there is an interface to follow."""
@@ -191,21 +208,43 @@ class TopologyObserver(Observer):
         if not ctx.resumed:
             self._log.rows = []
         self._log.write()
+        self._read_resolution()
 
     def observe(self, out: Output) -> Mapping[str, Any]:
-        """Record the output's topology; append the change it reveals, if any."""
-        for ev in out.tracker.record(out.state.t, out.state.step, out.surface()):
+        """Record the output's topology and resolution; append the events they reveal."""
+        m = out.surface()
+        h = min(out.assembly.grid.spacing)
+        thinnest = min(m.thinnest_inside, m.thinnest_outside)
+        resolved = out.assembly.backend.resolved_width(out.state.interface)
+        at = {"thinnest_cells": _cells(thinnest, h), "resolved_cells": resolved / h}
+        history = out.tracker.history
+        previous_t = history[-1][0] if history else None
+        for ev in out.tracker.record(out.state.t, out.state.step, m):
             self._log.append({"t": ev.time, "step": ev.step, "previous_t": ev.previous_time,
+                              "kind": "topology",
                               "chi_before": ev.before.euler_characteristic, "genus_before": ev.before.genus,
                               "components_before": ev.before.components,
                               "chi_after": ev.after.euler_characteristic, "genus_after": ev.after.genus,
-                              "components_after": ev.after.components})
+                              "components_after": ev.after.components, **at})
+        under = thinnest < resolved
+        if under != self._under:
+            invariants = {f"{k}_{w}": v for w in ("before", "after") for k, v in (
+                ("chi", m.euler_characteristic), ("genus", m.genus), ("components", m.components))}
+            self._log.append({"t": out.state.t, "step": out.state.step, "previous_t": previous_t,
+                              "kind": "under-resolved" if under else "resolved", **invariants, **at})
+        self._under = under
         return {}
+
+    def _read_resolution(self) -> None:
+        """Set the resolution state from the log's last resolution event (a resumed run's)."""
+        kinds = [r.get("kind") for r in self._log.rows if r.get("kind") in ("under-resolved", "resolved")]
+        self._under = bool(kinds) and kinds[-1] == "under-resolved"
 
     def truncate(self, last_step: int | None) -> None:
         """Drop the events of levels after ``last_step``."""
         if self._log is not None:
             self._log.truncate_after(-1 if last_step is None else last_step)
+            self._read_resolution()
 
 
 class PlyObserver(Observer):

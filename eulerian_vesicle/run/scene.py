@@ -24,8 +24,9 @@ Schema (defaults in brackets)::
     [shape]     kind = sphere | spheroid | torus | disc | two-spheres | file | helfrich
                 (+ parameters; file: path, field = distance | phase, width (phase only);
                 helfrich: branch, reduced_volume, area, axis [z]: see docs/scenes.md)
-    [backend]   name = phasefield | levelset | none
-    [phasefield], [levelset]   the backend's own parameters (its constructor's keywords)
+    [backend]   name = one of the registered backends (model.backend.BACKENDS) | none
+    [<backend>] each registered backend's own table, declared by its configuration
+                class (its BackendSpec; phasefield/config.py, levelset/config.py)
     [outflow]   axis = x | y | z   width [0.6]   velocity_rate [5000]   interface_rate [2e4]
                 (optional: an outflow zone at the periodic seam, the paper's Dirichlet
                 boundary; see eulerian_vesicle.model.outflow)
@@ -41,23 +42,23 @@ from __future__ import annotations
 
 import copy
 import difflib
-import functools
 import importlib.resources
-import inspect
 import math
 import os
 import tomllib
 import warnings
 import zipfile
 import zlib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any, Mapping
 
 import numpy as np
 
 from ..errors import SceneError, SceneWarning
-from ..model.backend import BACKENDS, CONSTRAINT_MODES, ConstraintSpec, MembranePhysics
+from ..model.backend import BACKENDS, CONSTRAINT_MODES, ConstraintSpec, MembranePhysics, backend_spec
+from ..model.config import BackendContext, to_table, unknown_key_error, validate_table
 from ..model.fluid_models import FluidModel
 from ..numerics.timestepping import AB3_IMAGINARY_AXIS_THETA, COUPLING_SCHEMES, MAX_CFL, RUNGE_KUTTA_SCHEMES, SCHEMES
 
@@ -81,16 +82,11 @@ FLOW_KINDS = ("zero", "jet", "shear", "extension", "taylor-green")
 SHAPE_KINDS = ("sphere", "spheroid", "torus", "disc", "two-spheres", "file", "helfrich")
 #: Axes a ``helfrich`` shape's symmetry axis may lie along.
 SHAPE_AXES = ("x", "y", "z")
-BACKEND_NAMES = (*BACKENDS, "none")
 FFT_BACKENDS = ("pyfftw", "scipy")
 PLANNERS = ("FFTW_ESTIMATE", "FFTW_MEASURE", "FFTW_PATIENT", "FFTW_EXHAUSTIVE")
 
 #: Smallest grid a run accepts per axis.
 MIN_NODES = 8
-#: Interface widths below this many grid spacings are rejected (the profile is not
-#: resolved at all); below ``WARN_INTERFACE_CELLS`` a warning is raised.
-MIN_INTERFACE_CELLS = 1.0
-WARN_INTERFACE_CELLS = 2.0
 #: A shape must leave this many grid spacings between itself and its periodic copy.
 SHAPE_MARGIN_CELLS = 4.0
 
@@ -134,17 +130,14 @@ MAX_SCENE_BYTES = 4 * 2**20
 _REQUIRED = object()
 
 
+def _backend_names() -> tuple[str, ...]:
+    """Return what ``backend.name`` may be: the registered backends (read at each parse), ``none``."""
+    return (*BACKENDS, "none")
+
+
 def _unknown_key_error(t: "_Table", unknown: list[str], allowed) -> SceneError:
     """Name each unknown key, with the closest allowed one (``difflib``) as a suggestion."""
-    allowed = sorted(allowed)
-    names = []
-    for k in unknown:
-        close = difflib.get_close_matches(k, allowed, n=1)
-        names.append(f"'{t.key(k)}'" + (f" (did you mean '{t.key(close[0])}'?)" if close else ""))
-    where = f"[{t.path}]" if t.path else "the top level"
-    plural = "s" if len(unknown) > 1 else ""
-    listed = ", ".join(allowed) or "(none)"
-    return SceneError(f"unknown scene key{plural} {', '.join(names)} in {where}; allowed here: {listed}")
+    return unknown_key_error(t.path, unknown, allowed)
 
 
 class _Table:
@@ -304,8 +297,26 @@ class ShapeConfig:
 
 @dataclass(frozen=True)
 class BackendConfig:
+    """The backend a scene runs and its filled-in configuration.
+
+    Attributes
+    ----------
+    name : str
+        A registered backend (:data:`~eulerian_vesicle.model.backend.BACKENDS`) or ``"none"``.
+    config : dataclass instance or None
+        The backend's configuration (its spec's ``config`` class): the table's values
+        and every default; ``None`` for ``"none"``.
+    """
+
     name: str
-    params: Mapping[str, Any]
+    config: Any = None
+
+    @property
+    def params(self) -> Mapping[str, Any]:
+        """The configuration as a read-only mapping, every field (``{}`` for ``"none"``)."""
+        if self.config is None:
+            return MappingProxyType({})
+        return MappingProxyType({f.name: getattr(self.config, f.name) for f in fields(self.config)})
 
 
 @dataclass(frozen=True)
@@ -367,8 +378,12 @@ class Scene:
 
 # --- parsing -----------------------------------------------------------------------------
 
-_TOP_KEYS = ("name", "description", "grid", "time", "fluid", "flow", "membrane", "shape", "backend",
-             *BACKENDS, "outflow", "output", "numerics")
+def _top_keys() -> tuple[str, ...]:
+    """Return the top level's keys: the shared tables and one table per registered backend."""
+    return ("name", "description", "grid", "time", "fluid", "flow", "membrane", "shape", "backend",
+            *BACKENDS, "outflow", "output", "numerics")
+
+
 _TIME_KEYS = ("t_end", "dt", "cfl", "output_interval", "dt_max", "dt_min", "coupling", "scheme")
 _CONSTRAINT_KEYS = ("constraint", "target", "stiffness")
 
@@ -490,37 +505,17 @@ def _parse_constraint(t: _Table) -> ConstraintSpec:
     return ConstraintSpec(mode, target, stiffness)
 
 
-def _check_targets(membrane: MembranePhysics, backend: str, grid: GridConfig) -> None:
-    """Check the membrane targets, values of the backend's own functionals (ConstraintSpec).
+def _check_area_target(membrane: MembranePhysics) -> None:
+    """Check the area target: a value of the backend's own area functional, > 0 for every backend.
 
-    The area (``S_eps`` for the phase field) must be > 0; the volume is the enclosed
-    volume in ``(0, |Omega|)`` for the level set; for the phase field it is
-    ``V = int phi`` (enclosed volume ``(V + |Omega|)/2``) in ``(-|Omega|, 0)``: a vesicle
-    encloses less than half the box, and a value >= 0 is almost surely an enclosed volume
-    given by mistake.
+    The volume target's range depends on the backend's volume functional (an enclosed
+    volume, or the phase field's ``V = int phi``): each backend's own rules check it
+    (its :class:`~eulerian_vesicle.model.config.BackendSpec` ``check``).
     """
-    box = math.prod(grid.lengths)
-    area, volume = membrane.area, membrane.volume
+    area = membrane.area
     if area.mode != "off" and area.target is not None and not area.target > 0:
         raise SceneError(f"scene key 'membrane.area.target' = {area.target!r}: must be > 0 (the membrane's "
                          "area; omit it to hold the initial area)")
-    if volume.mode == "off" or volume.target is None:
-        return
-    v = volume.target
-    if backend == "phasefield":
-        if not -box < v < 0:
-            raise SceneError(
-                f"scene key 'membrane.volume.target' = {v!r}: must be in (-|Omega|, 0) = ({-box:.6g}, 0): "
-                "the phase field's volume functional is V = int phi = 2 x enclosed volume - |Omega| "
-                f"(this value encloses "
-                f"{(v + box) / 2:.6g} of the box's {box:.6g}; a vesicle encloses less than half of it); "
-                "omit the target to hold the initial value"
-            )
-    elif not 0 < v < box:
-        raise SceneError(
-            f"scene key 'membrane.volume.target' = {v!r}: must be in (0, |Omega|) = (0, {box:.6g}) "
-            "(the enclosed volume; omit it to hold the initial volume)"
-        )
 
 
 def _parse_kind_table(t: _Table, table: Mapping[str, Mapping[str, Any]], kinds: tuple[str, ...],
@@ -666,292 +661,65 @@ def _check_shape_fits(kind: str, p: Mapping[str, Any], grid: GridConfig, path: s
             )
 
 
-#: The constructor arguments that are not a backend table's keys.
-_NOT_BACKEND_KEYS = ("self", "grid", "transform", "physics")
-
-
-def _module_file(module: str) -> Path | None:
-    """Return the source file of ``module`` without importing it (its parents may be imported)."""
-    import importlib.util
-
-    top, _, rest = module.partition(".")
-    spec = importlib.util.find_spec(top)
-    if spec is None or not spec.submodule_search_locations:
-        return None
-    for root in spec.submodule_search_locations:
-        p = Path(root, *rest.split(".")) if rest else Path(root) / "__init__.py"
-        for candidate in (p.with_suffix(".py"), p / "__init__.py"):
-            if candidate.is_file():
-                return candidate
-    return None
-
-
-def _static_value(node, module: str, depth: int = 0):
-    """The value of a default's AST node: a literal, or a module constant (followed through imports)."""
-    import ast
-
-    try:
-        return ast.literal_eval(node)
-    except (ValueError, TypeError, SyntaxError, MemoryError, RecursionError):
-        pass
-    if isinstance(node, ast.Name) and depth < 4:
-        return _static_constant(module, node.id, depth + 1)
-    raise LookupError(ast.dump(node))
-
-
-@functools.lru_cache(maxsize=None)
-def _module_tree(module: str):
-    import ast
-
-    path = _module_file(module)
-    if path is None:
-        raise LookupError(module)
-    return ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
-
-
-def _static_constant(module: str, name: str, depth: int):
-    import ast
-
-    tree = _module_tree(module)
-    for stmt in tree.body:
-        if isinstance(stmt, ast.Assign) and any(isinstance(t, ast.Name) and t.id == name for t in stmt.targets):
-            return _static_value(stmt.value, module, depth)
-        if isinstance(stmt, ast.AnnAssign) and isinstance(stmt.target, ast.Name) and stmt.target.id == name \
-                and stmt.value is not None:
-            return _static_value(stmt.value, module, depth)
-        if isinstance(stmt, ast.ImportFrom):
-            for alias in stmt.names:
-                if (alias.asname or alias.name) == name:
-                    base = module.rsplit(".", stmt.level)[0] if stmt.level else ""
-                    source = ".".join(p for p in (base, stmt.module) if p)
-                    return _static_constant(source, alias.name, depth + 1)
-    raise LookupError(f"{module}.{name}")
-
-
-@functools.lru_cache(maxsize=None)
-def _static_defaults(target: str) -> dict[str, Any]:
-    """Read a backend constructor's keywords and defaults from its source (no import: fast).
-
-    Raises LookupError where a default is not a literal or a module constant.
-    """
-    import ast
-
-    module, cls = target.split(":")
-    tree = _module_tree(module)
-    for stmt in tree.body:
-        if isinstance(stmt, ast.ClassDef) and stmt.name == cls:
-            for item in stmt.body:
-                if isinstance(item, ast.FunctionDef) and item.name == "__init__":
-                    a = item.args
-                    out = {}
-                    positional = [*a.posonlyargs, *a.args]
-                    pos_defaults = [None] * (len(positional) - len(a.defaults)) + list(a.defaults)
-                    for arg, d in [*zip(positional, pos_defaults), *zip(a.kwonlyargs, a.kw_defaults)]:
-                        if arg.arg in _NOT_BACKEND_KEYS:
-                            continue
-                        if d is None:
-                            raise LookupError(f"{arg.arg} has no default")
-                        out[arg.arg] = _static_value(d, module)
-                    return out
-    raise LookupError(target)
-
-
-def _backend_defaults(name: str) -> dict[str, Any]:
-    """Return the backend constructor's own keywords and their defaults.
-
-    Read from the backend's source (:func:`_static_defaults`), so that validating a
-    scene imports no numerics; imported only where a default is not a plain constant.
-    """
-    try:
-        return dict(_static_defaults(BACKENDS[name]))
-    except (LookupError, OSError, SyntaxError, ValueError):
-        pass
-    module, cls = BACKENDS[name].split(":")
-    backend_cls = getattr(importlib.import_module(module), cls)
-    params = inspect.signature(backend_cls.__init__).parameters
-    return {p: v.default for p, v in params.items() if p not in _NOT_BACKEND_KEYS}
-
-
 def _is_number(v) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool)
 
 
-def _check_backend_type(t: _Table, key: str, value: Any, default: Any) -> None:
-    """Ask for a value of the default's type (a number where the default is ``None``)."""
-    if isinstance(default, bool):
-        ok, tname = isinstance(value, bool), "a boolean"
-    elif isinstance(default, int):
-        ok, tname = isinstance(value, int) and not isinstance(value, bool), "an integer"
-    elif isinstance(default, float) or default is None:
-        ok, tname = _is_number(value), "a number"
-    elif isinstance(default, str):
-        ok, tname = isinstance(value, str), "a string"
-    else:  # pragma: no cover - no such keyword today
-        return
-    if not ok:
-        raise SceneError(f"scene key '{t.key(key)}' = {value!r}: must be {tname}")
-    if _is_number(value) and not math.isfinite(value):
-        raise SceneError(f"scene key '{t.key(key)}' = {value!r}: must be finite")
+def _backend_context(table: str, grid: GridConfig, fluid: FluidModel, flow: FlowConfig, time: TimeConfig,
+                     membrane: MembranePhysics | None) -> BackendContext:
+    return BackendContext(table=table, shape=grid.shape, lengths=grid.lengths, fluid_model=fluid,
+                          flow_kind=flow.kind, time_scheme=time.scheme, coupling=time.coupling, cfl=time.cfl,
+                          membrane=membrane)
 
 
-def _check_backend_stepping(t: _Table, name: str, params: dict, defaults: dict, fluid: FluidModel,
-                            warn: list[str]) -> None:
-    """Check the backend's transport scheme and CFL number against :data:`MAX_CFL`."""
-    scheme = params.get("scheme", defaults.get("scheme"))
-    if "cfl" in params and not params["cfl"] > 0:
-        raise SceneError(f"scene key '{t.key('cfl')}' = {params['cfl']!r}: must be > 0")
-    advected = fluid is not FluidModel.NONE
-    if name == "levelset":
-        if scheme not in SCHEMES:
-            raise SceneError(f"scene key '{t.key('scheme')}' = {scheme!r}: "
-                             f"must be one of {', '.join(SCHEMES)}")
-        # Pure transport (a zero symbol): Adams-Bashforth on the imaginary axis.
-        if advected and MAX_CFL[scheme] == 0:
-            raise SceneError(
-                f"scene key '{t.key('scheme')}' = {scheme!r}: with fluid.model = \"{fluid.value}\" the level "
-                f"set is advected, and {scheme} is unstable on the imaginary axis at every CFL (it amplifies "
-                f"each advected mode at every step); use \"etd3\" (stable for CFL <= {MAX_CFL['etd3']:.4g})"
-            )
-        cfl = params.get("cfl")
-        if cfl is not None and MAX_CFL[scheme] > 0 and cfl > MAX_CFL[scheme]:
-            raise SceneError(
-                f"scene key '{t.key('cfl')}' = {cfl!r}: must be in (0, {MAX_CFL[scheme]:.4g}]: the level "
-                f"set's {scheme} transport is stable on the imaginary axis for CFL <= {MAX_CFL[scheme]:.4g} "
-                "(scene.MAX_CFL)"
-            )
-    elif name == "phasefield":
-        cfl = params.get("cfl")
-        # The SAV step transports φ by Adams-Bashforth 3 (the weights of a zero-symbol
-        # ETD3; phasefield/backend.py): stable on the imaginary axis for CFL <= MAX_CFL["etd3"].
-        if cfl is not None and scheme in (None, "sav") and cfl > MAX_CFL["etd3"]:
-            raise SceneError(
-                f"scene key '{t.key('cfl')}' = {cfl!r}: must be in (0, {MAX_CFL['etd3']:.4g}] with the phase "
-                f"field's scheme \"sav\": its transport u·∇φ is Adams-Bashforth 3, stable on the imaginary "
-                f"axis for CFL <= {MAX_CFL['etd3']:.4g} (scene.MAX_CFL)")
-        if cfl is not None and scheme in ("etd2", "etd1") and cfl > PHASEFIELD_ETD_CFL_WARN:
-            warn.append(
-                f"scene key '{t.key('cfl')}' = {cfl!r}: the phase field's {scheme} transport is Adams-Bashforth "
-                f"{scheme[-1]}, unstable on the imaginary axis at every CFL unless the stiff symbol damps it; "
-                f"measured on the paper's jet it blew up at 0.3 and held at {PHASEFIELD_ETD_CFL_WARN:g} "
-                "(phasefield/backend.py, DEFAULT_CFL)")
-        # The backend checks its own scheme names (it may offer more than the ETD family).
-        # ETD2 is its designed ETD scheme: its stiff symbol damps the largest wavenumbers
-        # that AB2 would amplify (phasefield/backend.py, "Time stepping").
-        if scheme == "etd3":
-            warn.append(
-                f"scene key '{t.key('scheme')}' = 'etd3': the phase field's ETD3 has large-step roots "
-                "outside the unit disc at the interface modes (phasefield/backend.py, 'Time stepping'), "
-                "which brings a stiff step bound back; its designed scheme is \"etd2\""
-            )
-        elif scheme == "etd1" and advected:
-            warn.append(
-                f"scene key '{t.key('scheme')}' = 'etd1': with fluid.model = \"{fluid.value}\" the phase "
-                "field is advected, and etd1 (exponential Euler) is unstable on the imaginary axis at every "
-                "CFL; only the stiff symbol's damping holds it; \"etd2\" is the designed scheme"
-            )
+def backend_context(scene: Scene) -> BackendContext:
+    """Return what the scene's backend's hooks read of the rest of the scene (its ``BackendSpec``)."""
+    return _backend_context(scene.backend.name, scene.grid, scene.fluid.model, scene.flow, scene.time,
+                            scene.membrane)
 
 
-#: Above this ``phasefield.cfl`` an ETD-scheme phase field gets a warning (the measured
-#: limit of phasefield/backend.py's DEFAULT_CFL).
-PHASEFIELD_ETD_CFL_WARN = 0.2
+def _spec_of(name: str, chosen: bool):
+    """Return the backend's declaration, or ``None`` for a table of a backend not installed."""
+    try:
+        return backend_spec(name)
+    except ImportError as exc:
+        if not chosen:
+            return None  # a table kept for a backend this installation lacks: nothing to check it against
+        raise SceneError(f"scene key 'backend.name' = {name!r}: its declaration {BACKENDS[name]} cannot "
+                         f"be imported ({exc}); is the backend installed?") from None
 
 
-#: The backends' own range checks, checked here too so that a bad value is refused
-#: before the numerics are imported (the backends still check: they are the
-#: authority, and ``tests/test_scene_validation.py`` checks that both agree).  Per key:
-#: ``(low, low inclusive, high, high inclusive, integer)`` or, for a name, the module
-#: constant that lists the allowed names.
-BACKEND_RANGES = {
-    "phasefield": {
-        "mobility": (0.0, False, None, False, False),
-        "stabilization": (1.0, True, None, False, False),
-        "sav_relaxation": (0.0, True, 1.0, True, False),
-        "scheme": ("phasefield.backend", "PHASEFIELD_SCHEMES"),
-        "volume_functional": ("phasefield.functional", "VOLUME_FUNCTIONALS"),
-    },
-    "levelset": {
-        "energy": ("levelset.backend", "ENERGIES"),
-        "localization_half_width_cells": (0.0, False, None, False, False),
-        "localization_power": (1, True, None, False, True),
-        "gradient_regularization": (0.0, True, None, False, False),
-        "filter": ("levelset.geometry", "FILTERS"),
-        "filter_order": (2, True, None, False, True),
-        "filter_strength": (0.0, False, None, False, False),
-        "profile_width_cells": (0.0, False, None, False, False),
-        "reinitialize_every": (0, True, None, False, True),
-        "reinitialization_tolerance": (0.0, True, None, False, False),
-        "reinitialization": ("levelset.backend", "REINITIALIZATION_METHODS"),
-        "bending_stabilization": ("levelset.backend", "BENDING_STABILIZATIONS"),
-    },
-}
+def _parse_backend_tables(top: _Table, backend_name: str, grid: GridConfig, fluid: FluidConfig,
+                          flow: FlowConfig, time: TimeConfig, membrane: MembranePhysics, warn: list[str]):
+    """Validate every backend table present and the chosen one; return the chosen backend's config.
 
-
-def _check_backend_ranges(t: _Table, name: str, params: Mapping[str, Any]) -> None:
-    for key, rule in BACKEND_RANGES.get(name, {}).items():
-        if key not in params or params[key] is None:
+    Each table is checked against its backend's configuration class and by its own
+    rules (``BackendSpec.check``); a table of a backend the scene does not run is
+    checked too (one file may serve several backends), without the membrane (its
+    targets are another backend's convention) and without its warnings.
+    """
+    chosen_config = None
+    for name in list(BACKENDS):
+        sub = top.sub(name)
+        chosen = name == backend_name
+        if not (sub.data or chosen):
             continue
-        v = params[key]
-        if len(rule) == 2:
-            try:
-                allowed = tuple(_static_constant(rule[0], rule[1], 0))
-            except (LookupError, OSError, SyntaxError, ValueError):
-                continue  # the backend checks it
-            if v not in allowed:
-                raise SceneError(f"scene key '{t.key(key)}' = {v!r}: must be one of {', '.join(map(str, allowed))}")
+        spec = _spec_of(name, chosen)
+        if spec is None:
             continue
-        lo, lo_in, hi, hi_in, integer = rule
-        ok = (not integer or (isinstance(v, int) and not isinstance(v, bool)))
-        ok = ok and (lo is None or (v >= lo if lo_in else v > lo)) and (hi is None or (v <= hi if hi_in else v < hi))
-        if not ok:
-            parts = []
-            if lo is not None:
-                parts.append(f"{'>=' if lo_in else '>'} {lo:g}")
-            if hi is not None:
-                parts.append(f"{'<=' if hi_in else '<'} {hi:g}")
-            kind = "an integer " if integer else ""
-            raise SceneError(f"scene key '{t.key(key)}' = {v!r}: must be {kind}{' and '.join(parts)}")
-
-
-def _parse_backend_table(t: _Table, name: str, grid: GridConfig, warn: list[str],
-                         fluid: FluidModel = FluidModel.NONE) -> dict:
-    defaults = _backend_defaults(name)
-    t.expect(defaults)
-    params = dict(t.data)
-    for k, v in params.items():
-        _check_backend_type(t, k, v, defaults[k])
-    _check_backend_ranges(t, name, params)
-    if "interface_width" in params and "interface_width_cells" in params:
-        raise SceneError(f"scene keys '{t.key('interface_width')}' = {params['interface_width']!r} and "
-                         f"'{t.key('interface_width_cells')}' = {params['interface_width_cells']!r}: "
-                         "give one of them, not both")
-    _check_backend_stepping(t, name, params, defaults, fluid, warn)
-    h = min(length / n for length, n in zip(grid.lengths, grid.shape))
-    width_cells = None
-    if "interface_width" in params:
-        width_cells = params["interface_width"] / h
-        key = "interface_width"
-    elif "interface_width_cells" in params:
-        width_cells = params["interface_width_cells"]
-        key = "interface_width_cells"
-    if width_cells is not None:
-        if not width_cells >= MIN_INTERFACE_CELLS:
-            raise SceneError(
-                f"scene key '{t.key(key)}' = {params[key]!r}: the interface is {width_cells:.3g} grid "
-                f"spacings wide; it must be at least {MIN_INTERFACE_CELLS:g} (h = {h:.4g})"
-            )
-        if width_cells < WARN_INTERFACE_CELLS:
-            warn.append(
-                f"scene key '{t.key(key)}' = {params[key]!r}: the interface is only {width_cells:.3g} grid "
-                f"spacings wide (< {WARN_INTERFACE_CELLS:g}); the profile is under-resolved and the run may "
-                "be inaccurate or unstable"
-            )
-    return params
+        config = validate_table(spec.config, sub.data, sub.path)
+        context = _backend_context(sub.path, grid, fluid.model, flow, time, membrane if chosen else None)
+        notes = list(spec.check(config, context))
+        if chosen:
+            warn.extend(notes)
+            chosen_config = config
+    return chosen_config
 
 
 def parse_scene(doc: Mapping[str, Any], origin: str = "<scene>") -> Scene:
     """Validate a scene document (the dict ``tomllib`` returns)."""
     doc = copy.deepcopy(dict(doc))
-    top = _Table(doc, "", _TOP_KEYS)
+    top = _Table(doc, "", _top_keys())
     name = top.get("name", str, _safe_name(Path(origin).stem), check=_name_rule)
     description = top.get("description", str, "")
     grid = _parse_grid(top.sub("grid", required=True, allowed=("n", "length")))
@@ -985,10 +753,10 @@ def parse_scene(doc: Mapping[str, Any], origin: str = "<scene>") -> Scene:
     )
     mt.finish()
     bt = top.sub("backend", required=True, allowed=("name",))
-    backend_name = bt.get("name", str, choices=BACKEND_NAMES)
+    backend_name = bt.get("name", str, choices=_backend_names())
     bt.finish()
     if backend_name != "none":
-        _check_targets(membrane, backend_name, grid)
+        _check_area_target(membrane)
     if fluid.model is FluidModel.NAVIER_STOKES and MAX_CFL[time.scheme] == 0:
         raise SceneError(f"scene key 'time.scheme' = {time.scheme!r}: with fluid.model = \"navier-stokes\" the "
                          f"{time.scheme} step amplifies every advected mode at every step size (no CFL number is "
@@ -1013,14 +781,12 @@ def parse_scene(doc: Mapping[str, Any], origin: str = "<scene>") -> Scene:
     if warn_zero:
         warn.append("fluid.model = \"prescribed\" with flow.kind = \"zero\": the membrane relaxes in a fluid "
                     "at rest; fluid.model = \"none\" does the same without the fluid arrays")
-    backend_params: dict[str, Any] = {}
-    for name_ in BACKENDS:
-        sub = top.sub(name_)
-        if sub.data or name_ == backend_name:
-            chosen = name_ == backend_name
-            parsed = _parse_backend_table(sub, name_, grid, warn if chosen else [], fluid.model)
-            if name_ == backend_name:
-                backend_params = parsed
+    backend_config = _parse_backend_tables(top, backend_name, grid, fluid, flow, time, membrane, warn)
+    if backend_config is not None:
+        # the resolved scene holds the filled-in table of the backend that runs (every
+        # default made explicit, unset optional numbers left out): a run's scene.toml
+        # says what ran, and reads back as an equal scene
+        doc[backend_name] = to_table(backend_config)
     if backend_name == "none":
         shape = None
         if top.has("shape"):
@@ -1069,7 +835,7 @@ def parse_scene(doc: Mapping[str, Any], origin: str = "<scene>") -> Scene:
     top.finish()
     scene = Scene(
         name=name, description=description, grid=grid, time=time, fluid=fluid, flow=flow, membrane=membrane,
-        shape=shape, backend=BackendConfig(backend_name, backend_params), output=output, numerics=numerics,
+        shape=shape, backend=BackendConfig(backend_name, backend_config), output=output, numerics=numerics,
         raw=doc, warnings=tuple(warn), outflow=outflow,
     )
     for w in warn:
