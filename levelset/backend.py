@@ -19,84 +19,15 @@ upkeep changes, booked in its own column.
 ``μ = δF/δρ`` is the exact gradient of the discrete ``F`` and ``f = +μ∇ρ``, the
 opposite sign of the text after (5.3) (:mod:`levelset.energy` derives it).
 
-``docs/levelset.md`` derives every choice below: the FFT count of a step (24 for the
-complete level with the default filter, 1 for the transport), the bending
-stabilization and its step bound, the reinitialization and the booking of each upkeep.
-
-Indicator profile
------------------
-``initialize(d)`` carries ``ρ0 = g(d) = λ(√π/2) erf(d/λ)`` of the signed distance
-``d``: ``g(d) = d − d³/(3λ²) + …`` at the membrane, flat (``g' = e^{−d²/λ²}``) away from
-it, so the kinks of a distance on a periodic box are flattened and the spectral
-derivatives of ``ρ`` converge.  Default ``λ = 5h`` (:data:`DEFAULT_PROFILE_WIDTH_CELLS`).
-
-Transport: pseudo-spectral ETD3 (Adams–Bashforth 3), optionally stabilized
---------------------------------------------------------------------------
-``ρ̂⁺ = ρ̂ + Σ_j C_j N̂⁻ʲ`` with ``N̂ = −F[u·∇ρ]`` (spectral ``∇ρ``, the product on the
-nodes, not dealiased).  The semi-discrete exchange is exact (``dF/dt = −∫f·u`` with
-the same nodal ``∇ρ`` in the transport and the force), so the ledger residual is a
-time-discretization error; AB3 damps spectral advection up to ``θ = 0.7236``
-(:data:`DEFAULT_CFL` = 0.2).
-
-The bending force is explicit in the fluid, which bounds the step by
-``Δt ≤ C_b/ω(k_max)``, ``ω² = κk⁵/2`` (``κ = 1/2``).  The default
-``bending_stabilization = "smereka"`` is Smereka's semi-implicit factor (J. Sci.
-Comput. 19, 2003) applied to the exchange in both directions::
-
-    N̂ → m N̂,   f → (mμ)∇ρ,    m = 1/(1 + α(Δt − Δt₀)₊ (|k|⁴ − k_p⁴)₊),
-
-i.e. ``(1 + αΔtL)(ρ⁺ − ρ) = Δt N`` on the transport with the same factor on the force,
-so that ``dF/dt = −∫f·u`` stays exact (no energy term is needed) and a bending mode's
-frequency becomes ``mω``.  ``k_p = 4/λ`` spares the erf profile's translation,
-``Δt₀ = C_b/ω(k_max)`` makes it the identity at the unstabilized steps, and ``α`` is
-chosen from the state so that the bound becomes ``C_b/ω(k_p)``
-(:meth:`LevelSetBackend.stabilization`, docs/levelset.md).
-
-Upkeep (booked, never hidden)
------------------------------
-After the transport (and only when there is a flow), in this order, each optional:
-
-* **reinitialization** every ``reinitialize_every`` steps, skipped while the level
-  spacing within a cell of the membrane stays within ``reinitialization_tolerance``
-  of the profile's (:data:`REINITIALIZATION_TOLERANCE`): ``ρ ← g(d)`` with ``d`` the
-  signed distance to the current ``Σ`` from high-order closest points
-  (:mod:`levelset.reinit`).  The multistep history is carried across the jump ``δ``
-  (``N_j − F[u_j·∇δ]``);
-* **projection** onto the held constraints (volume: ``membrane.volume.constraint =
-  "multipliers"`` or ``volume_correction=True``; area: ``"multipliers"``): Newton steps
-  ``ρ ← ρ + c_V |∇ρ|_δ + c_A μ_A`` with the exact Jacobian, to
-  :data:`PROJECTION_TOLERANCE` relative.
-
-The projection is a smooth source (``δ = O(Δt)`` every step) and is booked as its work
-by the trapezoidal rule, ``⟨½(μⁿ + μⁿ⁺¹), δ⟩``, which is what keeps the ledger at the
-scheme's order; a reinitialization is a jump and is booked exactly,
-``E(after) − E(before)`` (docs/levelset.md, "Booking").
-
-Constraints
------------
-``"penalty"`` adds the penalty energy and its force ``M(X − X0) μ_X ∇ρ``;
-``"multipliers"`` holds the constraint by the projection above (the volume force of a
-multiplier would be a gradient, which the pressure absorbs).  Targets are values of
-**these** functionals (``None``: the initial value); a target outside ``(0, |Ω|)`` (a
-phase field's ``V = ∫φ``, say) is rejected at construction.
-
-Limits
-------
-The localized energy assumes the levels ``|c| < a`` are nested offsets of ``Σ``.  A
-sheet thinner than ``2a`` puts the ridge of ρ inside the window, and a tip sharper than
-a few cells is unresolved; the force there is grid-scale.
-
-Notes
------
-FFTs per step, counted in ``tests/test_levelset_cost.py`` (docs/levelset.md, "Cost"):
-the complete level 24 with the default filter (the 10 derivatives of ``Sρ̂`` and the 3
-of ``ρ̂`` backward, the 10 factors of ``μ`` forward, ``μ`` backward), 20 without it; the
-transport 1; penalties 0 (folded into the factors).  With the fluid's 9 a coupled step
-costs 34 (30 unfiltered).  A held constraint adds 4 per evaluation of ``A, V`` and 2
-(volume) + 4 (area) for its Newton Jacobian: 14 in a typical step (two evaluations, the
-completion checking the last one); a reinitialization 17 (the energy before it 10,
-``ρ`` and ``ρ̂_R`` 2, carrying the history 5) plus the closest points; an absorption
-(outflow zone) 26.
+The module implements :class:`LevelSetBackend`: the initial profile, the transport
+(ETD3, with the bending stabilization), the complete level (geometry, force, energy;
+compiled passes in :mod:`levelset.kernels`), the upkeep (reinitialization, constraint
+projection) and its booking, the step bounds and the checkpoint.  Each choice, with its
+derivation, its parameters and their measurements, is described in ``docs/levelset.md``:
+the FFT count of a step (24 for the complete level with the default filter, 1 for the
+transport), the bending stabilization and its step bound, the reinitialization and the
+booking of each upkeep; its last section summarizes the profile, the transport, the
+upkeep, the constraints and the FFTs of every part of a step.
 """
 
 from __future__ import annotations

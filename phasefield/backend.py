@@ -12,104 +12,13 @@ or zero, per constraint (:class:`~eulerian_vesicle.model.backend.ConstraintSpec`
 energy of the law (2.18) is ``G_ε`` plus, for penalties, ``(M_A/2)(S_ε − A0)²`` and
 ``(M_V/2)(V − V0)²``; its dissipation is ``γ∫ξ²``.
 
-Time stepping
--------------
-Default: the relaxed scalar-auxiliary-variable step of :mod:`phasefield.sav` (first
-order; a modified energy decreases at every ``Δt``; derivation and measurements in
-``docs/phasefield.md``).  The alternative, ``scheme = "etd2"`` (second order, bounded
-step), is described in the rest of this section.
-
-Exponential time differencing (ETD2, :mod:`eulerian_vesicle.numerics.timestepping`) with the
-stiff linear part ``c(k) = −γ σ (ε/c0)(|k|² + 2/ε²)²`` taken exactly and everything
-else explicit: ``N = −u·∇φ − γξ − cφ``.  ``(ε/c0)(Δ − 2/ε²)²`` is the Hessian of
-``G_ε`` at the bulk phases ``φ = ±1`` (where ``3φ² − 1 = 2``).  With frozen
-coefficients across the interface (``q = 3φ² − 1 ∈ [−1, 2]``, ``a = ε²|k|²``) the
-Hessian's symbol is ``(a + q)²/(a + 2)²`` times that of the bulk, in ``[0, 1]``, so the
-explicit remainder is ``ρ = 1 − (a + q)²/(σ(a + 2)²) ∈ [1 − 1/σ, 1]`` of ``|c|``.
-Scalar ETD2 for ``y' = c y + ρ|c| y`` is stable at *every* ``Δt`` for
-``−1/3 < ρ < 1`` (its large-step limit is ``ζ² − 2ρζ + ρ = 0``), so any ``σ ≥ 1``
-removes the ``h⁴`` bound.  The default ``σ = 1`` makes ``c`` the exact bulk Hessian: the
-remainder vanishes away from the interface (``ρ = 0``: both large-step roots are 0,
-no overshoot).  A larger ``σ`` leaves ``ρ = 1 − 1/σ`` in the bulk, whose large-step
-roots are complex with modulus ``√(1 − 1/σ)``: the stiff modes approach their
-equilibrium with oscillations, and the interface terms then break stability too.
-Measured on a prolate spheroid relaxing from its tanh profile (32³, ε = 2.5h, 80 steps,
-``studies/calibration/phasefield_stability.py``): ``G_ε`` decreases at every step up to
-``γΔt = 0.060`` at ``σ = 1``, 0.0035 at 1.5, 0.0013 at 2 and not even at 0.001 at 4;
-the run stays bounded up to ``γΔt ≥ 23`` (the whole scan) at ``σ = 1`` but only to
-0.0070, 0.0041 and 0.0033 at ``σ = 1.5, 2, 4``.
-Why ETD rather than a stabilized semi-implicit (IMEX) step or a scalar auxiliary
-variable: ETD integrates the linear part exactly, so fixed points of the semi-discrete
-equation are fixed points of the scheme at any ``Δt`` (an equilibrium stays put),
-the stiff decay is not distorted (IMEX damps it as ``1/(1 + |c|Δt)``), and it is the
-fluid's family of schemes, so the coupled step is one consistent ETD step
-(:mod:`eulerian_vesicle.model.coupling`); SAV would give unconditional decay of a
-*modified* energy, not of ``G_ε`` itself, which is what the ledger checks (Cox &
-Matthews 2002; Kassam & Trefethen 2005).  Why ETD2 and not the fluid's ETD3: with the
-split above, ETD3's large-step limit ``ζ³ − 3ρζ² + 3ρζ − ρ`` has roots outside the
-unit disc for ``ρ ≳ 0.6`` (the interface modes), which would bring a stiff step bound
-back; ETD2's advective amplification (``θ⁴/4`` per step) is damped by ``c`` at the
-largest wavenumbers and negligible at the CFL numbers the fluid needs.
-
-Constraints with multipliers
-----------------------------
-Asking ``dV/dt = 0`` and ``dS_ε/dt = 0`` along the (semi-discrete) transport,
-``⟨E', φ_t⟩ = 0`` with ``φ_t = −u·∇φ − γξ`` (``⟨·⟩`` the grid integral,
-``S' = S_ε'``, ``G' = G_ε'``), gives::
-
-    λ |Ω|   + μ ⟨S'⟩  = −⟨G'⟩     − γ⁻¹ ⟨u·∇φ⟩
-    λ ⟨S'⟩  + μ ⟨S'²⟩ = −⟨G' S'⟩  − γ⁻¹ ⟨S' u·∇φ⟩
-
-(the scanned paper prints ``+γ⁻¹`` in the second row; derived here, docs/conventions.md).
-``⟨u·∇φ⟩`` vanishes for a band-limited divergence-free ``u`` (it is kept: a prescribed
-flow need not be band-limited).  The determinant ``|Ω|⟨S'²⟩ − ⟨S'⟩²`` is positive by
-Cauchy–Schwarz unless ``S'`` is constant.
-
-The velocity terms make the multipliers of level ``n+1`` depend on ``u^{n+1}``, which
-the interface does not know in the Jacobi-coupled step (it advances with ``u^n``).
-Using ``u^n`` (a lag of one step) makes ``dS_ε/dt`` wrong by ``O(Δt)``, and with it
-the energy law: the ledger residual is then first order.  The backend therefore
-extrapolates, ``ũ^{n+1} = u^n + (Δt_n/Δt_{n−1})(u^n − u^{n−1})`` (second order; the
-first step uses ``u^n``), and the same ``ξ^{n+1}`` drives the force on the fluid and
-the transport, so the exchange terms ``⟨ξ ∇φ·u⟩`` of both sides agree exactly.
-Pass ``velocity`` to :meth:`PhaseFieldBackend.initialize` so that level 0 sees
-``u^0``.  The tension ``μ`` then reacts to the flow one step late: the feedback
-``u → μ → f`` has the rate ``Λ = ‖P(S'∇φ)‖²/(γ(⟨S'²⟩ − ⟨S'⟩²/|Ω|))`` (``P`` the
-Leray projector), and the lagged, extrapolated loop is stable for ``ΛΔt < 0.2755``
-when the fluid is ETD3 (Adams–Bashforth 3 weights; ``0.40`` with ETD2), against
-``0.545`` (``1``) if the multiplier saw ``u^{n+1}``.  Measured (32³, γ = 1e-4, Stokes,
-Λ = 96.8): stable at ``ΛΔt = 0.25``, unstable at 0.30 (ETD3); stable at 0.40, unstable at
-0.50 (ETD2).  :meth:`~PhaseFieldBackend.max_stable_dt` includes this bound; it matters
-for small ``γ`` (``Λ ∝ 1/γ``).
-
-Constraints with penalties
---------------------------
-The slopes ``M_V (V − V0)`` and ``M_A (S_ε − A0)`` enter ``ξ`` explicitly.  The volume
-penalty's slope is linear in the mean mode alone (``V = |Ω| φ̂_0/N``), so its part
-``−γ M_V |Ω|`` is added to ``c(0)`` and integrated exactly: no step bound (explicit, it
-would need ``γ M_V |Ω| Δt < 1``: ``Δt < 4e-5`` for ``γ = 1, M_V = 100`` at 32³, measured).
-The area penalty's Hessian ``M_A S'⊗S'`` is not diagonal in Fourier space and stays
-explicit: ``γ M_A ⟨S'²⟩ Δt < 1``.
-
-A multiplier held at each level still lets the constraint drift by the scheme's
-truncation error, ``O(Δt²)`` over a fixed time.  ``constraint_projection`` (default
-on) removes it after each step by a Newton correction ``φ ← φ + a + b S'(φ)`` along
-the directions the multipliers act in; the exact energy change
-``E(φ_projected) − E(φ_step)`` is booked as upkeep in the ledger.
-
-Notes
------
-Spontaneous curvature: the sharp limit of (2.1) has spontaneous curvature ``√2 κ_pf``
-(see :mod:`phasefield.functional`), so the backend passes ``κ_pf = κ/√2`` for the
-project's ``E = ∫ ½ (H − κ)² dS``.
-
-FFTs per step: the explicit term 1, the new ``φ`` 1, the functional at the new level 3,
-and ``∇φ`` 3 when there is a flow (8; 5 without one); the projection adds 2 (``Δφ``
-before the correction and ``φ̂`` after it; 4 more per further Newton iteration, which
-the ``O(Δt³)`` corrections do not need).  Products are evaluated on the nodes
-(collocation, no dealiasing), which keeps ``G_h'`` the exact gradient of the discrete
-``G_h`` and makes the exchange terms ``⟨ξ ∇φ·u⟩`` of the fluid and of the interface
-identical.
+The module implements :class:`PhaseFieldBackend`: the state, its functionals
+(:mod:`phasefield.functional`), the step (the SAV step of :mod:`phasefield.sav` by
+default, or ETD2/ETD1), the multipliers or penalties that hold area and volume, the
+constraint projection, the step bounds and the checkpoint.  The derivations and the
+measurements behind each choice (the ETD2 split and its stability, the multiplier
+system and its velocity extrapolation, the penalties, the FFT count of a step) are in
+``docs/phasefield.md``.
 """
 
 from __future__ import annotations
@@ -571,9 +480,9 @@ class PhaseFieldBackend:
         g, p = self.grid, self.params
         hold_v = self.physics.volume.mode == "multipliers"
         hold_a = self.physics.area.mode == "multipliers"
-        lap = _functional._laplacian_on_nodes(g, self.transform, phi_hat)
-        w = _functional._curvature(phi, lap, p)
-        area, sp_ = _functional._area_from_laplacian(g, phi, lap, p)
+        lap = _functional.laplacian_on_nodes(g, self.transform, phi_hat)
+        w = _functional.curvature_from_laplacian(phi, lap, p)
+        area, sp_ = _functional.area_from_laplacian(g, phi, lap, p)
         kind = p.volume_functional
         volume = _functional.volume_functional(g, phi, kind)
         vp_ = 1.0 if kind == "bulk" else _functional.volume_variation(g, phi, kind)

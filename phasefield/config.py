@@ -176,7 +176,7 @@ def _check_stepping(config: PhaseFieldConfig, ctx: BackendContext, warn: list[st
             f"symbol damps it; measured on the paper's jet it blew up at 0.3 and held at "
             f"{PHASEFIELD_ETD_CFL_WARN:g} (phasefield/config.py, DEFAULT_CFL)")
     # ETD2 is the designed ETD scheme: its stiff symbol damps the largest wavenumbers
-    # that AB2 would amplify (phasefield/backend.py, "Time stepping"); ETD1 is not held.
+    # that AB2 would amplify (docs/phasefield.md, "The phase-field backend's steps"); ETD1 is not held.
     if scheme == "etd1" and ctx.advected:
         warn.append(
             f"scene key '{ctx.key('scheme')}' = 'etd1': with fluid.model = \"{ctx.fluid_model.value}\" "

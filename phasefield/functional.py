@@ -99,6 +99,9 @@ __all__ = [
     "PhaseFieldParameters",
     "FunctionalTerms",
     "curvature_field",
+    "laplacian_on_nodes",
+    "curvature_from_laplacian",
+    "area_from_laplacian",
     "bending_energy",
     "bending_variation",
     "bending_energy_and_variation",
@@ -209,12 +212,19 @@ def _to_spectral(transform: Transform, phi: np.ndarray, phi_hat: np.ndarray | No
     return transform.forward(phi) if phi_hat is None else phi_hat
 
 
-def _laplacian_on_nodes(grid: Grid, transform: Transform, f_hat: np.ndarray) -> np.ndarray:
+def laplacian_on_nodes(grid: Grid, transform: Transform, f_hat: np.ndarray) -> np.ndarray:
     """``Δ_h f`` on the nodes (one backward FFT; ``f_hat`` is left untouched)."""
     return transform.backward(spectral.laplacian(grid, f_hat), overwrite_input=True)
 
 
-def _curvature(phi: np.ndarray, lap_phi: np.ndarray, params: PhaseFieldParameters) -> np.ndarray:
+def curvature_from_laplacian(phi: np.ndarray, lap_phi: np.ndarray, params: PhaseFieldParameters) -> np.ndarray:
+    """Return ``W = Δφ − (φ² − 1)φ/ε² − (2κ/ε)(φ² − 1)`` on the nodes, from ``φ`` and ``Δ_h φ``.
+
+    Units: 1/length².
+
+    The paper's (2.1) integrand: ``G_ε = ε/(2c₀) ∫ W²`` (``c₀`` =
+    :data:`BENDING_NORMALIZATION`); ``κ`` is the phase field's spontaneous curvature.
+    """
     eps = params.interface_width
     well = phi * phi - 1.0
     w = lap_phi - well * phi / eps**2
@@ -228,7 +238,7 @@ def _bending_from_curvature(
 ) -> tuple[float, np.ndarray]:
     eps = params.interface_width
     energy = eps / (2.0 * BENDING_NORMALIZATION) * spectral.inner(grid, w, w)
-    lap_w = _laplacian_on_nodes(grid, transform, transform.forward(w))
+    lap_w = laplacian_on_nodes(grid, transform, transform.forward(w))
     # ∂W/∂φ = Δ − [(3φ² − 1)/ε² + 4κφ/ε]: its adjoint applied to W.
     slope = (3.0 * phi * phi - 1.0) / eps**2
     if params.has_spontaneous_curvature:
@@ -239,9 +249,15 @@ def _bending_from_curvature(
     return energy, variation
 
 
-def _area_from_laplacian(
+def area_from_laplacian(
     grid: Grid, phi: np.ndarray, lap_phi: np.ndarray, params: PhaseFieldParameters
 ) -> tuple[float, np.ndarray]:
+    """Return ``S_ε`` and its variation ``S_ε'`` on the nodes from ``φ`` and ``Δ_h φ``.
+
+    ``S_ε = (1/a₀) ∫ (ε/2)|∇φ|² + (φ² − 1)²/(4ε)`` (length²; ``a₀`` =
+    :data:`AREA_NORMALIZATION`, so that ``S_ε`` → the area as ε → 0) with
+    ``∫|∇φ|² = −⟨φ, Δ_h φ⟩``, and ``S_ε' = (−εΔφ + (φ² − 1)φ/ε)/a₀`` (length).
+    """
     eps = params.interface_width
     well = phi * phi - 1.0
     gradient_energy = -spectral.inner(grid, phi, lap_phi)  # ⟨φ, −Δ_h φ⟩
@@ -285,7 +301,7 @@ def curvature_field(
     ``Δ`` is spectral (``−|k|²``, Nyquist kept); products on the nodes.  2 FFTs.
     """
     phi_hat = _to_spectral(transform, phi, phi_hat)
-    return _curvature(phi, _laplacian_on_nodes(grid, transform, phi_hat), params)
+    return curvature_from_laplacian(phi, laplacian_on_nodes(grid, transform, phi_hat), params)
 
 
 def bending_energy(
@@ -333,7 +349,7 @@ def bending_energy_and_variation(
     4 FFTs (3 with ``phi_hat``): ``φ → φ̂``, ``Δφ̂ → Δφ``, ``W → Ŵ``, ``ΔŴ → ΔW``.
     """
     phi_hat = _to_spectral(transform, phi, phi_hat)
-    w = _curvature(phi, _laplacian_on_nodes(grid, transform, phi_hat), params)
+    w = curvature_from_laplacian(phi, laplacian_on_nodes(grid, transform, phi_hat), params)
     return _bending_from_curvature(grid, transform, phi, w, params)
 
 
@@ -384,7 +400,7 @@ def area_variation(
     Parameters are those of :func:`curvature_field`.  Inverse length.  2 FFTs.
     """
     phi_hat = _to_spectral(transform, phi, phi_hat)
-    return _area_from_laplacian(grid, phi, _laplacian_on_nodes(grid, transform, phi_hat), params)[1]
+    return area_from_laplacian(grid, phi, laplacian_on_nodes(grid, transform, phi_hat), params)[1]
 
 
 def volume_functional(grid: Grid, phi: np.ndarray, kind: str = "interface") -> float:
@@ -433,12 +449,12 @@ def functional_terms(
     ``Δφ``, and the gradient energy is ``⟨φ, −Δφ⟩`` on the nodes.
     """
     phi_hat = _to_spectral(transform, phi, phi_hat)
-    lap_phi = _laplacian_on_nodes(grid, transform, phi_hat)
+    lap_phi = laplacian_on_nodes(grid, transform, phi_hat)
     if (phi.ndim == 3 and phi.dtype == np.float64 and phi.flags.c_contiguous and lap_phi.flags.c_contiguous
             and np.ndim(params.spontaneous_curvature) == 0):  # a κ field takes the numpy path
         return _compiled_terms(grid, transform, phi, lap_phi, params)
-    w = _curvature(phi, lap_phi, params)
-    area, area_var = _area_from_laplacian(grid, phi, lap_phi, params)
+    w = curvature_from_laplacian(phi, lap_phi, params)
+    area, area_var = area_from_laplacian(grid, phi, lap_phi, params)
     energy, bending_var = _bending_from_curvature(grid, transform, phi, w, params)
     kind = params.volume_functional
     return FunctionalTerms(
@@ -466,7 +482,7 @@ def _compiled_terms(grid: Grid, transform: Transform, phi: np.ndarray, lap_phi: 
     acc = np.empty((phi.shape[0], k.TERM_SUMS))
     k.terms_pass(phi, lap_phi, eps, kappa, AREA_NORMALIZATION, interface, w, sp_, vp_, acc)
     phi_lap, well2, w2, g_sum = acc.sum(axis=0) * grid.cell_volume
-    lap_w = _laplacian_on_nodes(grid, transform, transform.forward(w))
+    lap_w = laplacian_on_nodes(grid, transform, transform.forward(w))
     k.variation_pass(phi, w, lap_w, eps, kappa, BENDING_NORMALIZATION)
     return FunctionalTerms(
         bending_energy=eps / (2.0 * BENDING_NORMALIZATION) * w2,

@@ -28,7 +28,7 @@ from eulerian_vesicle.numerics.grid import Grid
 from phasefield.backend import MULTIPLIER_FEEDBACK_LIMIT_SAV, PhaseFieldBackend
 
 #: Largest ``γΔt`` at which ETD2 (σ = 1) keeps ``G_ε`` non-increasing on the 32³ prolate
-#: relaxation (module docstring of ``phasefield/backend.py``).
+#: relaxation (``docs/phasefield.md``, "The phase-field backend's steps").
 ETD2_MONOTONE_LIMIT = 0.06
 
 

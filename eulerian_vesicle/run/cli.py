@@ -274,7 +274,7 @@ def _dry_run(scene, est, avail, notice) -> int:
 
 def _resume_scene(args, file: Path, header: dict):
     """The scene a resume continues with: the run's own, with the allowed changes applied."""
-    from .simulation import RESUMABLE_CHANGES, ResumeError, _resumable, checkpoint_scene, read_scene_file
+    from .simulation import RESUMABLE_CHANGES, ResumeError, resumable, checkpoint_scene, read_scene_file
     from .scene import apply_overrides, parse_scene
 
     own = checkpoint_scene(header, file)
@@ -283,7 +283,7 @@ def _resume_scene(args, file: Path, header: dict):
     overrides = list(args.set)
     for item in overrides:
         key = item.split("=", 1)[0].strip()
-        if "=" in item and not _resumable(key):
+        if "=" in item and not resumable(key):
             raise ResumeError(f"--set {item!r} on --resume: only time.t_end, time.output_interval, time.dt_min "
                               f"and [output] may change when a run goes on (not {key!r}); start a new run "
                               f"(another --out) to change it  [allowed: {', '.join(RESUMABLE_CHANGES)}]")

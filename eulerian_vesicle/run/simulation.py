@@ -86,7 +86,8 @@ def _flatten(doc, prefix: str = "") -> dict:
     return out
 
 
-def _resumable(key: str) -> bool:
+def resumable(key: str) -> bool:
+    """Return whether a resumed run may change the scene key ``key`` (:data:`RESUMABLE_CHANGES`)."""
     return any(key == a or (a.endswith(".") and key.startswith(a)) for a in RESUMABLE_CHANGES)
 
 
@@ -100,7 +101,7 @@ def check_resume_changes(before: Scene, after: Scene) -> None:
     """
     a, b = _flatten(before.raw), _flatten(after.raw)
     changed = sorted(k for k in set(a) | set(b) if a.get(k, "<unset>") != b.get(k, "<unset>"))
-    refused = [k for k in changed if not _resumable(k)]
+    refused = [k for k in changed if not resumable(k)]
     if not refused:
         return
     same = (replace(before, name="", description="", time=after.time, output=after.output, warnings=()) ==
