@@ -431,7 +431,7 @@ def test_compiled_terms_equal_the_numpy_pieces(kind, kappa):
     """``functional_terms`` equals the numpy formulas of the pieces to round-off.
 
     ``functional_terms`` (two compiled passes, ``phasefield/_functional_kernels.py``)
-    equals the numpy formulas of ``_curvature``, ``_area_from_laplacian``,
+    equals the numpy formulas of ``curvature_from_laplacian``, ``area_from_laplacian``,
     ``_bending_from_curvature`` and the volume functional to round-off, on a perturbed
     tanh profile, with and without a spontaneous curvature, for both volume functionals.
     """
@@ -444,9 +444,9 @@ def test_compiled_terms_equal_the_numpy_pieces(kind, kappa):
                                + 0.01 * random_smooth(grid, T, np.random.default_rng(3), kmax=6))
     phi_hat = T.forward(phi)
     terms = pf.functional_terms(grid, T, phi, p, phi_hat)
-    lap = pf._laplacian_on_nodes(grid, T, phi_hat)
-    w = pf._curvature(phi, lap, p)
-    area, area_var = pf._area_from_laplacian(grid, phi, lap, p)
+    lap = pf.laplacian_on_nodes(grid, T, phi_hat)
+    w = pf.curvature_from_laplacian(phi, lap, p)
+    area, area_var = pf.area_from_laplacian(grid, phi, lap, p)
     energy, bending_var = pf._bending_from_curvature(grid, T, phi, w, p)
     assert terms.bending_energy == pytest.approx(energy, rel=1e-13)
     assert terms.area == pytest.approx(area, rel=1e-13)
