@@ -11,10 +11,16 @@ import numpy as np
 import pytest
 
 from eulerian_vesicle.model import shapes
-from eulerian_vesicle.model.backend import BACKENDS, ConstraintSpec, InterfaceBackend, MembranePhysics, make_backend
+from eulerian_vesicle.model.backend import (
+    BACKENDS,
+    ConstraintSpec,
+    InterfaceBackend,
+    MembranePhysics,
+    make_backend,
+)
 from eulerian_vesicle.model.coupling import Coupling
-from eulerian_vesicle.model.ledger import EnergyLedger
 from eulerian_vesicle.model.fluid import make_fluid
+from eulerian_vesicle.model.ledger import EnergyLedger
 from eulerian_vesicle.numerics.grid import Grid
 
 AVAILABLE = [name for name, target in BACKENDS.items() if importlib.util.find_spec(target.split(":")[0])]
@@ -46,8 +52,10 @@ def test_protocol_and_indicator_sign(setup):
 
 
 def test_sphere_measures(setup):
-    """Area and volume by the backend's own functionals: within the diffuse bias of the
-    sharp values (documented per backend), and the mesh of its indicator exactly."""
+    """Area and volume by the backend's own functionals lie within the diffuse bias of the sharp values.
+
+    The bias is documented per backend; the mesh of its indicator matches the sharp values exactly.
+    """
     from eulerian_vesicle.analysis import measure_surface
 
     name, grid, T, (x, y, z) = setup
@@ -60,15 +68,19 @@ def test_sphere_measures(setup):
     # diffuse functionals are biased by design; the mesh below is the common ruler.
     assert 1.0 <= m.area / (4 * math.pi * r**2) < 1.15
     assert 1.0 <= m.volume / (4 / 3 * math.pi * r**3) < 2.0
-    mesh = measure_surface(backend.indicator(state), grid.spacing, grid.origin, profile=backend.indicator_profile)
+    mesh = measure_surface(
+        backend.indicator(state), grid.spacing, grid.origin, profile=backend.indicator_profile
+    )
     assert mesh.area == pytest.approx(4 * math.pi * r**2, rel=1e-3)
     assert mesh.bending_energy == pytest.approx(2 * math.pi, rel=1e-2)
     assert mesh.euler_characteristic == 2 and mesh.components == 1
 
 
 def test_relaxation_ledger_closes(setup):
-    """No fluid: a spheroid relaxes; the ledger residual is small against the dissipation
-    after the start step, and the energy does not increase."""
+    """No fluid: a spheroid relaxes, the ledger closes and the energy does not increase.
+
+    The ledger residual is small against the dissipation after the start step.
+    """
     name, grid, T, (x, y, z) = setup
     physics = MembranePhysics(area=ConstraintSpec("multipliers"), volume=ConstraintSpec("multipliers"))
     backend = make_backend(name, grid, T, physics)

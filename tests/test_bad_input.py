@@ -27,8 +27,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from eulerian_vesicle.run import cli
 from eulerian_vesicle import storage as outputs
+from eulerian_vesicle.run import cli
 from eulerian_vesicle.run.cli import main
 
 #: A small valid scene: a phase-field sphere relaxing without a fluid, 16³, 2 steps.
@@ -108,7 +108,8 @@ def _sphere(n: int = GRID) -> np.ndarray:
 
 
 def _file_scene(tmp: Path, field_path: str, holds: str = "distance") -> Path:
-    text = BASE.replace('kind = "sphere"\nradius = 1.5', f'kind = "file"\npath = "{field_path}"\nfield = "{holds}"'
+    text = BASE.replace('kind = "sphere"\nradius = 1.5',
+                        f'kind = "file"\npath = "{field_path}"\nfield = "{holds}"'
                         + ('\nwidth = 0.3' if holds == "phase" else ""))
     return _scene_file(tmp, text)
 
@@ -171,8 +172,10 @@ def _scene_dir(tmp):
 
 
 SCENE_FILES = [
-    ("missing-file", lambda t: ["run", t / "nope.toml", "--out", t / "o"], 1, ["nope.toml", "does not exist"]),
-    ("unknown-name", lambda t: ["run", "taylor_gren", "--out", t / "o"], 1, ["'taylor_gren'", "did you mean 'taylor_green'"]),
+    ("missing-file", lambda t: ["run", t / "nope.toml", "--out", t / "o"], 1,
+     ["nope.toml", "does not exist"]),
+    ("unknown-name", lambda t: ["run", "taylor_gren", "--out", t / "o"], 1,
+     ["'taylor_gren'", "did you mean 'taylor_green'"]),
     ("directory", _scene_dir, 1, ["adir", "is a directory"]),
     ("binary", _binary, 1, ["binary.toml", "NUL bytes"]),
     ("latin-1", _latin1, 1, ["latin1.toml", "not UTF-8"]),
@@ -185,12 +188,14 @@ SCENE_FILES = [
     ("empty", lambda t: ["run", _scene_file(t, ""), "--out", t / "o"], 1, ["'[grid]' is missing"]),
     ("typo-t_ned", lambda t: ["run", _scene_file(t, BASE.replace("t_end", "t_ned")), "--out", t / "o"], 1,
      ["'time.t_ned'", "did you mean 'time.t_end'"]),
-    ("table-as-value", lambda t: ["run", _scene_file(t, "time = 3\n" + BASE.replace("[time]\nt_end = 0.02\ndt = 0.01\n"
-                                                                                    "output_interval = 0.01\n", "")),
+    ("table-as-value", lambda t: ["run", _scene_file(t, "time = 3\n"
+                                                     + BASE.replace("[time]\nt_end = 0.02\ndt = 0.01\n"
+                                                                    "output_interval = 0.01\n", "")),
                                   "--out", t / "o"], 1, ["'time' must be a table"]),
     ("unknown-table", lambda t: ["run", _scene_file(t, BASE + "[solver]\nx = 1\n"), "--out", t / "o"], 1,
      ["'solver'"]),
-    ("name-with-slash", lambda t: ["run", _scene_file(t, BASE.replace('"tiny"', '"../../etc"')), "--out", t / "o"], 1,
+    ("name-with-slash", lambda t: ["run", _scene_file(t, BASE.replace('"tiny"', '"../../etc"')),
+                                   "--out", t / "o"], 1,
      ["'name' = '../../etc'"]),
 ]
 
@@ -209,25 +214,30 @@ VALUES = [
     ("output-interval-not-multiple", ["time.output_interval=0.015"], ["'time.output_interval' = 0.015",
                                                                        "whole multiple"]),
     ("fluid-model", ['fluid.model="euler"'], ["'fluid.model' = 'euler'", "navier-stokes"]),
-    ("viscosity-negative", ['fluid.model="stokes"', "fluid.viscosity=-1"], ["'fluid.viscosity' = -1.0", ">= 0"]),
+    ("viscosity-negative", ['fluid.model="stokes"', "fluid.viscosity=-1"],
+     ["'fluid.viscosity' = -1.0", ">= 0"]),
     ("flow-kind", ['fluid.model="stokes"', 'flow.kind="vortex"'], ["'flow.kind' = 'vortex'"]),
     ("area-target-negative", ["membrane.area.target=-1"], ["'membrane.area.target' = -1.0", "> 0"]),
     ("volume-target-zero", ['membrane.volume.constraint="multipliers"', "membrane.volume.target=0"],
      ["'membrane.volume.target' = 0.0"]),
-    ("penalty-without-stiffness", ['membrane.area.constraint="penalty"'], ["'membrane.area.stiffness' is missing"]),
+    ("penalty-without-stiffness", ['membrane.area.constraint="penalty"'],
+     ["'membrane.area.stiffness' is missing"]),
     ("shape-kind", ['shape.kind="cube"'], ["'shape.kind' = 'cube'"]),
     ("radius-zero", ["shape.radius=0"], ["'shape.radius' = 0.0", "> 0"]),
     ("sphere-too-big", ["shape.radius=3.2"], ["'[shape]'", "does not fit"]),
     ("backend-name", ['backend.name="foo"'], ["'backend.name' = 'foo'"]),
     ("mobility-type", ['phasefield.mobility="fast"'], ["'phasefield.mobility' = 'fast'", "number"]),
     ("mobility-negative", ["phasefield.mobility=-1"], ["'phasefield.mobility' = -1", "> 0"]),
-    ("stabilization-below-one", ["phasefield.stabilization=0.5"], ["'phasefield.stabilization' = 0.5", ">= 1"]),
+    ("stabilization-below-one", ["phasefield.stabilization=0.5"],
+     ["'phasefield.stabilization' = 0.5", ">= 1"]),
     ("phasefield-cfl-sav", ["phasefield.cfl=0.5"], ["'phasefield.cfl' = 0.5", "Adams-Bashforth 3"]),
     ("levelset-cfl", ['backend.name="levelset"', "levelset.cfl=0.5"], ["'levelset.cfl' = 0.5"]),
     ("levelset-filter-order", ['backend.name="levelset"', "levelset.filter_order=1"],
      ["'levelset.filter_order' = 1", ">= 2"]),
-    ("levelset-energy-name", ['backend.name="levelset"', 'levelset.energy="global"'], ["'levelset.energy' = 'global'"]),
-    ("interface-too-thin", ["phasefield.interface_width_cells=0.5"], ["'phasefield.interface_width_cells' = 0.5"]),
+    ("levelset-energy-name", ['backend.name="levelset"', 'levelset.energy="global"'],
+     ["'levelset.energy' = 'global'"]),
+    ("interface-too-thin", ["phasefield.interface_width_cells=0.5"],
+     ["'phasefield.interface_width_cells' = 0.5"]),
     ("checkpoint-every-zero", ["output.checkpoint_every=0"], ["'output.checkpoint_every' = 0", ">= 1"]),
     ("mesh-every-float", ["output.mesh_every=1.5"], ["'output.mesh_every' = 1.5"]),
     ("fft-name", ['numerics.fft="mkl"'], ["'numerics.fft' = 'mkl'"]),
@@ -290,14 +300,16 @@ FIELD_FILES = [
     ("field-complex", lambda t: _f(t, field=_sphere().astype(complex)), 1, ["'field' has dtype complex128"]),
     ("field-bool", lambda t: _f(t, field=_sphere() > 0), 1, ["'field' has dtype bool"]),
     ("field-strings", lambda t: _f(t, field=np.full((GRID,) * 3, "a")), 1, ["'field' has dtype <U1"]),
-    ("field-shape", lambda t: _f(t, field=_sphere(12)), 1, ["'field' has shape (12, 12, 12)", "(16, 16, 16)"]),
+    ("field-shape", lambda t: _f(t, field=_sphere(12)), 1,
+     ["'field' has shape (12, 12, 12)", "(16, 16, 16)"]),
     ("field-nan", _with_nan, 1, ["must be finite", "(3, 4, 5)"]),
     ("field-no-sign-change", lambda t: _f(t, field=np.ones((GRID,) * 3)), 1, ["must change sign"]),
     ("field-no-array", lambda t: _f(t, phi=_sphere()), 1, ["holds ['phi'], not 'field'"]),
     ("field-truncated", _truncated_npz, 1, ["'shape.path'", "cannot read"]),
     ("field-text", _text_npz, 1, ["'shape.path'", "cannot read"]),
     ("phase-out-of-range", lambda t: ["run", _file_scene(t, str(_field_file(t, field=3 * np.tanh(_sphere()))),
-                                                         "phase"), "--out", t / "o"], 1, ["must lie in [-1, 1]"]),
+                                                         "phase"), "--out", t / "o"], 1,
+     ["must lie in [-1, 1]"]),
 ]
 
 # --- the command line and the environment ---------------------------------------------------------------
@@ -307,14 +319,17 @@ COMMAND_LINE = [
     ("unknown-option", lambda t: ["run", _scene_file(t), "--bogus"], 1, ["unrecognized arguments: --bogus"]),
     ("backend-choice", lambda t: ["run", _scene_file(t), "--backend", "foo"], 1, ["--backend", "'foo'"]),
     ("t-end-not-a-number", lambda t: ["run", _scene_file(t), "--t-end", "soon"], 1, ["--t-end", "'soon'"]),
-    ("t-end-negative", lambda t: ["run", _scene_file(t), "--t-end", "-1", "--out", t / "o"], 1, ["--t-end -1.0"]),
-    ("t-end-infinite", lambda t: ["run", _scene_file(t), "--t-end", "inf", "--out", t / "o"], 1, ["--t-end inf"]),
+    ("t-end-negative", lambda t: ["run", _scene_file(t), "--t-end", "-1", "--out", t / "o"], 1,
+     ["--t-end -1.0"]),
+    ("t-end-infinite", lambda t: ["run", _scene_file(t), "--t-end", "inf", "--out", t / "o"], 1,
+     ["--t-end inf"]),
     ("plot-missing", lambda t: ["plot", t / "nothing"], 1, ["nothing", "does not exist"]),
     ("plot-not-a-run", lambda t: (t / "empty").mkdir() or ["plot", t / "empty"], 1, ["no diagnostics.csv"]),
 ]
 
 ENVIRONMENT = [
-    ("fft-threads-word", {"EULERIAN_VESICLE_FFT_THREADS": "many"}, ["EULERIAN_VESICLE_FFT_THREADS", "'many'"]),
+    ("fft-threads-word", {"EULERIAN_VESICLE_FFT_THREADS": "many"},
+     ["EULERIAN_VESICLE_FFT_THREADS", "'many'"]),
     ("fft-threads-zero", {"EULERIAN_VESICLE_FFT_THREADS": "0"}, ["EULERIAN_VESICLE_FFT_THREADS", "'0'"]),
     ("numba-threads", {"NUMBA_NUM_THREADS": "-2"}, ["NUMBA_NUM_THREADS", "'-2'"]),
     ("memory-variable", {"EULERIAN_VESICLE_MEMORY_AVAILABLE": "lots"}, ["EULERIAN_VESICLE_MEMORY_AVAILABLE"]),
@@ -348,15 +363,15 @@ def test_numba_cache_dir_that_is_a_file(tmp_path, capsys, monkeypatch):
     f = tmp_path / "cache"
     f.write_text("x")
     monkeypatch.setenv("NUMBA_CACHE_DIR", str(f))
-    run_case(capsys, ["run", _scene_file(tmp_path), "--out", tmp_path / "o"], 1, "NUMBA_CACHE_DIR", "is a file",
-             root=tmp_path)
+    run_case(capsys, ["run", _scene_file(tmp_path), "--out", tmp_path / "o"], 1, "NUMBA_CACHE_DIR",
+             "is a file", root=tmp_path)
 
 
 # --- output locations ---------------------------------------------------------------------------------------
 def test_out_is_a_file(tmp_path, capsys):
     (tmp_path / "o").write_text("keep me")
-    run_case(capsys, ["run", _scene_file(tmp_path), "--out", tmp_path / "o"], 3, str(tmp_path / "o"), "is a file",
-             root=tmp_path)
+    run_case(capsys, ["run", _scene_file(tmp_path), "--out", tmp_path / "o"], 3, str(tmp_path / "o"),
+             "is a file", root=tmp_path)
 
 
 def test_out_under_a_file(tmp_path, capsys):
@@ -384,8 +399,8 @@ def test_out_unwritable(tmp_path, capsys, monkeypatch):
     """A folder that cannot be written (as root every folder can: os.access is made to say no)."""
     real = os.access
     monkeypatch.setattr(cli.os, "access", lambda p, mode: False if Path(p) == tmp_path else real(p, mode))
-    run_case(capsys, ["run", _scene_file(tmp_path), "--out", tmp_path / "o"], 4, str(tmp_path), "permission denied",
-             root=tmp_path)
+    run_case(capsys, ["run", _scene_file(tmp_path), "--out", tmp_path / "o"], 4, str(tmp_path),
+             "permission denied", root=tmp_path)
 
 
 @pytest.mark.parametrize("err, reason", [(errno.EROFS, "read-only"), (errno.ENOSPC, "full"),
@@ -442,18 +457,18 @@ def test_real_small_or_read_only_file_system(how, code, reason, tmp_path):
     mnt.mkdir()
     scene = _scene_file(tmp_path, BASE.replace("n = 16", "n = 24"))
     opts = "size=200k" + (",ro" if how == "read-only" else "")
-    script = (f"mount -t tmpfs -o {opts} tmpfs {mnt} && exec {sys.executable} -m eulerian_vesicle run {scene} "
-              f"--quiet --out {mnt}/run")
+    script = (f"mount -t tmpfs -o {opts} tmpfs {mnt} && exec {sys.executable} -m eulerian_vesicle "
+              f"run {scene} --quiet --out {mnt}/run")
     proc = subprocess.run(["unshare", "-rm", "sh", "-c", script], capture_output=True, text=True, timeout=300,
                           env={**os.environ, "OPENBLAS_NUM_THREADS": "1"})
     assert proc.returncode == code, proc.stderr
     assert "Traceback" not in proc.stderr and reason in proc.stderr and str(mnt) in proc.stderr
 
 
-# --- run directories and checkpoints on resume ----------------------------------------------------------------
+# --- run directories and checkpoints on resume --------------------------------------------------------------
 @pytest.fixture(scope="module")
 def finished_run(tmp_path_factory):
-    """A completed run of BASE (fields written too, so that fields.pvd exists)."""
+    """Return the directory of a completed run of BASE (fields written too, so that fields.pvd exists)."""
     d = tmp_path_factory.mktemp("finished")
     scene = _scene_file(d, _with(BASE, "output", "fields_every = 1"))
     assert main(["run", str(scene), "--out", str(d / "run"), "--quiet"]) == 0
@@ -511,13 +526,16 @@ def _bare_header(d):
 
 
 RESUMES = [
-    ("checkpoint-truncated", _damage("checkpoint.npz", "truncate"), 1, ["checkpoint.npz", "truncated or damaged"]),
+    ("checkpoint-truncated", _damage("checkpoint.npz", "truncate"), 1,
+     ["checkpoint.npz", "truncated or damaged"]),
     ("checkpoint-garbage", _damage("checkpoint.npz", "garbage"), 1, ["checkpoint.npz", "cannot be read"]),
     ("checkpoint-directory", _damage("checkpoint.npz", "directory"), 1, ["checkpoint.npz"]),
     ("checkpoint-no-header", _bare_header, 1, ["checkpoint.npz", "without a checkpoint header"]),
-    ("checkpoint-other-format", _checkpoint_with(lambda h: {**h, "format": "eulerian-vesicle checkpoint 1"}), 1,
+    ("checkpoint-other-format",
+     _checkpoint_with(lambda h: {**h, "format": "eulerian-vesicle checkpoint 1"}), 1,
      ["not a checkpoint of this version", "checkpoint 1"]),
-    ("checkpoint-header-incomplete", _checkpoint_with(lambda h: {k: v for k, v in h.items() if k != "grid"}), 1,
+    ("checkpoint-header-incomplete",
+     _checkpoint_with(lambda h: {k: v for k, v in h.items() if k != "grid"}), 1,
      ["lacks grid"]),
     ("checkpoint-no-fluid", _checkpoint_with(drop_prefix="fluid/"), 1, ["holds no fluid arrays"]),
     ("checkpoint-no-interface", _checkpoint_with(drop_prefix="interface/phi"), 1, ["incomplete or damaged"]),
@@ -540,8 +558,8 @@ RESUMES = [
     ("resume-no-checkpoint", lambda d: (d / "checkpoint.npz").unlink() or ["run", "--resume", d], 1,
      ["holds no checkpoint.npz"]),
     ("resume-a-file", lambda d: ["run", "--resume", d / "scene.toml"], 1, ["scene.toml", "cannot be read"]),
-    ("new-run-into-a-run", lambda d: ["run", "ellipsoid_relaxation", "--out", d], 3, ["already holds a run",
-                                                                                      "--overwrite", "--resume"]),
+    ("new-run-into-a-run", lambda d: ["run", "ellipsoid_relaxation", "--out", d], 3,
+     ["already holds a run", "--overwrite", "--resume"]),
 ]
 
 
@@ -564,7 +582,7 @@ def test_finished_run_resumed_without_t_end_says_so_and_changes_nothing(finished
     assert _snapshot(tmp_path) == before
 
 
-# --- memory -------------------------------------------------------------------------------------------------------
+# --- memory -------------------------------------------------------------------------------------------------
 def test_grid_too_large_for_memory(tmp_path, capsys):
     err = run_case(capsys, ["run", _scene_file(tmp_path), "--set", "grid.n=4096", "--out", tmp_path / "o"], 5,
                    "would need about", "TiB", "--ignore-memory-check", root=tmp_path)
@@ -588,17 +606,20 @@ def test_out_of_memory_during_start_up(tmp_path, capsys, monkeypatch):
              "out of memory", "3.2 TiB", root=tmp_path)
 
 
-# --- start-up cost of bad input ------------------------------------------------------------------------------------
+# --- start-up cost of bad input -----------------------------------------------------------------------------
 @pytest.mark.parametrize("argv", [["--help"], ["--version"], ["scenes"], ["info"], ["run", "nosuch"],
                                   ["run", "ellipsoid_relaxation", "--set", "grid.n=4"],
                                   ["run", "ellipsoid_relaxation", "--set", "phasefield.mobility=-1"]])
 def test_quick_answers_import_no_numerics(argv):
-    """--help, scenes, info and bad input answer without numba, pyFFTW, scikit-image, trimesh or
-    matplotlib (their imports are what costs seconds): measured in a fresh process."""
+    """--help, scenes, info and bad input answer without numba, pyFFTW, scikit-image, trimesh or matplotlib.
+
+    Their imports are what costs seconds; measured in a fresh process.
+    """
     code = ("import sys, contextlib, io\nfrom eulerian_vesicle.run.cli import main\n"
             "with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):\n"
             f"    rc = main({argv!r})\n"
-            "heavy = [m for m in ('numba', 'pyfftw', 'skimage', 'trimesh', 'matplotlib') if m in sys.modules]\n"
+            "heavy = [m for m in ('numba', 'pyfftw', 'skimage', 'trimesh', 'matplotlib')"
+            " if m in sys.modules]\n"
             "print(rc, heavy)")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     rc, heavy = proc.stdout.split(" ", 1)

@@ -12,11 +12,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from eulerian_vesicle.run import Simulation
 from eulerian_vesicle.run.cli import main
 from eulerian_vesicle.run.columns import DIAGNOSTIC_COLUMNS
-from eulerian_vesicle.storage import load_checkpoint
-from eulerian_vesicle.run import Simulation
 from eulerian_vesicle.run.scene import load_scene
+from eulerian_vesicle.storage import load_checkpoint
 
 SMALL = ["grid.n=16", "numerics.planner=FFTW_ESTIMATE"]
 
@@ -34,7 +34,8 @@ def _numeric(rows, drop=("wall_time",)):
 
 
 def test_phasefield_run_writes_a_well_formed_directory(tmp_path):
-    scene = load_scene("ellipsoid_relaxation", overrides=SMALL + ["time.t_end=0.2", "time.output_interval=0.05"])
+    scene = load_scene("ellipsoid_relaxation",
+                       overrides=SMALL + ["time.t_end=0.2", "time.output_interval=0.05"])
     result = Simulation(scene, tmp_path / "run", quiet=True).run()
     d = result.run_dir
     assert result.status == "completed"
@@ -52,14 +53,18 @@ def test_phasefield_run_writes_a_well_formed_directory(tmp_path):
     assert all(b < a for a, b in zip(e, e[1:]))
     assert float(rows[-1]["area"]) == pytest.approx(float(rows[0]["area"]), rel=1e-9)
     assert float(rows[-1]["volume"]) == pytest.approx(float(rows[0]["volume"]), rel=1e-9)
-    assert sorted(p.name for p in (d / "meshes").iterdir()) == [f"mesh_{s:07d}.ply" for s in (0, 5, 10, 15, 20)]
+    assert sorted(p.name for p in (d / "meshes").iterdir()) == [
+        f"mesh_{s:07d}.ply" for s in (0, 5, 10, 15, 20)
+    ]
     summary = json.loads((d / "summary.json").read_text())
     assert summary["status"] == "completed" and summary["steps"] == 20
     assert summary["versions"]["numpy"] == np.__version__
     assert summary["peak_memory_bytes"] > 0 and summary["wall_time_s"] > 0
     # the surface measurements' cost is reported apart from the stepping's, and they add up
     assert summary["measurement_time_s"] > 0 and summary["stepping_time_s"] > 0
-    assert summary["measurement_time_s"] + summary["stepping_time_s"] == pytest.approx(summary["wall_time_s"], rel=1e-12)
+    assert summary["measurement_time_s"] + summary["stepping_time_s"] == pytest.approx(
+        summary["wall_time_s"], rel=1e-12
+    )
     resolved = tomllib.loads((d / "scene.toml").read_text())
     assert resolved["grid"]["n"] == 16 and resolved["backend"]["name"] == "phasefield"
     header, arrays = load_checkpoint(d / "checkpoint.npz")
@@ -111,10 +116,13 @@ def test_resume_equals_uninterrupted(tmp_path, monkeypatch, scene_name, extra):
 
 
 def test_resume_from_an_output_checkpoint_after_a_crash(tmp_path, monkeypatch):
-    """A crash (not Ctrl-C) keeps the last output checkpoint; resuming from it drops
-    the rows written after it and reproduces them."""
-    scene = load_scene("ellipsoid_relaxation", overrides=SMALL + ["time.t_end=0.2", "time.output_interval=0.04",
-                                                                    "output.checkpoint_every=2"])
+    """A crash (not Ctrl-C) keeps the last output checkpoint; resuming from it reproduces the lost rows.
+
+    Resuming from the checkpoint drops the rows written after it and reproduces them.
+    """
+    scene = load_scene("ellipsoid_relaxation",
+                       overrides=SMALL + ["time.t_end=0.2", "time.output_interval=0.04",
+                                          "output.checkpoint_every=2"])
     full = Simulation(scene, tmp_path / "full", quiet=True).run()
     from eulerian_vesicle.model import coupling
 
@@ -138,11 +146,14 @@ def test_resume_from_an_output_checkpoint_after_a_crash(tmp_path, monkeypatch):
 
 
 def test_blow_up_is_caught_and_reported(tmp_path, capsys):
-    """A penalty 10^4 times too stiff for ETD2's explicit step (the SAV default takes it
-    implicitly and does not blow up): the run must stop with the step, the quantity and a
-    cause, exit 2, and keep the good outputs."""
+    """A penalty 10^4 times too stiff for ETD2's explicit step blows up, and the run reports it.
+
+    The SAV default takes the penalty implicitly and does not blow up.  The run must stop with
+    the step, the quantity and a cause, exit 2, and keep the good outputs.
+    """
     out = tmp_path / "boom"
-    code = main(["run", "ellipsoid_relaxation", "--out", str(out), "--quiet", *sum((["--set", s] for s in SMALL), []),
+    code = main(["run", "ellipsoid_relaxation", "--out", str(out), "--quiet",
+                 *sum((["--set", s] for s in SMALL), []),
                  "--set", 'phasefield.scheme="etd2"',
                  "--set", 'membrane.area.constraint="penalty"', "--set", "membrane.area.stiffness=1e4",
                  "--set", "time.t_end=2.0", "--set", "time.output_interval=0.01"])
@@ -192,17 +203,21 @@ def test_levelset_run_writes_a_well_formed_directory(tmp_path):
 
 
 def test_step_collapse_stops_names_the_bound_and_checkpoints(tmp_path, capsys):
-    """An adaptive run whose step bound is below ``time.dt_min`` stops at once with
-    status "step-collapsed", exit 2, names the limiting bound, and checkpoints the (good)
-    state it stopped at; a dt_min below the bound changes nothing."""
-    common = [*SMALL, 'backend.name="levelset"', 'fluid.model="navier-stokes"', "fluid.viscosity=1.0", "time.cfl=0.2", "time.t_end=0.02", "time.output_interval=0.01"]
+    """An adaptive run whose step bound is below ``time.dt_min`` stops at once and checkpoints.
+
+    It stops with status "step-collapsed", exit 2, names the limiting bound, and checkpoints
+    the (good) state it stopped at; a dt_min below the bound changes nothing.
+    """
+    common = [*SMALL, 'backend.name="levelset"', 'fluid.model="navier-stokes"', "fluid.viscosity=1.0",
+              "time.cfl=0.2", "time.t_end=0.02", "time.output_interval=0.01"]
     scene = load_scene("ellipsoid_relaxation", overrides=common)
     sim = Simulation(scene)  # no run directory: nothing is written
     bounds = sim.assembly.coupling.step_bounds(sim.state, 0.2)
     assert set(bounds) == {"advection", "backend"} and math.isfinite(bounds["backend"])
     assert min(bounds.values()) == bounds["backend"]  # a fluid at rest: the explicit bending force's limit
     out = tmp_path / "collapse"
-    args = ["run", "ellipsoid_relaxation", "--out", str(out), "--quiet", *sum((["--set", s] for s in common), []),
+    args = ["run", "ellipsoid_relaxation", "--out", str(out), "--quiet",
+            *sum((["--set", s] for s in common), []),
             "--set", f"time.dt_min={2 * bounds['backend']}"]
     assert main(args) == 2
     err = capsys.readouterr().err
@@ -219,7 +234,8 @@ def test_step_collapse_stops_names_the_bound_and_checkpoints(tmp_path, capsys):
 
 @pytest.mark.parametrize("overrides, message", [
     (["time.dt_min=1e-4"], "applies to the adaptive step only"),
-    (["time.cfl=0.2", "time.dt_max=1e-3", "time.dt_min=1e-3"], "'time.dt_min' = 0.001: must be in [0, time.dt_max = 0.001)"),
+    (["time.cfl=0.2", "time.dt_max=1e-3", "time.dt_min=1e-3"],
+     "'time.dt_min' = 0.001: must be in [0, time.dt_max = 0.001)"),
     (["time.cfl=0.2", "time.dt_min=-1.0"], "'time.dt_min' = -1.0"),
 ])
 def test_dt_min_is_validated(overrides, message):
@@ -230,8 +246,10 @@ def test_dt_min_is_validated(overrides, message):
 
 
 def test_peak_memory_is_the_runs_own(tmp_path):
-    """A worker process that held 800 MB before must not report them as the next run's
-    peak (the harness reuses worker processes): the run resets the peak resident set."""
+    """A worker process that held 800 MB before must not report them as the next run's peak.
+
+    The harness reuses worker processes: the run resets the peak resident set.
+    """
     def resident() -> int:
         with open("/proc/self/status") as fh:
             return next(int(line.split()[1]) * 1024 for line in fh if line.startswith("VmRSS:"))
@@ -240,7 +258,8 @@ def test_peak_memory_is_the_runs_own(tmp_path):
     big_bytes = big.nbytes
     del big  # returned to the system (a large allocation is its own mapping)
     before = resident()
-    scene = load_scene("ellipsoid_relaxation", overrides=SMALL + ["time.t_end=0.02", "time.output_interval=0.01"])
+    scene = load_scene("ellipsoid_relaxation",
+                       overrides=SMALL + ["time.t_end=0.02", "time.output_interval=0.01"])
     summary = Simulation(scene, tmp_path / "run", quiet=True).run().summary
     if summary["peak_memory_scope"] != "run":
         pytest.skip("this system cannot reset the peak resident set")
@@ -250,12 +269,15 @@ def test_peak_memory_is_the_runs_own(tmp_path):
 
 @pytest.mark.parametrize("override, culprit", [
     ('phasefield.scheme="rk4"', "'phasefield.scheme' = 'rk4': must be one of sav, etd2, etd1"),
-    ('phasefield.volume_functional="foo"', "'phasefield.volume_functional' = 'foo': must be one of interface, bulk"),
+    ('phasefield.volume_functional="foo"',
+     "'phasefield.volume_functional' = 'foo': must be one of interface, bulk"),
     ("phasefield.sav_relaxation=2.0", "'phasefield.sav_relaxation' = 2.0: must be >= 0 and <= 1"),
 ])
 def test_backend_range_errors_are_bad_input(override, culprit, tmp_path, capsys):
-    """A value the backend refuses is exit 1 with a message naming it, at load time (before the
-    numerics are imported); nothing is written."""
+    """A value the backend refuses is exit 1 with a message naming it, at load time.
+
+    The refusal comes before the numerics are imported; nothing is written.
+    """
     out = tmp_path / "bad"
     assert main(["run", "ellipsoid_relaxation", "--out", str(out), "--quiet", "--set", override]) == 1
     err = capsys.readouterr().err
@@ -295,8 +317,10 @@ def test_dry_run_prints_the_plan_and_writes_nothing(tmp_path, capsys, monkeypatc
 
 
 def test_summary_numbers_schema_residual_and_file_modes(tmp_path, capsys):
-    """summary.json holds numbers as numbers and its schema version; the printed residual is the
-    CSV's; files are 0644 under umask 022 and follow the umask (0600 under 077)."""
+    """summary.json holds numbers as numbers and its schema version; the printed residual is the CSV's.
+
+    Files are 0644 under umask 022 and follow the umask (0600 under 077).
+    """
     old = os.umask(0o022)
     try:
         d = tmp_path / "run"
@@ -305,7 +329,8 @@ def test_summary_numbers_schema_residual_and_file_modes(tmp_path, capsys):
         out = capsys.readouterr().out
         os.umask(0o077)
         d2 = tmp_path / "private"
-        assert main(["run", "sphere_at_rest", "--out", str(d2), "--quiet", *sum((["--set", s] for s in SMALL), []),
+        assert main(["run", "sphere_at_rest", "--out", str(d2), "--quiet",
+                     *sum((["--set", s] for s in SMALL), []),
                      "--set", "time.t_end=0.02", "--set", "time.output_interval=0.01"]) == 0
     finally:
         os.umask(old)
@@ -333,7 +358,8 @@ def test_overwrite_clears_the_old_run(tmp_path, capsys):
     assert len(list((d / "meshes").iterdir())) == 6
     assert main([*common, "--set", "time.t_end=0.02", "--set", "time.output_interval=0.02"]) == 3
     assert "--overwrite" in capsys.readouterr().err
-    assert main([*common, "--set", "time.t_end=0.02", "--set", "time.output_interval=0.02", "--overwrite"]) == 0
+    assert main([*common, "--set", "time.t_end=0.02", "--set", "time.output_interval=0.02",
+                 "--overwrite"]) == 0
     assert sorted(p.name for p in (d / "meshes").iterdir()) == ["mesh_0000000.ply", "mesh_0000002.ply"]
     assert [r["step"] for r in _rows(d)] == ["0", "2"]
 
@@ -368,7 +394,8 @@ def test_memory_estimate_within_20_percent_at_32(name, tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["tg", "pf-none", "pf-ns", "pf-jet-out", "ls-ns", "ls-jet-out", "ls-prescribed"])
+@pytest.mark.parametrize("name", ["tg", "pf-none", "pf-ns", "pf-jet-out", "ls-ns", "ls-jet-out",
+                                  "ls-prescribed"])
 def test_memory_estimate_within_20_percent_at_64(name, tmp_path):
     r = _measured_vs_estimated(name, 64, tmp_path)
     assert r["scope"] == "run" and abs(r["error"]) <= 0.2, r
@@ -381,9 +408,12 @@ def test_a_run_that_compiles_says_so_once(tmp_path):
     """
     env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba-cache"), "OPENBLAS_NUM_THREADS": "1"}
     cmd = [sys.executable, "-m", "eulerian_vesicle", "run", "taylor_green", "--quiet", "--set", "grid.n=16",
-           "--set", "time.t_end=0.02", "--set", "time.output_interval=0.01", "--set", "numerics.planner=FFTW_ESTIMATE"]
-    first = subprocess.run([*cmd, "--out", str(tmp_path / "a")], capture_output=True, text=True, env=env, timeout=600)
-    second = subprocess.run([*cmd, "--out", str(tmp_path / "b")], capture_output=True, text=True, env=env, timeout=600)
+           "--set", "time.t_end=0.02", "--set", "time.output_interval=0.01",
+           "--set", "numerics.planner=FFTW_ESTIMATE"]
+    first = subprocess.run([*cmd, "--out", str(tmp_path / "a")], capture_output=True, text=True, env=env,
+                           timeout=600)
+    second = subprocess.run([*cmd, "--out", str(tmp_path / "b")], capture_output=True, text=True, env=env,
+                            timeout=600)
     assert first.returncode == 0 and second.returncode == 0, first.stderr + second.stderr
     assert first.stderr.count("compiling numerical kernels, once per machine, about 5 s") == 1, first.stderr
     assert "compiling" not in second.stderr, second.stderr

@@ -204,9 +204,9 @@ def test_paper_disc_reproduces_the_papers_functionals():
     ``∫(3φ − φ³)/2`` of the same φ encloses less (its curvature bias is 2.55× smaller).
     """
     from eulerian_vesicle.model.backend import make_backend
+    from eulerian_vesicle.model.initial import initial_distance
     from eulerian_vesicle.numerics.fft import make_transform
     from eulerian_vesicle.numerics.grid import Grid
-    from eulerian_vesicle.model.initial import initial_distance
 
     s = load_scene("disc_in_jet")
     grid = Grid(s.grid.shape, s.grid.lengths)

@@ -14,8 +14,10 @@ import warnings
 import numpy as np
 import pytest
 
-from eulerian_vesicle.numerics.grid import Grid
 from eulerian_vesicle.model.initial import PHASE_CLIP, distance_from_phase, initial_distance
+from eulerian_vesicle.model.shapes import tanh_profile
+from eulerian_vesicle.numerics.grid import Grid
+from eulerian_vesicle.numerics.timestepping import RUNGE_KUTTA_SCHEMES, SCHEMES, etdrk4_coefficients
 from eulerian_vesicle.run.scene import (
     MAX_CFL,
     PHASE_RANGE_TOLERANCE,
@@ -24,8 +26,6 @@ from eulerian_vesicle.run.scene import (
     load_scene,
     parse_scene,
 )
-from eulerian_vesicle.model.shapes import tanh_profile
-from eulerian_vesicle.numerics.timestepping import RUNGE_KUTTA_SCHEMES, SCHEMES, etdrk4_coefficients
 
 from .test_scene import base
 
@@ -418,8 +418,11 @@ def test_cfl_at_the_bound_and_schemes_without_advection_load():
 
 
 def test_phasefield_scheme_warnings():
-    """The phase field's ETD1 with a flow warns; its ETD2 does not; a scheme the backend does not
-    offer (ETD3) is refused at load time, before the numerics are imported."""
+    """The phase field's ETD1 with a flow warns; its ETD2 does not; an unoffered scheme is refused.
+
+    A scheme the backend does not offer (ETD3) is refused at load time, before the numerics are
+    imported.
+    """
     with pytest.raises(SceneError, match="'phasefield.scheme' = 'etd3': must be one of sav, etd2, etd1"):
         parse_scene(base(phasefield__scheme="etd3"))
     with pytest.warns(
@@ -551,7 +554,8 @@ def test_unknown_keys_are_named_first(changes, fragments):
 
 def test_unknown_key_messages_quote_what_is_allowed():
     """The message lists the allowed keys and does not stop at the missing one."""
-    message = check_rejects(base(time__t_ned=1.0, time__t_end=None), "allowed here: cfl, coupling, dt, dt_max, dt_min,")
+    message = check_rejects(base(time__t_ned=1.0, time__t_end=None),
+                            "allowed here: cfl, coupling, dt, dt_max, dt_min,")
     assert "missing" not in message
     assert re.search(r"did you mean 'time\.t_end'\?", message)
 
@@ -587,13 +591,15 @@ def test_backend_values_are_typed_at_load(changes, fragments):
     check_rejects(base(**changes), *fragments)
 
 
-# --- Part C: the remaining semantic checks (and the load-time checks that keep bad input fast) ------------------
+# --- Part C: the remaining semantic checks (and the load-time checks that keep bad input fast) --------------
 
 
 def test_backend_configs_declare_the_constructors_keywords():
-    """Each backend's configuration class declares exactly its constructor's keywords, with the
-    same defaults (a scene's table is validated from the declaration, before the backend is
-    imported, and a keyword the constructor adds must be declared)."""
+    """Each backend's configuration class declares exactly its constructor's keywords, with the same defaults.
+
+    A scene's table is validated from the declaration, before the backend is imported, and a
+    keyword the constructor adds must be declared.
+    """
     import dataclasses
     import importlib
     import inspect
@@ -634,8 +640,10 @@ RANGE_CASES = [
 
 @pytest.mark.parametrize("backend, key, bad, good", RANGE_CASES, ids=[f"{c[0]}.{c[1]}" for c in RANGE_CASES])
 def test_backend_ranges_at_load_agree_with_the_backends(backend, key, bad, good, transform_factory):
-    """Each load-time rule (the backend's configuration class) refuses what the backend refuses and
-    accepts its edge."""
+    """Each load-time rule refuses what the backend refuses and accepts its edge.
+
+    The load-time rules are those of the backend's configuration class.
+    """
     from eulerian_vesicle.model.backend import BackendConfigError, make_backend
 
     doc = base(backend__name=backend, **{f"{backend}__{key}": bad})

@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from eulerian_vesicle.run.cli import main
 from eulerian_vesicle.numerics.grid import Grid
+from eulerian_vesicle.run.cli import main
 from eulerian_vesicle.run.scene import load_scene, shipped_scenes
 
 from .test_fluid import _mean_energy, _numpy_rk4, taylor_green_3d

@@ -24,7 +24,8 @@ L = 2.0
 
 def _cases(x, y, z):
     two = np.maximum(shapes.sphere(x, y, z, 0.4, (-0.46, 0, 0)), shapes.sphere(x, y, z, 0.4, (0.46, 0, 0)))
-    slab = np.broadcast_to(0.15 - np.abs(z), np.broadcast_shapes(x.shape, y.shape, z.shape))  # 0.3 thick, across the box
+    # 0.3 thick, across the box
+    slab = np.broadcast_to(0.15 - np.abs(z), np.broadcast_shapes(x.shape, y.shape, z.shape))
     return {
         # name: (field, exact inside width, exact outside width)
         # outside: the hole 2(R − r) = 0.96 or the gap L − 2(R + r) = 0.56 to the image
@@ -36,8 +37,8 @@ def _cases(x, y, z):
 
 
 @pytest.mark.parametrize("n", [32, 64])
-@pytest.mark.parametrize("name", ["tube of a torus", "gap between two spheres", "sphere and its periodic image",
-                                  "slab across the box"])
+@pytest.mark.parametrize("name", ["tube of a torus", "gap between two spheres",
+                                  "sphere and its periodic image", "slab across the box"])
 @pytest.mark.parametrize("profile", ["identity", "tanh"])
 def test_thinnest_feature_of_exact_shapes(n, name, profile):
     g = Grid.cube(n, L)
@@ -52,7 +53,9 @@ def test_thinnest_feature_of_exact_shapes(n, name, profile):
     # two distances) has a kink one cell from each surface at 32³ that tilts the normals
     tol = (0.5 if n == 32 else 0.1) * h
     assert m.thinnest_inside == pytest.approx(min(inside, cap), abs=tol), (m.thinnest_inside / h, inside / h)
-    assert m.thinnest_outside == pytest.approx(min(outside, cap), abs=tol), (m.thinnest_outside / h, outside / h)
+    assert m.thinnest_outside == pytest.approx(min(outside, cap), abs=tol), (
+        m.thinnest_outside / h, outside / h
+    )
 
 
 def test_an_empty_surface_has_no_feature():
