@@ -39,11 +39,11 @@ from typing import Any, ClassVar, Mapping
 import numpy as np
 from scipy.special import erf
 
-from eulerian_vesicle.numerics import spectral
 from eulerian_vesicle.model.backend import InterfaceMeasures, MembranePhysics
+from eulerian_vesicle.model.constraints import HELD_ORDER, held_residual, newton_coefficients
+from eulerian_vesicle.numerics import spectral
 from eulerian_vesicle.numerics.fft import Transform
 from eulerian_vesicle.numerics.grid import Grid
-from eulerian_vesicle.model.constraints import HELD_ORDER, held_residual, newton_coefficients
 from eulerian_vesicle.numerics.timestepping import (
     SCHEMES,
     ExponentialIntegrator,
@@ -850,7 +850,8 @@ class LevelSetBackend:
     def energy(self, state: LevelSetState) -> Mapping[str, float]:
         """Named terms: ``bending`` (``F``, ``2E`` per level) and the penalties."""
         return {"bending": state.bending_energy,
-                **self.physics.penalty_terms(state.area, state.volume, state.area_target, state.volume_target)}
+                **self.physics.penalty_terms(state.area, state.volume, state.area_target,
+                                             state.volume_target)}
 
     def dissipation(self, state: LevelSetState) -> float:
         """Zero: the transported level set has no dissipation of its own ((5.4))."""
@@ -966,8 +967,11 @@ class LevelSetBackend:
 
     # -- what the run's blow-up guard says of the resolution -------------------------
     def resolved_width(self, state: LevelSetState) -> float:
-        """Return :data:`RESOLVED_CELLS` grid spacings (length): a sharp surface needs a
-        node on each side of each wall to keep two walls apart on the grid."""
+        """Return :data:`RESOLVED_CELLS` grid spacings (length).
+
+        A sharp surface needs a node on each side of each wall to keep two walls apart on
+        the grid.
+        """
         return RESOLVED_CELLS * min(self.grid.spacing)
 
     def resolution_hint(self, state: LevelSetState) -> str | None:

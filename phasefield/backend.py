@@ -30,12 +30,12 @@ from typing import ClassVar, Mapping
 import numexpr as ne
 import numpy as np
 
-from eulerian_vesicle.numerics import spectral
 from eulerian_vesicle.model.backend import InterfaceMeasures, MembranePhysics
+from eulerian_vesicle.model.constraints import HELD_ORDER, held_residual, newton_coefficients
+from eulerian_vesicle.model.shapes import tanh_profile
+from eulerian_vesicle.numerics import spectral
 from eulerian_vesicle.numerics.fft import Transform
 from eulerian_vesicle.numerics.grid import Grid
-from eulerian_vesicle.model.shapes import tanh_profile
-from eulerian_vesicle.model.constraints import HELD_ORDER, held_residual, newton_coefficients
 from eulerian_vesicle.numerics.timestepping import (
     ExponentialIntegrator,
     advective_bound,
@@ -505,7 +505,8 @@ class PhaseFieldBackend:
             gram = {("volume", "volume"): int_vv, ("volume", "area"): int_vs, ("area", "volume"): int_vs}
             if hold_a:
                 gram["area", "area"] = spectral.inner(g, sp_, sp_)
-            coef = dict(zip(holds, newton_coefficients([[gram[i, j] for j in holds] for i in holds], residual)))
+            coef = dict(zip(holds, newton_coefficients([[gram[i, j] for j in holds] for i in holds],
+                                                       residual)))
             a, b = coef.get("volume", 0.0), coef.get("area", 0.0)
             env = {"phi": phi, "a": a, "b": b, "sp": sp_, "vp": vp_}
             phi = ne.evaluate("phi + a * vp + b * sp", local_dict=env)
@@ -514,7 +515,8 @@ class PhaseFieldBackend:
             area, volume, sp_, vp_ = terms.area, terms.volume, terms.area_variation, terms.volume_variation
         if terms is None:  # already on the constraint: nothing changed
             return phi, phi_hat, functional_terms(g, self.transform, phi, p, phi_hat), 0.0
-        energy_after = terms.bending_energy + self.physics.penalty_energy(area, volume, area_target, volume_target)
+        energy_after = terms.bending_energy + self.physics.penalty_energy(area, volume, area_target,
+                                                                          volume_target)
         return phi, phi_hat, terms, energy_after - energy_before
 
     def advance(self, state: PhaseFieldState, velocity: np.ndarray | None, dt: float) -> PhaseFieldState:
@@ -546,39 +548,49 @@ class PhaseFieldBackend:
     # -- stages of the coupled ETDRK4 step (coupling.py; docs/coupling.md) -------
     @property
     def staged_coupling(self) -> bool:
-        """Whether the coupled ETDRK4 step can evaluate this backend at its stages: the
-        ETD schemes (``etd1``, ``etd2``: ``φ_t = c φ + N(φ, u)`` with the stiff symbol
-        ``c``); the SAV step is a scheme of its own."""
+        """Whether the coupled ETDRK4 step can evaluate this backend at its stages.
+
+        It can with the ETD schemes (``etd1``, ``etd2``: ``φ_t = c φ + N(φ, u)`` with the
+        stiff symbol ``c``); the SAV step is a scheme of its own.
+        """
         return self.scheme in ("etd1", "etd2")
 
     def rk4_coefficients(self, dt: float):
-        """The ETDRK4 multipliers of the backend's symbol ``c`` for ``dt``."""
+        """Return the ETDRK4 multipliers of the backend's symbol ``c`` for ``dt``."""
         return self.integrator.rk4_coefficients(dt)
 
-    def stage(self, level: PhaseFieldState, phi_hat: np.ndarray, t: float, velocity: np.ndarray | None) -> PhaseFieldState:
-        """The state of a stage ``φ̂`` (no projection): its functionals, ``∇φ`` and the
-        multipliers for the stage's own velocity (4 FFTs, 7 with a flow)."""
+    def stage(self, level: PhaseFieldState, phi_hat: np.ndarray, t: float,
+              velocity: np.ndarray | None) -> PhaseFieldState:
+        """Return the state of a stage ``φ̂`` (no projection).
+
+        The state holds its functionals, ``∇φ`` and the multipliers for the stage's own
+        velocity (4 FFTs, 7 with a flow).
+        """
         phi = self.transform.backward(phi_hat)
         terms = functional_terms(self.grid, self.transform, phi, self.params, phi_hat)
-        return self._complete(t, phi, phi_hat, terms, level.area_target, level.volume_target, velocity=velocity)
+        return self._complete(t, phi, phi_hat, terms, level.area_target, level.volume_target,
+                              velocity=velocity)
 
     def stage_rate(self, state: PhaseFieldState, velocity: np.ndarray | None) -> np.ndarray:
         """``N̂ = F[−γξ − u·∇φ] − c φ̂`` at a stage (1 FFT)."""
         return self._explicit_hat(state, velocity)
 
-    def finish_stages(self, level: PhaseFieldState, phi_hat: np.ndarray, t: float, velocity: np.ndarray | None,
-                      dt: float) -> PhaseFieldState:
-        """The new level from the step's combined ``φ̂``: the projection onto the
-        multiplier-held constraints (booked as upkeep) and the multipliers for the new
-        velocity ``u⁺`` (known: the fluid advanced in the same stages)."""
+    def finish_stages(self, level: PhaseFieldState, phi_hat: np.ndarray, t: float,
+                      velocity: np.ndarray | None, dt: float) -> PhaseFieldState:
+        """Return the new level from the step's combined ``φ̂``.
+
+        That is the projection onto the multiplier-held constraints (booked as upkeep)
+        and the multipliers for the new velocity ``u⁺`` (known: the fluid advanced in the
+        same stages).
+        """
         phi = self.transform.backward(phi_hat)
         upkeep = 0.0
         if self.constraint_projection and self._holds_with_multipliers:
             phi, phi_hat, terms, upkeep = self._project(phi, phi_hat, level.area_target, level.volume_target)
         else:
             terms = functional_terms(self.grid, self.transform, phi, self.params, phi_hat)
-        new = self._complete(t, phi, phi_hat, terms, level.area_target, level.volume_target, velocity=velocity,
-                             dt_prev=dt, upkeep=upkeep)
+        new = self._complete(t, phi, phi_hat, terms, level.area_target, level.volume_target,
+                             velocity=velocity, dt_prev=dt, upkeep=upkeep)
         return self._aged_tension(level, new, velocity)
 
     @property
@@ -600,7 +612,8 @@ class PhaseFieldBackend:
         Only the SAV scheme has this step.
         """
         if self.scheme != "sav":
-            raise ValueError(f"the energy-stable coupled step needs phasefield.scheme = 'sav', not {self.scheme!r}")
+            raise ValueError(f"the energy-stable coupled step needs phasefield.scheme = 'sav', not "
+                             f"{self.scheme!r}")
         return self._advance_sav(state, velocity, dt, exchange=(fluid_fixed, fluid_slope, q, scale))
 
     def _advance_sav(self, state: PhaseFieldState, velocity: np.ndarray | None, dt: float,
@@ -803,10 +816,13 @@ class PhaseFieldBackend:
             return self.tension_coupling(state)
         return state.tension_norm
 
-    def _aged_tension(self, old: PhaseFieldState, new: PhaseFieldState, velocity: np.ndarray | None) -> PhaseFieldState:
-        """``new`` with the tension norm carried from ``old`` one level older, or refreshed
-        (3 FFTs) every :data:`TENSION_REFRESH_CALLS` levels; only where the step bounds
-        use it (a flow and an area constraint)."""
+    def _aged_tension(self, old: PhaseFieldState, new: PhaseFieldState,
+                      velocity: np.ndarray | None) -> PhaseFieldState:
+        """Return ``new`` with the tension norm carried from ``old`` one level older, or refreshed.
+
+        The norm is refreshed (3 FFTs) every :data:`TENSION_REFRESH_CALLS` levels; only
+        where the step bounds use it (a flow and an area constraint).
+        """
         if velocity is None or self.physics.area.mode == "off":
             return new
         age = old.tension_age + 1
@@ -930,15 +946,21 @@ class PhaseFieldBackend:
 
     @staticmethod
     def _restored_history(arrays: Mapping[str, np.ndarray], dt_prev: float) -> tuple:
-        """The ETD history of a checkpoint (one written before the shared history format
-        holds the last explicit term as ``explicit_prev_hat``, followed by ``dt_prev``)."""
+        """Return the ETD history of a checkpoint.
+
+        One written before the shared history format holds the last explicit term as
+        ``explicit_prev_hat``, followed by ``dt_prev``.
+        """
         if "explicit_prev_hat" in arrays:
             return ((np.array(arrays["explicit_prev_hat"]), float(dt_prev)),)
         return history_from_arrays(arrays)
 
     @staticmethod
     def _restored_transport(arrays: Mapping[str, np.ndarray]) -> tuple:
-        """The SAV transport's history (older checkpoints: ``transport_hat_<j>``, ``transport_dt_<j>``)."""
+        """Return the SAV transport's history.
+
+        Older checkpoints hold it as ``transport_hat_<j>``, ``transport_dt_<j>``.
+        """
         if "transport_hat_0" in arrays:
             return tuple((np.array(arrays[f"transport_hat_{j}"]), float(arrays[f"transport_dt_{j}"]))
                          for j in range(2) if f"transport_hat_{j}" in arrays)

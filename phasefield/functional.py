@@ -217,7 +217,8 @@ def laplacian_on_nodes(grid: Grid, transform: Transform, f_hat: np.ndarray) -> n
     return transform.backward(spectral.laplacian(grid, f_hat), overwrite_input=True)
 
 
-def curvature_from_laplacian(phi: np.ndarray, lap_phi: np.ndarray, params: PhaseFieldParameters) -> np.ndarray:
+def curvature_from_laplacian(phi: np.ndarray, lap_phi: np.ndarray,
+                             params: PhaseFieldParameters) -> np.ndarray:
     """Return ``W = Δφ − (φ² − 1)φ/ε² − (2κ/ε)(φ² − 1)`` on the nodes, from ``φ`` and ``Δ_h φ``.
 
     Units: 1/length².
@@ -470,9 +471,11 @@ def functional_terms(
 
 def _compiled_terms(grid: Grid, transform: Transform, phi: np.ndarray, lap_phi: np.ndarray,
                     params: PhaseFieldParameters) -> FunctionalTerms:
-    """:func:`functional_terms` from ``Δφ`` in two compiled passes and the 2 FFTs of
-    ``ΔW`` (:mod:`phasefield._functional_kernels`); the numpy pieces above are the
-    reference it is tested against."""
+    """Compute :func:`functional_terms` from ``Δφ`` in two compiled passes and the 2 FFTs of ``ΔW``.
+
+    The compiled passes are :mod:`phasefield._functional_kernels`; the numpy pieces above
+    are the reference it is tested against.
+    """
     from . import _functional_kernels as k
 
     eps, kappa = params.interface_width, float(params.spontaneous_curvature)

@@ -73,7 +73,10 @@ class ConstraintSpec:
         return self.mode == "penalty"
 
     def target_or(self, initial: float) -> float:
-        """The value to hold: :attr:`target`, or ``initial`` (the initial value) where none is given."""
+        """Return the value to hold: :attr:`target`, or ``initial`` where none is given.
+
+        ``initial`` is the initial value.
+        """
         return initial if self.target is None else float(self.target)
 
     def penalty_energy(self, value: float, target: float) -> float:
@@ -105,11 +108,13 @@ class MembranePhysics:
     area: ConstraintSpec = ConstraintSpec()
     volume: ConstraintSpec = ConstraintSpec()
 
-    def penalty_terms(self, area: float, volume: float, area_target: float, volume_target: float) -> dict[str, float]:
-        """The penalty energy terms (``area_penalty``, ``volume_penalty``) of the penalized constraints.
+    def penalty_terms(self, area: float, volume: float, area_target: float,
+                      volume_target: float) -> dict[str, float]:
+        """Return the penalty energy terms of the penalized constraints.
 
-        Named as in :data:`eulerian_vesicle.model.energy_terms.ENERGY_TERMS`; a
-        constraint held otherwise has no term.
+        The terms (``area_penalty``, ``volume_penalty``) are named as in
+        :data:`eulerian_vesicle.model.energy_terms.ENERGY_TERMS`; a constraint held
+        otherwise has no term.
         """
         out = {}
         if self.area.penalized:
@@ -119,7 +124,7 @@ class MembranePhysics:
         return out
 
     def penalty_energy(self, area: float, volume: float, area_target: float, volume_target: float) -> float:
-        """The sum of :meth:`penalty_terms` (energy units)."""
+        """Return the sum of :meth:`penalty_terms` (energy units)."""
         return self.area.penalty_energy(area, area_target) + self.volume.penalty_energy(volume, volume_target)
 
 
@@ -152,26 +157,32 @@ class InterfaceBackend(Protocol[S]):
     grid: Grid
 
     def initialize(self, distance: np.ndarray, t0: float = 0.0, velocity: np.ndarray | None = None) -> S:
-        """The state whose membrane is the zero level of ``distance`` (a signed
-        distance, positive inside, physical ``grid.shape``); ``velocity`` is the flow
-        at ``t0`` (``None``: none), for level-0 quantities that depend on it (the phase
-        field's multipliers)."""
+        """Return the state whose membrane is the zero level of ``distance``.
+
+        ``distance`` is a signed distance, positive inside, physical ``grid.shape``;
+        ``velocity`` is the flow at ``t0`` (``None``: none), for level-0 quantities that
+        depend on it (the phase field's multipliers).
+        """
         ...
 
     def force(self, state: S) -> np.ndarray:
-        """The body force on the fluid at ``state``'s level, physical ``(3, *shape)``."""
+        """Return the body force on the fluid at ``state``'s level, physical ``(3, *shape)``."""
         ...
 
     def advance(self, state: S, velocity: np.ndarray | None, dt: float) -> S:
-        """One transport/relaxation step by ``dt`` in the velocity ``u^n`` (``None``:
-        no flow), using only time-level-``n`` data of the fluid."""
+        """Take one transport/relaxation step by ``dt`` in the velocity ``u^n`` (``None``: no flow).
+
+        The step uses only time-level-``n`` data of the fluid.
+        """
         ...
 
     def absorb(self, state: S, retain: np.ndarray) -> S:
-        """The state with its indicator relaxed towards the exterior value where
-        ``retain < 1``: ``ind ← ind_ext + (ind − ind_ext)·retain`` (an outflow zone,
+        """Return the state with its indicator relaxed towards the exterior value where ``retain < 1``.
+
+        The relaxation is ``ind ← ind_ext + (ind − ind_ext)·retain`` (an outflow zone,
         :mod:`eulerian_vesicle.model.outflow`), everything derived from it rebuilt and the
-        step history kept.  ``retain`` is physical, broadcastable to ``grid.shape``."""
+        step history kept.  ``retain`` is physical, broadcastable to ``grid.shape``.
+        """
         ...
 
     def energy(self, state: S) -> Mapping[str, float]:
@@ -179,16 +190,19 @@ class InterfaceBackend(Protocol[S]):
         ...
 
     def dissipation(self, state: S) -> float:
-        """The backend's own dissipation rate ``≥ 0`` (``γ∫ξ²`` for the phase field)."""
+        """Return the backend's own dissipation rate ``≥ 0`` (``γ∫ξ²`` for the phase field)."""
         ...
 
     def upkeep_energy_change(self, state: S) -> float:
-        """Energy changed by upkeep (reinitialization, volume correction) in the step
-        that produced ``state``: booked in its own ledger column, never hidden."""
+        """Return the energy changed by upkeep in the step that produced ``state``.
+
+        Upkeep is reinitialization or volume correction; the change is booked in its own
+        ledger column, never hidden.
+        """
         ...
 
     def indicator(self, state: S) -> np.ndarray:
-        """A field positive inside whose zero level is the membrane (for marching cubes)."""
+        """Return a field positive inside whose zero level is the membrane (for marching cubes)."""
         ...
 
     def measures(self, state: S) -> InterfaceMeasures:
@@ -196,17 +210,19 @@ class InterfaceBackend(Protocol[S]):
         ...
 
     def max_stable_dt(self, state: S, velocity: np.ndarray | None) -> float:
-        """The backend's step bound (``inf`` where its scheme has none)."""
+        """Return the backend's step bound (``inf`` where its scheme has none)."""
         ...
 
     def resolution_hint(self, state: S) -> str | None:
-        """What a blow-up at ``state`` may owe to the backend's resolution (its
-        interface width against the grid), in words for the run's blow-up message;
-        ``None``: nothing beyond its step bound."""
+        """Return what a blow-up at ``state`` may owe to the backend's resolution, in words.
+
+        The resolution is its interface width against the grid; the words are for the
+        run's blow-up message; ``None``: nothing beyond its step bound.
+        """
         ...
 
     def resolved_width(self, state: S) -> float:
-        """The narrowest feature the backend represents faithfully (length).
+        """Return the narrowest feature the backend represents faithfully (length).
 
         A region on either side of the membrane narrower than this (the ruler's
         thinnest feature, :mod:`eulerian_vesicle.analysis.thickness`) is under-resolved:
@@ -215,7 +231,7 @@ class InterfaceBackend(Protocol[S]):
         ...
 
     def to_arrays(self, state: S) -> dict[str, np.ndarray]:
-        """The state as named arrays (scalars as 0-d arrays) for a pickle-free checkpoint."""
+        """Return the state as named arrays (scalars as 0-d arrays) for a pickle-free checkpoint."""
         ...
 
     def from_arrays(self, arrays: Mapping[str, np.ndarray]) -> S:

@@ -12,12 +12,12 @@ import numpy as np
 
 from ..model.backend import BackendConfigError, InterfaceBackend, make_backend
 from ..model.coupling import Coupling, SimState
-from ..model.ledger import EnergyLedger
-from ..numerics.fft import Transform, make_transform
 from ..model.fluid import FluidModel, FluidSolver, make_fluid
-from ..numerics.grid import Grid
 from ..model.initial import initial_distance, velocity_field
+from ..model.ledger import EnergyLedger
 from ..model.outflow import OutflowZone
+from ..numerics.fft import Transform, make_transform
+from ..numerics.grid import Grid
 from .scene import Scene
 
 __all__ = ["Assembly", "assemble"]

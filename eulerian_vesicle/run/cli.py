@@ -97,8 +97,8 @@ def _check_environment() -> None:
         try:
             float(value)
         except ValueError:
-            raise CliError(EXIT_INPUT, f"environment variable EULERIAN_VESICLE_MEMORY_AVAILABLE = {value!r}: must "
-                                       "be a number of bytes (or unset)") from None
+            raise CliError(EXIT_INPUT, f"environment variable EULERIAN_VESICLE_MEMORY_AVAILABLE = {value!r}: "
+                                       "must be a number of bytes (or unset)") from None
     value = os.environ.get("NUMBA_CACHE_DIR")
     if value:
         p = Path(value)
@@ -165,8 +165,8 @@ def _scenes(args: argparse.Namespace, guard) -> int:
 
 
 def _plot(args: argparse.Namespace, guard) -> int:
-    from ..storage import RunFileError
     from ..analysis.plotting import plot_run
+    from ..storage import RunFileError
 
     try:
         written = plot_run(Path(args.run_dir), times=args.times)
@@ -186,12 +186,14 @@ def _memory_check(scene, args, compiling: bool, refuse: bool = True):
 
     est = estimate(scene, compiling=compiling)
     avail = available_bytes()
-    if refuse and avail is not None and est.total_bytes > avail and not getattr(args, "ignore_memory_check", False):
+    if (refuse and avail is not None and est.total_bytes > avail
+            and not getattr(args, "ignore_memory_check", False)):
         raise CliError(EXIT_MEMORY, f"the run would need about {format_bytes(est.total_bytes)} "
                                     f"(grid {'x'.join(map(str, scene.grid.shape))}: {est.fields:g} fields of "
                                     f"{format_bytes(est.field_bytes)} + libraries), but "
-                                    f"{format_bytes(avail)} is available (MemAvailable / the cgroup's limit); "
-                                    "use a smaller grid, or give --ignore-memory-check to run anyway\n"
+                                    f"{format_bytes(avail)} is available (MemAvailable / the cgroup's "
+                                    "limit); use a smaller grid, or give --ignore-memory-check to run "
+                                    "anyway\n"
                                     + est.describe())
     return est, avail
 
@@ -220,7 +222,8 @@ def _step_plan(scene, sim=None) -> list[str]:
     if tc.cfl is None:
         n = max(1, math.ceil(tc.t_end / tc.dt - 1e-9))
         lines.append(f"clock: fixed step time.dt = {tc.dt:.6g}: {n} steps to t = {tc.t_end:.6g}, "
-                     f"an output every {max(1, round(tc.output_interval / tc.dt))} steps ({n_out + 1} outputs)")
+                     f"an output every {max(1, round(tc.output_interval / tc.dt))} steps "
+                     f"({n_out + 1} outputs)")
         if sim is not None:
             bound = sim.assembly.coupling.max_stable_dt(sim.state, 1.0)
             lines.append(f"step bound at t = 0 (advective CFL 1 or the backend's own): {bound:.6g}"
@@ -236,8 +239,8 @@ def _step_plan(scene, sim=None) -> list[str]:
         lines.append(f"step bounds at t = 0: {listed}; step {dt:.6g}")
         if math.isfinite(dt) and dt > 0:
             steps = math.ceil(tc.t_end / dt) + n_out
-            lines.append(f"estimated steps: about {steps} (if the bound stays as at t = 0; the outputs' landing "
-                         "steps included)")
+            lines.append(f"estimated steps: about {steps} (if the bound stays as at t = 0; the outputs' "
+                         "landing steps included)")
         else:
             lines.append(f"estimated steps: about {n_out} (nothing bounds the step but the outputs)")
     else:
@@ -273,9 +276,9 @@ def _dry_run(scene, est, avail, notice) -> int:
 
 
 def _resume_scene(args, file: Path, header: dict):
-    """The scene a resume continues with: the run's own, with the allowed changes applied."""
-    from .simulation import RESUMABLE_CHANGES, ResumeError, resumable, checkpoint_scene, read_scene_file
+    """Return the scene a resume continues with: the run's own, with the allowed changes applied."""
     from .scene import apply_overrides, parse_scene
+    from .simulation import RESUMABLE_CHANGES, ResumeError, checkpoint_scene, read_scene_file, resumable
 
     own = checkpoint_scene(header, file)
     beside = file.parent / "scene.toml"
@@ -284,9 +287,10 @@ def _resume_scene(args, file: Path, header: dict):
     for item in overrides:
         key = item.split("=", 1)[0].strip()
         if "=" in item and not resumable(key):
-            raise ResumeError(f"--set {item!r} on --resume: only time.t_end, time.output_interval, time.dt_min "
-                              f"and [output] may change when a run goes on (not {key!r}); start a new run "
-                              f"(another --out) to change it  [allowed: {', '.join(RESUMABLE_CHANGES)}]")
+            raise ResumeError(f"--set {item!r} on --resume: only time.t_end, time.output_interval, "
+                              f"time.dt_min and [output] may change when a run goes on (not {key!r}); start "
+                              f"a new run (another --out) to change it  "
+                              f"[allowed: {', '.join(RESUMABLE_CHANGES)}]")
     if args.t_end is not None:
         overrides.append(f"time.t_end={args.t_end!r}")
     if overrides:
@@ -307,8 +311,8 @@ def _run(args: argparse.Namespace, guard) -> int:
     if args.resume:
         return _resume(args, guard)
     if not args.scene:
-        raise CliError(EXIT_INPUT, "give a SCENE (a .toml file or a shipped name; see `eulerian-vesicle scenes`) "
-                                   "or --resume DIR")
+        raise CliError(EXIT_INPUT, "give a SCENE (a .toml file or a shipped name; see `eulerian-vesicle "
+                                   "scenes`) or --resume DIR")
     overrides = list(args.set)
     if args.t_end is not None:
         overrides.append(f"time.t_end={args.t_end!r}")
@@ -334,17 +338,17 @@ def _run(args: argparse.Namespace, guard) -> int:
 
 def _resume(args: argparse.Namespace, guard) -> int:
     if args.scene or args.backend or args.overwrite or args.out:
-        given = [f for f, v in (("SCENE", args.scene), ("--backend", args.backend), ("--overwrite", args.overwrite),
-                                ("--out", args.out)) if v]
-        raise CliError(EXIT_INPUT, f"--resume takes the run directory, --t-end and --set of the output cadence "
-                                   f"only, not {', '.join(given)}")
+        given = [f for f, v in (("SCENE", args.scene), ("--backend", args.backend),
+                                ("--overwrite", args.overwrite), ("--out", args.out)) if v]
+        raise CliError(EXIT_INPUT, f"--resume takes the run directory, --t-end and --set of the output "
+                                   f"cadence only, not {', '.join(given)}")
     d = Path(args.resume)
     if not d.exists():
         raise CliError(EXIT_INPUT, f"--resume {d}: no such directory")
     file = d / "checkpoint.npz" if d.is_dir() else d
     if not file.is_file():
-        raise CliError(EXIT_INPUT, f"--resume {d}: holds no checkpoint.npz to resume from (was the run started "
-                                   "there?)")
+        raise CliError(EXIT_INPUT, f"--resume {d}: holds no checkpoint.npz to resume from (was the run "
+                                   "started there?)")
     from ..storage import CheckpointError
     from .checkpoint import read_checkpoint
     from .clock import TIME_TOLERANCE
@@ -354,7 +358,8 @@ def _resume(args: argparse.Namespace, guard) -> int:
     t = float(header["t"])
     if t >= scene.time.t_end * (1 - TIME_TOLERANCE):
         if args.t_end is not None and args.t_end < t * (1 - TIME_TOLERANCE):
-            raise CheckpointError(f"--t-end {args.t_end!r} is before the run's t = {t!r}: a resumed run only goes on")
+            raise CheckpointError(f"--t-end {args.t_end!r} is before the run's t = {t!r}: a resumed run only "
+                                  "goes on")
         print(f"nothing to do: the run in {file.parent} is at t = {t:.6g} = time.t_end; give --t-end T (T > "
               f"{t:.6g}) to extend it", file=sys.stderr)
         return EXIT_OK
@@ -412,8 +417,8 @@ def _finish_run(sim, args, guard, modules) -> int:
         from .signals import exit_code, signal_name
 
         signum = result.signal if result.signal is not None else 2
-        print(f"stopped by {signal_name(signum)} at step {result.steps} (t = {result.t:.6g}); checkpoint written. "
-              f"Continue with: eulerian-vesicle run --resume {result.run_dir}", file=sys.stderr)
+        print(f"stopped by {signal_name(signum)} at step {result.steps} (t = {result.t:.6g}); checkpoint "
+              f"written. Continue with: eulerian-vesicle run --resume {result.run_dir}", file=sys.stderr)
         return exit_code(signum)
     if not args.quiet:
         _print_summary(result)
@@ -432,24 +437,28 @@ def _kept(sim) -> str:
 def _write_failure(exc: OSError, sim=None) -> CliError:
     reasons = {errno.ENOSPC: "the file system is full", errno.EROFS: "the file system is read-only",
                errno.EACCES: "permission denied", errno.EPERM: "operation not permitted",
-               errno.EDQUOT: "the disk quota is exceeded", errno.ENOTDIR: "a part of the path is not a directory",
+               errno.EDQUOT: "the disk quota is exceeded",
+               errno.ENOTDIR: "a part of the path is not a directory",
                errno.EISDIR: "it is a directory", errno.ENAMETOOLONG: "the name is too long",
                errno.EIO: "an input/output error of the device", errno.EEXIST: "it exists"}
     what = exc.filename or "a file"
     reason = reasons.get(exc.errno, exc.strerror or str(exc))
     tail = ""
     if sim is not None:
-        tail = f"; {_kept(sim)}; free the space (or fix the permissions) and continue with --resume {sim.run_dir}"
+        tail = (f"; {_kept(sim)}; free the space (or fix the permissions) and continue with "
+                f"--resume {sim.run_dir}")
     return CliError(EXIT_WRITE, f"cannot write {what}: {reason}{tail}")
 
 
 def _print_summary(result) -> None:
     s = result.summary
     fin = s["final"]
-    print(f"{s['scene']} ({s['backend']}, {s['fluid']}, {'x'.join(map(str, s['grid']))}): {s['steps']} steps to "
-          f"t = {s['t']:.6g} in {s['wall_time_s']:.1f} s, peak memory {s['peak_memory_bytes'] / 2**20:.0f} MiB "
+    print(f"{s['scene']} ({s['backend']}, {s['fluid']}, {'x'.join(map(str, s['grid']))}): {s['steps']} "
+          f"steps to t = {s['t']:.6g} in {s['wall_time_s']:.1f} s, peak memory "
+          f"{s['peak_memory_bytes'] / 2**20:.0f} MiB "
           f"(estimated {s.get('memory_estimate_bytes', 0) / 2**20:.0f} MiB)")
-    keys = ("kinetic_energy", "interface_energy", "area", "volume", "mesh_bending_energy", "euler_characteristic")
+    keys = ("kinetic_energy", "interface_energy", "area", "volume", "mesh_bending_energy",
+            "euler_characteristic")
     print("final: " + ", ".join(f"{k} = {fin[k]:.6g}" if isinstance(fin.get(k), float) else f"{k} = {fin[k]}"
                                 for k in keys if k in fin))
     csv_max, all_max = s.get("max_abs_ledger_residual_csv"), s.get("max_abs_ledger_residual")
@@ -498,12 +507,14 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--backend", choices=[*BACKENDS, "none"], help="swap the interface model")
     p.add_argument("--out", help="run directory (default runs/<scene>-<backend>); must be new or empty")
     p.add_argument("--overwrite", action="store_true",
-                   help="clear an existing run directory first (only a run's files; anything else is refused)")
+                   help="clear an existing run directory first (only a run's files; anything else is "
+                        "refused)")
     p.add_argument("--set", action="append", default=[], metavar="KEY.PATH=VALUE",
-                   help="override a scene key (TOML value syntax), repeatable; with --resume only time.t_end, "
-                        "time.output_interval, time.dt_min and output.*")
+                   help="override a scene key (TOML value syntax), repeatable; with --resume only "
+                        "time.t_end, time.output_interval, time.dt_min and output.*")
     p.add_argument("--t-end", type=_float, metavar="T",
-                   help="the end time (the same as --set time.t_end=T); with --resume, extends a finished run")
+                   help="the end time (the same as --set time.t_end=T); with --resume, extends a finished "
+                        "run")
     p.add_argument("--resume", metavar="DIR", help="continue the run in DIR from its last checkpoint")
     p.add_argument("--dry-run", action="store_true",
                    help="print the resolved scene, the memory estimate, the step bound and the estimated "
@@ -534,8 +545,8 @@ def main(argv: list[str] | None = None) -> int:
             return int(args.func(args, guard))
         except Interrupted as exc:
             if args is not None and args.command == "run":
-                print(f"interrupted by {signal_name(exc.signum)} during start-up: nothing was run and no file was "
-                      "written", file=sys.stderr)
+                print(f"interrupted by {signal_name(exc.signum)} during start-up: nothing was run and no "
+                      "file was written", file=sys.stderr)
             else:
                 print(f"interrupted by {signal_name(exc.signum)}", file=sys.stderr)
             return exit_code(exc.signum)
@@ -566,8 +577,8 @@ def _classify(exc: BaseException) -> tuple[int, str]:
     from .scene import SceneError
 
     if isinstance(exc, MemoryError):
-        return EXIT_MEMORY, f"out of memory ({exc or 'an allocation failed'}) while starting the run; nothing " \
-                            "was written; see eulerian-vesicle run --dry-run for the estimate"
+        return EXIT_MEMORY, f"out of memory ({exc or 'an allocation failed'}) while starting the run; " \
+                            "nothing was written; see eulerian-vesicle run --dry-run for the estimate"
     if isinstance(exc, RunDirectoryError):
         return EXIT_RUN_DIR, str(exc)
     if isinstance(exc, (SceneError, BackendConfigError, CheckpointError, RunFileError)):

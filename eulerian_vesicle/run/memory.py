@@ -5,12 +5,13 @@ size of the grid: ``estimate = libraries + fields · 8 N³ (+ constants)``, ``N�
 number of grid nodes, a "field" one float64 array on the grid (a complex half
 spectrum of one component counts as one).  The counts are per component of the scene
 (:data:`FIELDS` for the shared parts, each backend's own in its declaration:
-``BackendSpec.memory``, :mod:`eulerian_vesicle.model.config`) and were measured (``peak_memory_bytes`` of ``summary.json``, the
-peak resident set of the run) at 32³, 48³, 64³ and 96³ on 13 configurations
-(``benchmarks/bench_memory.py`` prints the table and the error of the estimate;
-``tests/test_run.py`` checks it at 32³ and, marked slow, 64³).  They include what a
-count of the code's arrays misses: the FFT plans' aligned buffers, the recycling pools
-of the fluid's state arrays, the temporaries of the step, the observers' working set.
+``BackendSpec.memory``, :mod:`eulerian_vesicle.model.config`) and were measured
+(``peak_memory_bytes`` of ``summary.json``, the peak resident set of the run) at 32³,
+48³, 64³ and 96³ on 13 configurations (``benchmarks/bench_memory.py`` prints the table
+and the error of the estimate; ``tests/test_run.py`` checks it at 32³ and, marked slow,
+64³).  They include what a count of the code's arrays misses: the FFT plans' aligned
+buffers, the recycling pools of the fluid's state arrays, the temporaries of the step,
+the observers' working set.
 
 :func:`estimate` needs only the scene (no numerics imported); :func:`available_bytes`
 reads ``MemAvailable`` of ``/proc/meminfo`` and the cgroup's limit (a batch job's
@@ -109,7 +110,8 @@ class MemoryEstimate:
             lines.append(f"  {'reinitialization':34s} {'':6s}         "
                          f"{format_bytes(self.constant_bytes):>10s}")
         if self.compile_bytes:
-            lines.append(f"  {'compiling the kernels (once)':34s} {'':6s}         {format_bytes(self.compile_bytes):>10s}")
+            lines.append(f"  {'compiling the kernels (once)':34s} {'':6s}         "
+                         f"{format_bytes(self.compile_bytes):>10s}")
         return "\n".join(lines)
 
 
@@ -203,7 +205,8 @@ def _cgroup_available() -> int | None:
             for line in fh:
                 parts = line.strip().split(":", 2)
                 if len(parts) == 3 and parts[0] == "0":  # v2
-                    candidates.append((Path("/sys/fs/cgroup") / parts[2].lstrip("/"), "memory.max", "memory.current"))
+                    candidates.append((Path("/sys/fs/cgroup") / parts[2].lstrip("/"),
+                                       "memory.max", "memory.current"))
                 elif len(parts) == 3 and "memory" in parts[1].split(","):
                     candidates.append((Path("/sys/fs/cgroup/memory") / parts[2].lstrip("/"),
                                        "memory.limit_in_bytes", "memory.usage_in_bytes"))
@@ -239,6 +242,7 @@ def available_bytes() -> int | None:
         try:
             return int(float(env))
         except ValueError:
-            raise ValueError(f"EULERIAN_VESICLE_MEMORY_AVAILABLE = {env!r}: must be a number of bytes") from None
+            raise ValueError(f"EULERIAN_VESICLE_MEMORY_AVAILABLE = {env!r}: must be a number of "
+                             "bytes") from None
     values = [v for v in (_meminfo_available(), _cgroup_available()) if v is not None]
     return min(values) if values else None

@@ -60,7 +60,7 @@ from ..errors import SceneError, SceneWarning
 from ..model.backend import BACKENDS, CONSTRAINT_MODES, ConstraintSpec, MembranePhysics, backend_spec
 from ..model.config import BackendContext, to_table, unknown_key_error, validate_table
 from ..model.fluid_models import FluidModel
-from ..numerics.timestepping import AB3_IMAGINARY_AXIS_THETA, COUPLING_SCHEMES, MAX_CFL, RUNGE_KUTTA_SCHEMES, SCHEMES
+from ..numerics.timestepping import COUPLING_SCHEMES, MAX_CFL, RUNGE_KUTTA_SCHEMES, SCHEMES
 
 __all__ = [
     "SceneError",
@@ -206,7 +206,7 @@ class _Table:
 
 
 def _safe_name(stem: str) -> str:
-    """A file stem as a scene name: characters outside :data:`NAME_CHARACTERS` become ``_``."""
+    """Return a file stem as a scene name: characters outside :data:`NAME_CHARACTERS` become ``_``."""
     name = "".join(c if c in NAME_CHARACTERS else "_" for c in stem).lstrip(".") or "scene"
     return name
 
@@ -429,8 +429,9 @@ def _parse_time(t: _Table, grid: GridConfig) -> TimeConfig:
     dt = t.get("dt", float, None, check=_positive)
     coupling = t.get("coupling", str, "jacobi", choices=COUPLING_SCHEMES)
     if coupling == "energy-stable" and t.has("scheme"):
-        raise SceneError(f"scene key '{t.key('scheme')}' = {t.data['scheme']!r}: time.coupling = 'energy-stable' "
-                         "has its own first-order fluid step (docs/coupling.md); drop time.scheme")
+        raise SceneError(f"scene key '{t.key('scheme')}' = {t.data['scheme']!r}: time.coupling = "
+                         "'energy-stable' has its own first-order fluid step (docs/coupling.md); drop "
+                         "time.scheme")
     scheme = t.get("scheme", str, FLUID_SCHEME, choices=FLUID_SCHEMES)
     max_cfl = MAX_CFL[scheme]
     if coupling == "energy-stable":
@@ -468,12 +469,12 @@ def _parse_time(t: _Table, grid: GridConfig) -> TimeConfig:
                 f"step time.dt = {dt!r} (it is {ratio:.6g} steps); the nearest valid intervals are {near}"
             )
     if out < t_end / MAX_OUTPUTS:
-        raise SceneError(f"scene key '{t.key('output_interval')}' = {out!r}: asks for {t_end / out:.3g} outputs "
-                         f"(time.t_end / output_interval); at most {MAX_OUTPUTS} (diagnostics.csv is rewritten at "
-                         "every output)")
+        raise SceneError(f"scene key '{t.key('output_interval')}' = {out!r}: asks for {t_end / out:.3g} "
+                         f"outputs (time.t_end / output_interval); at most {MAX_OUTPUTS} (diagnostics.csv is "
+                         "rewritten at every output)")
     if fixed and t_end / dt > MAX_STEPS:
-        raise SceneError(f"scene key '{t.key('dt')}' = {dt!r}: asks for {t_end / dt:.3g} steps to time.t_end = "
-                         f"{t_end!r}; at most {MAX_STEPS:.0e} (a unit slip?)")
+        raise SceneError(f"scene key '{t.key('dt')}' = {dt!r}: asks for {t_end / dt:.3g} steps to "
+                         f"time.t_end = {t_end!r}; at most {MAX_STEPS:.0e} (a unit slip?)")
     if t.has("dt_max") and fixed:
         raise SceneError(f"scene key '{t.key('dt_max')}' = {t.data['dt_max']!r}: applies to the adaptive "
                          "step only; give time.cfl, or drop dt_max")
@@ -758,9 +759,10 @@ def parse_scene(doc: Mapping[str, Any], origin: str = "<scene>") -> Scene:
     if backend_name != "none":
         _check_area_target(membrane)
     if fluid.model is FluidModel.NAVIER_STOKES and MAX_CFL[time.scheme] == 0:
-        raise SceneError(f"scene key 'time.scheme' = {time.scheme!r}: with fluid.model = \"navier-stokes\" the "
-                         f"{time.scheme} step amplifies every advected mode at every step size (no CFL number is "
-                         "stable on the imaginary axis); use \"etd3\" or \"etdrk4\" (it is fine for \"stokes\")")
+        raise SceneError(f"scene key 'time.scheme' = {time.scheme!r}: with fluid.model = "
+                         f"\"navier-stokes\" the {time.scheme} step amplifies every advected mode at every "
+                         "step size (no CFL number is stable on the imaginary axis); use \"etd3\" or "
+                         "\"etdrk4\" (it is fine for \"stokes\")")
     advected = backend_name != "none" and fluid.model is not FluidModel.NONE
     # with time.scheme = "etdrk4" a backend with stages is advected by the same RK4
     # (CFL 0.9003); one without holds its own Adams-Bashforth 3 transport, which the
@@ -768,15 +770,16 @@ def parse_scene(doc: Mapping[str, Any], origin: str = "<scene>") -> Scene:
     if (advected and time.coupling == "jacobi" and time.scheme != "etdrk4" and time.cfl is not None
             and time.cfl > MAX_CFL["etd3"]):
         raise SceneError(
-            f"scene key 'time.cfl' = {time.cfl!r}: must be in (0, {MAX_CFL['etd3']:.4g}] with a membrane: in the "
-            f"Jacobi coupling the membrane's own transport is Adams-Bashforth 3, stable on the imaginary axis "
-            f"for CFL <= {MAX_CFL['etd3']:.4g}, whatever time.scheme = {time.scheme!r} allows the fluid; "
-            "time.coupling = \"energy-stable\" has no such limit")
+            f"scene key 'time.cfl' = {time.cfl!r}: must be in (0, {MAX_CFL['etd3']:.4g}] with a membrane: in "
+            f"the Jacobi coupling the membrane's own transport is Adams-Bashforth 3, stable on the imaginary "
+            f"axis for CFL <= {MAX_CFL['etd3']:.4g}, whatever time.scheme = {time.scheme!r} allows the "
+            "fluid; time.coupling = \"energy-stable\" has no such limit")
     if time.coupling == "energy-stable" and (
             backend_name == "none" or fluid.model not in (FluidModel.NAVIER_STOKES, FluidModel.STOKES)):
-        what = "backend.name = \"none\"" if backend_name == "none" else f"fluid.model = \"{fluid.model.value}\""
-        raise SceneError(f"scene key 'time.coupling' = 'energy-stable': couples a membrane to a fluid that it moves; "
-                         f"with {what} there is nothing to exchange; use \"jacobi\"")
+        what = ("backend.name = \"none\"" if backend_name == "none"
+                else f"fluid.model = \"{fluid.model.value}\"")
+        raise SceneError(f"scene key 'time.coupling' = 'energy-stable': couples a membrane to a fluid that "
+                         f"it moves; with {what} there is nothing to exchange; use \"jacobi\"")
     warn: list[str] = []
     if warn_zero:
         warn.append("fluid.model = \"prescribed\" with flow.kind = \"zero\": the membrane relaxes in a fluid "
@@ -827,7 +830,8 @@ def parse_scene(doc: Mapping[str, Any], origin: str = "<scene>") -> Scene:
     nt = top.sub("numerics", allowed=("fft", "threads", "planner", "runaway_factor"))
     numerics = NumericsConfig(
         fft=nt.get("fft", str, "pyfftw", choices=FFT_BACKENDS),
-        threads=nt.get("threads", int, None, check=lambda v: (1 <= v <= MAX_THREADS, f">= 1 and <= {MAX_THREADS}")),
+        threads=nt.get("threads", int, None,
+                       check=lambda v: (1 <= v <= MAX_THREADS, f">= 1 and <= {MAX_THREADS}")),
         planner=nt.get("planner", str, "FFTW_MEASURE", choices=PLANNERS),
         runaway_factor=nt.get("runaway_factor", float, 1e3, check=lambda v: (v > 1, "> 1")),
     )
@@ -905,8 +909,8 @@ def read_scene_text(path: Path) -> str:
     except OSError as exc:
         raise SceneError(f"{where}: cannot be read ({exc.strerror or exc})") from None
     if len(data) > MAX_SCENE_BYTES:
-        raise SceneError(f"{where} is larger than {MAX_SCENE_BYTES // 2**20} MiB: not a scene (a scene is a few kB "
-                         "of TOML)")
+        raise SceneError(f"{where} is larger than {MAX_SCENE_BYTES // 2**20} MiB: not a scene (a scene is a "
+                         "few kB of TOML)")
     if b"\x00" in data:
         raise SceneError(f"{where} holds NUL bytes: a binary file, not a TOML scene")
     try:

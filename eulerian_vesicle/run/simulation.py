@@ -33,11 +33,9 @@ from pathlib import Path
 from typing import Callable, Sequence
 
 from ..model.coupling import LevelRecord, SimState
-from ..model.ledger import EnergyLedger, LedgerRow
 from ..model.energy_terms import UnregisteredEnergyTerm, term_columns, unregistered
+from ..model.ledger import EnergyLedger, LedgerRow
 from ..storage import CsvLog, RunFileError, atomic_write_text, read_csv
-from .columns import DIAGNOSTIC_COLUMNS, EVENT_COLUMNS
-from .scene import Scene, SceneWarning, parse_scene
 from .assembly import Assembly, assemble
 from .checkpoint import (
     CheckpointError,
@@ -50,10 +48,12 @@ from .checkpoint import (
     write_checkpoint,
 )
 from .clock import TIME_TOLERANCE, TimeController
+from .columns import DIAGNOSTIC_COLUMNS, EVENT_COLUMNS
 from .guards import BlowUp, Guards, StepCollapse
 from .observers import Observer, Output, RunContext, default_observers
 from .provenance import reset_peak_memory, summary
 from .rundir import prepare_run_dir, run_entries_in
+from .scene import Scene, SceneWarning, parse_scene
 
 __all__ = ["Simulation", "RunResult", "STATUSES", "RESUMABLE_CHANGES", "ResumeError", "RunDirectoryWarning",
            "check_resume_changes", "read_scene_file", "checkpoint_scene"]
@@ -109,9 +109,9 @@ def check_resume_changes(before: Scene, after: Scene) -> None:
     if same:  # the same values, only written out (a default made explicit)
         return
     listed = "; ".join(f"'{k}' = {a.get(k, '<unset>')!r} -> {b.get(k, '<unset>')!r}" for k in refused)
-    raise ResumeError(f"resuming would change scene key{'s' if len(refused) > 1 else ''} {listed}: a resumed run "
-                      "may change only time.t_end, time.output_interval, time.dt_min and [output]; start a new "
-                      "run (another --out) to change the rest")
+    raise ResumeError(f"resuming would change scene key{'s' if len(refused) > 1 else ''} {listed}: a "
+                      "resumed run may change only time.t_end, time.output_interval, time.dt_min and "
+                      "[output]; start a new run (another --out) to change the rest")
 
 _BESIDE = object()  # from_checkpoint's default run_dir: the checkpoint's folder
 
@@ -236,11 +236,13 @@ class Simulation:
         if not file.exists():
             raise FileNotFoundError(f"{path} holds no checkpoint.npz to resume from")
         header, parts = read_checkpoint(file)
-        return cls._from_parts(file, header, parts, run_dir=run_dir, scene=scene, observers=observers, quiet=quiet)
+        return cls._from_parts(file, header, parts, run_dir=run_dir, scene=scene, observers=observers,
+                               quiet=quiet)
 
     @classmethod
-    def _from_parts(cls, file: Path, header: dict, parts: dict, *, run_dir=_BESIDE, scene: Scene | None = None,
-                    observers: Sequence[Observer] | None = None, quiet: bool = False) -> "Simulation":
+    def _from_parts(cls, file: Path, header: dict, parts: dict, *, run_dir=_BESIDE,
+                    scene: Scene | None = None, observers: Sequence[Observer] | None = None,
+                    quiet: bool = False) -> "Simulation":
         """:meth:`from_checkpoint` of a checkpoint already read (``read_checkpoint(file)``)."""
         folder = file.parent
         own = checkpoint_scene(header, file)
@@ -268,9 +270,10 @@ class Simulation:
         tc, st = scene.time, snapshot.state
         if (tc.cfl is None and st.t < tc.t_end * (1 - TIME_TOLERANCE)
                 and abs(st.t - st.step * tc.dt) > TIME_TOLERANCE * max(abs(st.t), tc.dt)):
-            raise ResumeError(f"time.t_end = {tc.t_end!r}: the run ended at t = {st.t!r} with a shortened last "
-                              f"step (not a whole number of steps time.dt = {tc.dt!r}), so its fixed-step clock "
-                              "cannot go on; rerun with a time.t_end that is a multiple of time.dt")
+            raise ResumeError(f"time.t_end = {tc.t_end!r}: the run ended at t = {st.t!r} with a shortened "
+                              f"last step (not a whole number of steps time.dt = {tc.dt!r}), so its "
+                              "fixed-step clock cannot go on; rerun with a time.t_end that is a multiple of "
+                              "time.dt")
         sim._restore(snapshot)
         sim._resumed = True
         sim._checkpointed_step = snapshot.state.step
@@ -522,7 +525,8 @@ class Simulation:
             if ours:
                 warnings.warn(f"{d} holds an earlier run's files ({', '.join(ours)}): this run writes over "
                               "and beside them; pass overwrite=True to clear them or False to refuse "
-                              "(the command line refuses without --overwrite)", RunDirectoryWarning, stacklevel=3)
+                              "(the command line refuses without --overwrite)", RunDirectoryWarning,
+                              stacklevel=3)
         if self._resumed:  # read (and so check) every file a resume keeps before writing any
             self._diag = CsvLog(d / "diagnostics.csv", DIAGNOSTIC_COLUMNS)
             if (d / "events.csv").exists():
@@ -559,9 +563,9 @@ class Simulation:
         kept = [r for r in self._diag.rows if last is not None and int(r["step"]) <= last]
         expected = self._counters.outputs
         if len(kept) < expected:
-            warnings.warn(f"{self._diag.path} holds {len(kept)} rows up to step {last}, but the checkpoint counts "
-                          f"{expected} outputs: rows were lost (a write the file system did not keep); the run "
-                          "goes on from the checkpoint", RunDirectoryWarning, stacklevel=3)
+            warnings.warn(f"{self._diag.path} holds {len(kept)} rows up to step {last}, but the checkpoint "
+                          f"counts {expected} outputs: rows were lost (a write the file system did not "
+                          "keep); the run goes on from the checkpoint", RunDirectoryWarning, stacklevel=3)
 
     def close(self) -> None:
         """Release what the observers hold (the progress bar); :meth:`run` does it itself."""
@@ -703,8 +707,8 @@ def checkpoint_scene(header: dict, file: Path) -> Scene | None:
     try:
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise CheckpointError(f"{file}: the scene in its header is not valid TOML ({exc}): the file is damaged") \
-            from None
+        raise CheckpointError(f"{file}: the scene in its header is not valid TOML ({exc}): the file is "
+                              "damaged") from None
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", SceneWarning)
         return parse_scene(doc, origin=str(file))
