@@ -201,6 +201,9 @@ class LevelSetState:
         step's transport share (``α = 0``: none).
     reinitialized : bool
         Whether the step that produced this level reinitialized.
+    tension : float
+        The area multiplier ``σ`` in this level's force (energy per length² in the
+        units of ``F``; 0 unless the area is held by multipliers with ``area_tension``).
     """
 
     t: float
@@ -222,6 +225,7 @@ class LevelSetState:
     projection_energy_change: float = 0.0
     coupling_filter: tuple = (0.0, math.inf, math.inf, 0.0)
     reinitialized: bool = False
+    tension: float = 0.0
     _transform: Any = field(default=None, repr=False)
     _cache: dict = field(default_factory=dict, repr=False)
 
@@ -308,6 +312,12 @@ class LevelSetBackend:
     volume_correction : bool
         Project the volume back to its target after every step (booked); implied by
         ``membrane.volume.constraint = "multipliers"``.  Default False.
+    area_tension : bool
+        With ``membrane.area.constraint = "multipliers"``, add the area's tension
+        ``σ μ_A ∇ρ`` to the force, ``σ`` the quasi-static (Stokes) multiplier of
+        :meth:`_area_tension`; without it the area is held by the projection alone and
+        a Helfrich equilibrium is not at rest (``docs/levelset.md``, "Tension").
+        Default True.
     cfl : float
         Advective bound (:data:`DEFAULT_CFL`).
     scheme : {'etd3', 'etd2', 'etd1'}
@@ -341,6 +351,7 @@ class LevelSetBackend:
         reinitialization: str = "closest-point",
         bending_stabilization: str = "smereka",
         volume_correction: bool = False,
+        area_tension: bool = True,
         cfl: float = DEFAULT_CFL,
         scheme: str = "etd3",
     ) -> None:
@@ -417,6 +428,8 @@ class LevelSetBackend:
         self.reinitialization = reinitialization
         self.bending_stabilization = bending_stabilization
         self.volume_correction = bool(volume_correction)
+        self.area_tension = bool(area_tension)
+        self._inverse_k2: np.ndarray | None = None  # 1/|k|² (0 at k = 0), made on first use
         self.cfl = float(cfl)
         self.scheme = scheme
         self.integrator = ExponentialIntegrator(np.zeros(grid.spectral_shape), scheme=scheme)
@@ -570,6 +583,11 @@ class LevelSetBackend:
         T.backward(scaled, out=mu, overwrite_input=True, normalized=False)
         if not filtered:
             mu += factors[9] if m is None else T.backward(m * T.forward(factors[9]))
+        tension = 0.0
+        if self._holds_area and self.area_tension:
+            tension, mu_a_hat, mu_a = self._area_tension(phys, grad, mu, m)
+            mu_hat += tension * mu_a_hat
+            mu += tension * mu_a
         energy_iface = bending + self.physics.penalty_energy(area, volume, a0, v0)
         reinit_change = projection_change = 0.0
         reinitialized = False
@@ -597,9 +615,45 @@ class LevelSetBackend:
             projection_energy_change=float(projection_change),
             coupling_filter=(alpha, kp, dt0, step_dt) if m is not None else (0.0, math.inf, math.inf, 0.0),
             reinitialized=reinitialized,
+            tension=tension,
             _transform=T,
             **extra,
         )
+
+    def _area_tension(self, phys: np.ndarray, grad: np.ndarray, mu: np.ndarray, m: np.ndarray | None):
+        """Return ``(σ, μ̂_A, m μ_A)``: the tension that keeps the area in the Stokes flow of the force.
+
+        With the force ``f = (m μ + σ m μ_A)∇ρ`` (``μ_A = δA/δρ``), a Stokes fluid moves at
+        ``û = P f̂/(ν|k|²)`` (``P`` the Leray projector), and the area changes at
+        ``dA/dt = −⟨μ_A, u·∇ρ⟩ = −⟨f_A, u⟩``, ``f_A = m μ_A ∇ρ``.  Asking ``dA/dt = 0``
+        gives, independently of ``ν``,
+
+            σ = −⟨P f̂_A, |k|⁻² P f̂_b⟩ / ⟨P f̂_A, |k|⁻² P f̂_A⟩,        f_b = m μ ∇ρ.
+
+        At a constrained minimum of ``F`` (``μ + σ* μ_A + p* μ_V = 0`` on the band) this
+        is ``σ*``: ``μ_V ∇ρ = ∇W(ρ)`` is a gradient, which ``P`` removes, so the force
+        left is a gradient too and the fluid stays at rest.  The volume's multiplier
+        ``p*`` is that gradient's pressure: it needs no force of its own.  In a
+        Navier–Stokes fluid ``σ`` is the quasi-static tension; the projection holds
+        what inertia changes.  FFTs: 11 (``μ̂_A`` 4, ``m μ_A`` 1, ``f̂_b`` and ``f̂_A`` 6).
+        """
+        g, T = self.grid, self.transform
+        s, grad_s = phys[0], phys[1:4]
+        w, dw = self.window.weight_and_derivative(s)
+        delta2 = self.params.gradient_regularization**2
+        a = np.sqrt(np.einsum("i...,i...->...", grad_s, grad_s) + delta2)
+        mu_a_hat = self._filtered(T.forward(dw * a) - spectral.divergence(g, T.forward(w * grad_s / a)))
+        mu_a = T.backward(mu_a_hat if m is None else m * mu_a_hat)
+        if self._inverse_k2 is None:
+            k2 = np.array(g.k2, dtype=float)
+            self._inverse_k2 = np.divide(1.0, k2, out=np.zeros_like(k2), where=k2 > 0)
+        pf_b = spectral.leray_project(g, T.forward(mu * grad))
+        pf_a = spectral.leray_project(g, T.forward(mu_a * grad))
+        den = spectral.spectral_inner(g, pf_a, self._inverse_k2 * pf_a)
+        if not den > 0:  # no surface (or one the flow cannot change): nothing to hold
+            return 0.0, np.zeros_like(mu_a_hat), np.zeros_like(mu_a)
+        sigma = -spectral.spectral_inner(g, pf_a, self._inverse_k2 * pf_b) / den
+        return float(sigma), mu_a_hat, mu_a
 
     # -- upkeep ----------------------------------------------------------------------
     def _residuals(self, holds: tuple, area: float, volume: float, a0: float, v0: float) -> np.ndarray | None:
@@ -896,7 +950,7 @@ class LevelSetBackend:
 
         * Advection (explicit, AB3): ``Δt ≤ cfl / Σ_a (max|u_a|/h_a)``.
         * Bending, explicit in the fluid: ``Δt ≤ C_b/ω(k)``,
-          ``ω² = κk⁵/2 + |σ|k³/2`` (``σ`` an area penalty's tension), at ``k = k_max``
+          ``ω² = κk⁵/2 + |σ|k³/2`` (``σ`` an area penalty's or multiplier's tension), at ``k = k_max``
           without the stabilization and at its cutoff ``k_p`` with it; the stabilized
           modes' own bound equals that by the choice of ``α``
           (:meth:`stabilization`).
@@ -907,7 +961,8 @@ class LevelSetBackend:
             return math.inf
         g = self.grid
         bound = advective_bound(velocity, g.spacing, self.cfl, form=COURANT_FORM)
-        sigma = self._tension(state)
+        # a capillary wave of the penalty's tension and of the multiplier's
+        sigma = self._tension(state) + abs(state.tension)
         alpha, kp, _ = self.stabilization(state)
         k_max = g.max_resolved_wavenumber()
         k = kp if alpha > 0 else k_max

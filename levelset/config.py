@@ -148,6 +148,9 @@ class LevelSetConfig:
         doc="the semi-implicit stabilization of the bending term (the identity below the unstabilized bound)")
     volume_correction: bool = param(
         False, doc="project the volume back to its target after every step (implied by volume multipliers)")
+    area_tension: bool = param(
+        True, doc="with area multipliers, put the area's tension into the force (the quasi-static Stokes "
+                  "multiplier that keeps dA/dt = 0), so that an equilibrium stays at rest")
     cfl: float = param(
         DEFAULT_CFL, low=0.0, low_inclusive=False, high=1.0,
         doc="advective bound `Δt Σ_a max|u_a|/h_a ≤ cfl` of the transport (at most `MAX_CFL[scheme]`)")

@@ -200,27 +200,27 @@ def _relaxation_residuals(dts, t_end, upkeep):
     return out
 
 
-def test_relaxation_ledger_with_its_default_upkeep_is_the_ledger_without_it():
+def test_relaxation_ledger_with_its_default_upkeep_is_no_worse_than_without_it():
     """Compare the relaxation's ledger with its default upkeep and without any.
 
-    The ellipsoid relaxation (ν = 1, 24³, to t = 0.04) with both multipliers projected
-    every step and the reinitialization scheduled, against the same relaxation with no
-    upkeep at all.
+    The ellipsoid relaxation (ν = 1, 24³, to t = 0.04) with both multipliers (the area's
+    tension in the force, both projected every step) and the reinitialization
+    scheduled, against the same relaxation with no constraint and no upkeep at all.
 
-    Measured, Δt = 4e-3, 2e-3, 1e-3: max|r| (after the start) 3.56e-4, 1.17e-4, 3.59e-5
-    with upkeep (the projection booked 1.8e-3 in all) against 3.49e-4, 1.17e-4, 3.58e-5
-    without: the same to 2 %, converging at the scheme's rate in this window (orders 1.6,
-    1.7, tending to 2: the start's transient).  Booked exactly instead (``E(after) −
-    E(before)``), the projection's residual is first order; a closest-point
-    reinitialization every 5 steps (the old default) made it grow as Δt fell (9.3e-4,
-    4.9e-3, 8.6e-2): the tolerance skips those in a relaxation.
+    Measured, Δt = 4e-3, 2e-3, 1e-3: max|r| (after the start) 2.09e-4, 7.55e-5, 2.60e-5
+    with upkeep (orders 1.47, 1.54; the projection booked 5.6e-5 in all: the tension
+    keeps the area, so the projection corrects only what the step's lag leaves; it
+    booked 1.8e-3 without the tension) against 3.03e-4, 1.05e-4, 3.49e-5 without.
+    Booked exactly instead (``E(after) − E(before)``), the projection's residual is first
+    order; a closest-point reinitialization every 5 steps (the old default) made it grow
+    as Δt fell (9.3e-4, 4.9e-3, 8.6e-2): the tolerance skips those in a relaxation.
     """
     dts = (4e-3, 2e-3, 1e-3)
     on = _relaxation_residuals(dts, 0.04, True)
     off = _relaxation_residuals(dts, 0.04, False)
     for (r_on, booked), (r_off, _) in zip(on, off):
         assert booked > 0
-        assert r_on == pytest.approx(r_off, rel=0.1), (on, off)
+        assert r_on <= 1.1 * r_off, (on, off)
     r = np.array([x for x, _ in on])
     orders = np.log2(r[:-1] / r[1:])
     assert np.all(orders > 1.4), orders
