@@ -22,7 +22,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import pytest
 
 from eulerian_vesicle.model.initial import helfrich_shape
 from eulerian_vesicle.run.assembly import assemble
