@@ -48,7 +48,7 @@ ENERGY_TOL = 1e-3
 #: measured: area 1.3e-7 and ∫½H² 5.1e-4, the paper's oblate vesicle; volume 2.2e-7,
 #: the torus), with some margin.
 TIGHT_64 = {"area": 2.5e-7, "volume": 4e-7, "energy": 6e-4}
-#: Issue 18's targets at N = 32 (relative errors).
+#: The targets at N = 32 (relative errors; docs/ruler.md, "Accuracy at N = 32").
 TARGETS_32 = {"area": 6e-6, "volume": 8e-6, "energy": 7e-4}
 MIN_ORDER = 2.0
 #: Relative errors below this are at the floor set by the closest-point tolerance and
