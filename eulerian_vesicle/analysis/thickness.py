@@ -52,6 +52,9 @@ TREE_LEAF_SIZE = 64
 #: slowly along the surface near its minimum, and 3 keeps its error below a tenth of a
 #: cell on the exact shapes of ``tests/test_thickness.py`` at a third of the cost.
 SAMPLE_STRIDE = 3
+#: The first pass starts a ball at every this many of the starts (an upper bound of
+#: the minimum for the second pass to start from).
+COARSE_STRIDE = 32
 #: Threads of a k-d tree query (``-1``: all cores; the queries are independent).
 QUERY_WORKERS = -1
 #: The widest search for a vertex that stops a ball.
@@ -104,7 +107,7 @@ def vertex_normals(vertices: np.ndarray, faces: np.ndarray, lengths: np.ndarray)
     return n / np.where(norm > 0, norm, 1.0)
 
 
-def _shrink(tree, points: np.ndarray, directions: np.ndarray, lengths: np.ndarray, r0: float,
+def _shrink(tree, points: np.ndarray, directions: np.ndarray, lengths: np.ndarray, r0: np.ndarray,
             starts: np.ndarray) -> np.ndarray:
     """Radii of the maximal balls tangent at ``points`` with centres ``p + r m``, ``m = directions``.
 
@@ -116,7 +119,7 @@ def _shrink(tree, points: np.ndarray, directions: np.ndarray, lengths: np.ndarra
     ``∓n``): the ``facing`` test compares directions of the same side only when
     ``tree`` indexes ``points`` modulo the vertex count (:func:`thinnest_feature`).
     """
-    r_all = np.full(len(points), r0)
+    r_all = np.array(r0, dtype=float)  # each ball's starting radius
     active = np.asarray(starts)
     for _ in range(MAX_SHRINK_STEPS):
         if active.size == 0:
@@ -215,6 +218,16 @@ def thinnest_feature(vertices: np.ndarray, faces: np.ndarray, lengths, origin=(0
     starts = np.arange(0, nv, SAMPLE_STRIDE)
     side = np.concatenate([starts, starts + nv])
     both_p, both_m = np.concatenate([pts, pts]), np.concatenate([-n, n])
-    r = _shrink(tree, both_p, both_m, lengths, r0, side)
+    # two passes: the balls of a sparse subset bound each side's minimum from above;
+    # then every start's ball begins at that bound (a ball converges to its maximal
+    # radius from any start above it, and one wider than the bound cannot be the
+    # minimum), so the searches stay small where the figure is small
     k = len(starts)
+    coarse = np.concatenate([np.arange(0, k, COARSE_STRIDE), k + np.arange(0, k, COARSE_STRIDE)])
+    r_coarse = _shrink(tree, both_p, both_m, lengths, np.full(len(both_p), r0), side[coarse])
+    kc = len(coarse) // 2
+    bound = np.empty(len(both_p))
+    bound[:nv] = min(r0, float(np.min(r_coarse[:kc])) * (1.0 + BALL_TOLERANCE))
+    bound[nv:] = min(r0, float(np.min(r_coarse[kc:])) * (1.0 + BALL_TOLERANCE))
+    r = _shrink(tree, both_p, both_m, lengths, bound, side)
     return Thickness(inside=2.0 * float(np.min(r[:k])), outside=2.0 * float(np.min(r[k:])))
