@@ -65,3 +65,46 @@ def test_without_the_tension_the_minimum_moves():
     ke, sigma = _at_rest(32, False, 80)
     assert np.all(sigma == 0.0)
     assert ke[-1] > 1e-3 and ke[-1] > ke[len(ke) // 2], ke
+
+
+def test_a_spheroid_relaxes_to_the_helfrich_minimum():
+    """A spheroid relaxes in a Stokes fluid to the sharp Helfrich minimum of its area and volume.
+
+    The prolate spheroid of the minimum's area and reduced volume (v = 0.9), in Stokes
+    (ν = 1), relaxes to the sharp minimum: its mesh-measured ``∫½H²`` (the ruler, not the
+    level set's own functional) ends within 1e-3 of the axisymmetric reference's, from
+    2.2 % above it.  Measured at 32³: +2.6e-3 at t = 0.5, +3.1e-4 at t = 1, +5.6e-4 at
+    t = 2 (the grid's own equilibrium), in 3 s.
+    """
+    from scipy.optimize import brentq
+
+    from eulerian_vesicle.analysis import measure_surface
+
+    reference = helfrich_shape("prolate", 0.9, AREA)
+    r0 = math.sqrt(AREA / (4 * math.pi))
+    volume = 0.9 * 4 / 3 * math.pi * r0**3
+
+    def spheroid_area(a, c):
+        e = math.sqrt(1 - a * a / (c * c))
+        return 2 * math.pi * a * a * (1 + c / (a * e) * math.asin(e))
+
+    a = brentq(lambda a: spheroid_area(a, volume / (4 / 3 * math.pi * a * a)) - AREA, 0.5 * r0, 0.965 * r0)
+    c = volume / (4 / 3 * math.pi * a * a)
+    overrides = ["grid.n=32", 'fluid.model="stokes"', "fluid.viscosity=1.0", "numerics.planner=FFTW_ESTIMATE",
+                 f"shape.equatorial={a}", f"shape.polar={c}", "time.dt=1e-3", "time.t_end=2.0",
+                 "time.output_interval=0.2"]
+    asm = assemble(load_scene("ellipsoid_relaxation", backend="levelset", overrides=overrides))
+    s, b, g = asm.initial_state(), asm.backend, asm.grid
+
+    def mesh_energy(state):
+        return measure_surface(b.indicator(state.interface), g.spacing, g.origin).bending_energy
+
+    start = mesh_energy(s) / reference.energy - 1
+    t = 0.0
+    while t < 2.0 - 1e-12:
+        dt = min(b.max_stable_dt(s.interface, s.fluid.u), 0.02, 2.0 - t)
+        s, rec = asm.coupling.step(s, dt, t_new=t + dt)
+        t += dt
+    end = mesh_energy(s) / reference.energy - 1
+    assert start > 0.02 and abs(end) < 1e-3, (start, end)
+    assert rec.kinetic_energy < 1e-5 * reference.energy * 2  # at rest again (F = 2E)
