@@ -326,6 +326,8 @@ class LevelSetBackend:
 
     name: ClassVar[str] = "levelset"
     indicator_profile: ClassVar[str] = "identity"
+    #: ``F = ∫ H²`` counts ``2E`` per level (:mod:`levelset.energy`)
+    bending_scale: ClassVar[float] = 2.0
     #: No energy-stable coupled step: the level set's bending step is not an
     #: energy-stable gradient flow for the exchange scalar to complete.
     exchange_coupling: ClassVar[bool] = False

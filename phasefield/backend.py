@@ -224,6 +224,7 @@ class PhaseFieldBackend:
 
     name: ClassVar[str] = "phasefield"
     indicator_profile: ClassVar[str] = "tanh"
+    bending_scale: ClassVar[float] = 1.0
 
     def __init__(
         self,

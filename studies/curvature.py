@@ -51,10 +51,8 @@ SHAPES = {
 
 
 def field_bending(backend, state) -> float:
-    """Return the backend's own bending energy ``E = ∫½H²`` of ``state`` (the level set's halved)."""
-    e = backend.energy(state)["bending"]
-    # The level set's F counts ∫H² = 2E per level (levelset.energy): report E.
-    return 0.5 * e if backend.name == "levelset" else e
+    """Return the backend's own bending energy of ``state`` as ``E = ∫½H²`` (its declared scale removed)."""
+    return backend.energy(state)["bending"] / backend.bending_scale
 
 
 def measure(shape: str, n: int, backend_name: str, params: dict) -> dict:

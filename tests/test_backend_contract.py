@@ -118,3 +118,19 @@ def test_checkpoint_round_trip_continues_identically(setup):
         a, b = backend.advance(a, u, dt), backend.advance(b, u, dt)
     np.testing.assert_allclose(backend.indicator(b), backend.indicator(a), rtol=0, atol=1e-12)
     assert sum(backend.energy(b).values()) == pytest.approx(sum(backend.energy(a).values()), rel=1e-12)
+
+
+def test_bending_energy_in_its_declared_units_is_a_spheres_two_pi(transform_factory):
+    """``energy()["bending"] / bending_scale`` is ``∫½H² dS``: 2π for any sphere (exact).
+
+    A comparison across backends divides by the declared scale; here each backend's own
+    functional of a sphere (R = 1.5, 32³) must give 2π to 2 % (the phase field's ε-bias
+    and the level set's window average are of that order at this grid).
+    """
+    grid = Grid.cube(32)
+    T = transform_factory(grid.shape)
+    for name in AVAILABLE:
+        backend = make_backend(name, grid, T, MembranePhysics())
+        state = backend.initialize(shapes.sphere(*grid.coords, 1.5))
+        e = backend.energy(state)["bending"] / backend.bending_scale
+        assert e == pytest.approx(2 * math.pi, rel=0.02), (name, e)

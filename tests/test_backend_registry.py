@@ -64,6 +64,7 @@ class ToyBackend:
 
     name: ClassVar[str] = "toy"
     indicator_profile: ClassVar[str] = "identity"
+    bending_scale: ClassVar[float] = 1.0
     exchange_coupling: ClassVar[bool] = False
     staged_coupling: ClassVar[bool] = False
 

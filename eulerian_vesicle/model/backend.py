@@ -150,6 +150,10 @@ class InterfaceBackend(Protocol[S]):
     #: ``artanh``) or ``"identity"`` (distance-like).  See
     #: :func:`eulerian_vesicle.analysis.measure_surface`.
     indicator_profile: ClassVar[str]
+    #: The backend's ``"bending"`` energy term per ``∫ ½ H² dS`` of its surface: 1 for the
+    #: phase field's ``G_ε``, 2 for the level set's ``F = ∫ H²`` (paper §5).  A comparison
+    #: across backends divides by it; each backend's own energy law is in its own units.
+    bending_scale: ClassVar[float]
     #: Whether the backend takes the energy-stable coupled step
     #: (``advance_exchange(state, velocity, dt, fluid_fixed, fluid_slope, q, scale)``
     #: returning the new state, ``Q⁺`` and the transport's energy; ``docs/coupling.md``).
