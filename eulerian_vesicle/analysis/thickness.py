@@ -154,8 +154,12 @@ def _stopping_vertex(tree, centres, radii, m, directions, rows) -> np.ndarray:
     side = (np.asarray(rows) >= nv) * nv
     k = min(NEIGHBOURS, tree.n)
     while todo.size:
-        dist, idx = tree.query(centres[todo], k=k, workers=QUERY_WORKERS)
+        # only vertices inside a ball matter: the bound lets the tree stop early (an
+        # empty ball's query ends once the nodes within its radius are seen)
+        bound = float(np.max(radii[todo])) * (1.0 + BALL_TOLERANCE)
+        dist, idx = tree.query(centres[todo], k=k, workers=QUERY_WORKERS, distance_upper_bound=bound)
         dist, idx = dist.reshape(len(todo), k), idx.reshape(len(todo), k)
+        idx = np.minimum(idx, nv - 1)  # past the bound the tree answers n (and inf): never inside
         inside = dist < (1.0 - BALL_TOLERANCE) * radii[todo, None]
         hit = inside & (np.einsum("ikj,ij->ik", directions[idx + side[todo, None]], m[todo]) < 0.0)
         has = hit.any(axis=1)
