@@ -622,6 +622,17 @@ class LevelSetBackend:
             **extra,
         )
 
+    def _window_and_norm(self, s: np.ndarray, grad_s: np.ndarray):
+        """Return ``(w(s), w'(s), |∇s|_δ)`` on the nodes, ``|∇s|_δ = √(|∇s|² + δ²)``."""
+        w, dw = self.window.weight_and_derivative(s)
+        delta2 = self.params.gradient_regularization**2
+        return w, dw, np.sqrt(np.einsum("i...,i...->...", grad_s, grad_s) + delta2)
+
+    def _area_variation_hat(self, w, dw, a, grad_s) -> np.ndarray:
+        """Return ``μ̂_A = S F[δA/δρ]``, ``δA/δρ = w'|∇s|_δ − ∇·(w ∇s/|∇s|_δ)`` (4 forward FFTs)."""
+        g, T = self.grid, self.transform
+        return self._filtered(T.forward(dw * a) - spectral.divergence(g, T.forward(w * grad_s / a)))
+
     def _area_tension(self, phys: np.ndarray, grad: np.ndarray, mu: np.ndarray, m: np.ndarray | None):
         """Return ``(σ, μ̂_A, m μ_A)``: the tension that keeps the area in the Stokes flow of the force.
 
@@ -640,11 +651,9 @@ class LevelSetBackend:
         what inertia changes.  FFTs: 11 (``μ̂_A`` 4, ``m μ_A`` 1, ``f̂_b`` and ``f̂_A`` 6).
         """
         g, T = self.grid, self.transform
-        s, grad_s = phys[0], phys[1:4]
-        w, dw = self.window.weight_and_derivative(s)
-        delta2 = self.params.gradient_regularization**2
-        a = np.sqrt(np.einsum("i...,i...->...", grad_s, grad_s) + delta2)
-        mu_a_hat = self._filtered(T.forward(dw * a) - spectral.divergence(g, T.forward(w * grad_s / a)))
+        grad_s = phys[1:4]
+        w, dw, a = self._window_and_norm(phys[0], grad_s)
+        mu_a_hat = self._area_variation_hat(w, dw, a, grad_s)
         mu_a = T.backward(mu_a_hat if m is None else m * mu_a_hat)
         if self._inverse_k2 is None:
             k2 = np.array(g.k2, dtype=float)
@@ -688,17 +697,14 @@ class LevelSetBackend:
             if residual is None:
                 break
             if proj is None:
-                w, dw = self.window.weight_and_derivative(rho_s)
-                delta2 = self.params.gradient_regularization**2
-                a = np.sqrt(np.einsum("i...,i...->...", grad_s, grad_s) + delta2)
+                w, dw, a = self._window_and_norm(rho_s, grad_s)
                 variations, directions = [], []
                 for which in holds:
                     if which == "volume":
                         variations.append(self._filtered(T.forward(w)))  # δV/δρ = S w
                         directions.append(T.forward(a))  # a uniform normal displacement
                     else:
-                        flux_hat = T.forward(w * grad_s / a)
-                        mu_a = self._filtered(T.forward(dw * a) - spectral.divergence(g, flux_hat))  # δA/δρ
+                        mu_a = self._area_variation_hat(w, dw, a, grad_s)
                         variations.append(mu_a)
                         # any direction serves Newton (the Jacobian is exact); the area's is
                         # μ_A ≈ 2wH, a curvature motion, backward where the area must grow:
