@@ -246,7 +246,8 @@ def test_the_run_machinery_asks_the_toys_declaration(toy):
     from eulerian_vesicle.run.cli import _parser
 
     scene = _parse(_toy_scene())
-    assert compilation.modules_of(scene) == ["fluid", "geometry"]  # its surface is measured: the ruler
+    # its surface is measured: the ruler and the thinnest-feature figure
+    assert compilation.modules_of(scene) == ["fluid", "geometry", "thickness"]
     parts = memory.components(scene)
     assert not any(k.startswith(("backend.", "coupled.")) for k in parts) and not memory.reinitializes(scene)
     assert _parser().parse_args(["run", "x", "--backend", "toy"]).backend == "toy"

@@ -59,6 +59,7 @@ from .._lazy import lazy_exports
 #: Public name → the submodule that defines it.
 _PUBLIC = {
     "measure_surface": ".measure",
+    "warm_up": ".measure",
     "SurfaceMeasures": ".measure",
     "PROFILES": ".measure",
     "compare_with_mesh": ".measure",

@@ -23,7 +23,7 @@ from .mesh import PeriodicMesh, extract_periodic_mesh
 from .thickness import thinnest_feature
 from .topology import mesh_topology
 
-__all__ = ["SurfaceMeasures", "measure_surface", "MeshComparison", "compare_with_mesh", "STAGES"]
+__all__ = ["SurfaceMeasures", "measure_surface", "warm_up", "MeshComparison", "compare_with_mesh", "STAGES"]
 
 #: Stages timed by ``measure_surface(..., timings=dict)``: the field transform
 #: (``profile="tanh"``), marching cubes on the cropped box with welding and orientation,
@@ -342,6 +342,31 @@ class _Clock:
         now = time.perf_counter()
         self.timings[stage] = self.timings.get(stage, 0.0) + now - self.last
         self.last = now
+
+
+#: Nodes per axis of the sphere :func:`warm_up` measures (a radius of a quarter of the box).
+WARM_UP_NODES = 16
+
+
+def warm_up(profile: str = "identity") -> float:
+    """Load what a measurement runs (the compiled kernels, trimesh); return the seconds it took.
+
+    One measurement of a small sphere (:data:`WARM_UP_NODES` nodes a side) with ``profile``:
+    the first call in a process loads every kernel of the ruler from numba's cache (or
+    compiles them, on a machine's first run) and imports trimesh, 0.3–0.8 s that a run
+    books as its start-up rather than as its first measurement.
+    """
+    start = time.perf_counter()
+    n = WARM_UP_NODES
+    x = (np.arange(n) - n / 2) / n
+    r = np.sqrt(x[:, None, None] ** 2 + x[None, :, None] ** 2 + x[None, None, :] ** 2)
+    field = 0.25 - r
+    if profile == "tanh":
+        field = np.tanh(field * n / 2.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        measure_surface(np.ascontiguousarray(field), 1.0 / n, (-0.5, -0.5, -0.5), profile=profile)
+    return time.perf_counter() - start
 
 
 def _cell_keys(cells, shape):

@@ -15,17 +15,21 @@ resolve. A sphere of radius ``R`` gives ``2R`` inside and, in a periodic box of 
 ``L``, the gap ``L − 2R`` to its own image outside; a torus ``(R, r)`` gives ``2r``
 inside and the hole's width ``2(R − r)`` outside.
 
-Algorithm (the shrinking ball of Ma, Bai & Tanase, *Vis. Comput.* 28, 2012): start
-every ball with radius :data:`INITIAL_RADIUS_FRACTION` of the box, find the vertex ``q``
-nearest to its centre (a periodic k-d tree, :class:`scipy.spatial.cKDTree`); if ``q`` is
-strictly inside, shrink the ball to the one through ``p`` and ``q``,
+Algorithm. The ball at ``p`` with centre ``p + r m`` (``m = ∓n``, the direction into the
+region) contains a vertex ``q`` strictly exactly when ``r > ρ(q)``, with
 
-    r = |q − p|² / (2 (q − p)·m),        m = ∓n the direction into the region,
+    ρ(q) = |q − p|² / (2 (q − p)·m),        (q − p)·m > 0,
 
-and repeat until no vertex is inside (to :data:`BALL_TOLERANCE` of the radius). The
-vertices sample the surface at about a grid spacing, so a ball may slip between samples
-by ``O(h²/r)``: the figure is a resolution diagnostic, accurate to a fraction of a cell
-(``tests/test_thickness.py`` measures it on exact shapes), not a ruler-grade measure.
+so its maximal radius is the minimum of ``ρ`` over the vertices that face back across
+the region (``n_q·n_p < 0``; the vertices of ``p``'s own sheet cannot stop it, so the
+figure is a width across a feature, not the radius of curvature of one sheet). This is
+the fixed point of the shrinking ball of Ma, Bai & Tanase (*Vis. Comput.* 28, 2012),
+taken directly: a compiled loop (:mod:`._thickness_kernels`) visits, for each ball, the
+vertices of a periodic bucket grid that lie in the ball of the current bound (only
+they can lower it). The vertices sample the surface at about a grid spacing, so a
+ball may slip between samples by ``O(h²/r)``: the figure is a resolution diagnostic,
+accurate to a fraction of a cell (``tests/test_thickness.py`` measures it on exact
+shapes), not a ruler-grade measure.
 """
 
 from __future__ import annotations
@@ -34,34 +38,24 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Thickness", "thinnest_feature", "vertex_normals", "INITIAL_RADIUS_FRACTION", "BALL_TOLERANCE",
-           "MAX_SHRINK_STEPS"]
+__all__ = ["Thickness", "thinnest_feature", "vertex_normals", "INITIAL_RADIUS_FRACTION", "SAMPLE_STRIDE",
+           "COARSE_STRIDE", "BUCKETS_PER_BOUND"]
 
 #: The balls start with this fraction of the box's smallest side as radius: a feature
 #: wider than it (half the box) is reported at that width (no periodic image can be
 #: farther than half the box from any point).
 INITIAL_RADIUS_FRACTION = 0.5
-#: A ball is empty when its centre's nearest vertex is at least ``(1 − BALL_TOLERANCE) r`` away.
-BALL_TOLERANCE = 1e-6
-#: Vertices nearest to a ball's centre examined for one that stops it.
-NEIGHBOURS = 4
-#: Vertices per leaf of the k-d tree: balls that start several cells wide visit many
-#: leaves near a concave sheet, and larger leaves halve that cost (measured: 16 → 64).
-TREE_LEAF_SIZE = 64
 #: Every this many vertices a ball starts (all vertices can stop one): the figure varies
 #: slowly along the surface near its minimum, and 3 keeps its error below a tenth of a
 #: cell on the exact shapes of ``tests/test_thickness.py`` at a third of the cost.
 SAMPLE_STRIDE = 3
 #: The first pass starts a ball at every this many of the starts (an upper bound of
-#: the minimum for the second pass to start from).
+#: the minimum, the second pass's bound: only vertices within it are visited).
 COARSE_STRIDE = 32
-#: Threads of a k-d tree query (``-1``: all cores; the queries are independent).
-QUERY_WORKERS = -1
-#: The widest search for a vertex that stops a ball.
-MAX_NEIGHBOURS = 768
-#: Shrink steps before the remaining balls are accepted as they are (each step at
-#: least halves the excess of a ball over its final radius in practice: 4–8 suffice).
-MAX_SHRINK_STEPS = 30
+#: Buckets across the diameter of a bound ball (at most ``(8V)^(1/3)`` per axis): more
+#: buckets visit fewer vertices and more empty buckets; 2 and 8 were 10–70 % slower than
+#: 4 on the final surfaces of the shipped scenes (32³–64³).
+BUCKETS_PER_BOUND = 4
 
 
 @dataclass(frozen=True)
@@ -107,68 +101,21 @@ def vertex_normals(vertices: np.ndarray, faces: np.ndarray, lengths: np.ndarray)
     return n / np.where(norm > 0, norm, 1.0)
 
 
-def _shrink(tree, points: np.ndarray, directions: np.ndarray, lengths: np.ndarray, r0: np.ndarray,
-            starts: np.ndarray) -> np.ndarray:
-    """Radii of the maximal balls tangent at ``points`` with centres ``p + r m``, ``m = directions``.
-
-    Only a vertex that faces back across the region (its own direction into the
-    region points against ``m``) can stop a ball: the vertices of ``p``'s own sheet near
-    it cannot, so the figure is the distance across a feature and not the radius of
-    curvature of the sheet (nor the spacing of two nearly coincident vertices).
-    ``points`` and ``directions`` may hold both sides at once (each vertex twice, with
-    ``∓n``): the ``facing`` test compares directions of the same side only when
-    ``tree`` indexes ``points`` modulo the vertex count (:func:`thinnest_feature`).
-    """
-    r_all = np.array(r0, dtype=float)  # each ball's starting radius
-    active = np.asarray(starts)
-    for _ in range(MAX_SHRINK_STEPS):
-        if active.size == 0:
-            break
-        m = directions[active]
-        centres = np.mod(points[active] + r_all[active, None] * m, lengths)
-        q = _stopping_vertex(tree, centres, r_all[active], m, directions, active)
-        has = q >= 0
-        if not has.any():
-            break
-        a, q = active[has], q[has]
-        # the image of q that lies in the ball (the one nearest the centre), from p
-        d = r_all[a, None] * directions[a] + _min_image(points[q] - centres[has], lengths)
-        along = np.einsum("ij,ij->i", d, directions[a])
-        r_all[a] = np.minimum(r_all[a], np.einsum("ij,ij->i", d, d) / (2.0 * np.maximum(along, 1e-300)))
-        active = a
-    return r_all[np.asarray(starts)]
+def _bucket_counts(lengths: np.ndarray, bound: float, n_vertices: int) -> np.ndarray:
+    """Buckets per axis: :data:`BUCKETS_PER_BOUND` across a bound, at most ``(8V)^(1/3)`` per axis."""
+    most = max(1, int(np.ceil((8.0 * n_vertices) ** (1.0 / 3.0))))
+    return np.clip(np.floor(lengths * BUCKETS_PER_BOUND / (2.0 * bound)), 1, most).astype(np.int64)
 
 
-def _stopping_vertex(tree, centres, radii, m, directions, rows) -> np.ndarray:
-    """Return the vertex nearest each ball's centre that lies in it and faces back (or −1).
+def _radii(points, normals, sign, starts, bound, lengths) -> np.ndarray:
+    """Maximal-ball radii, capped at ``bound``, of the balls at ``starts`` (:mod:`._thickness_kernels`)."""
+    from . import _thickness_kernels as k
 
-    A vertex faces back when its own direction into the region points against ``m``.
-    The :data:`NEIGHBOURS` nearest vertices are examined first; where all of them lie
-    in the ball and none faces back, the search widens (×4, up to :data:`MAX_NEIGHBOURS`).
-    """
-    out = np.full(len(centres), -1)
-    todo = np.arange(len(centres))
-    # the tree indexes the V vertices; a ball of the outside pass (rows ≥ V) compares
-    # with the outside directions of its candidates
-    nv = tree.n
-    side = (np.asarray(rows) >= nv) * nv
-    k = min(NEIGHBOURS, tree.n)
-    while todo.size:
-        # only vertices inside a ball matter: the bound lets the tree stop early (an
-        # empty ball's query ends once the nodes within its radius are seen)
-        bound = float(np.max(radii[todo])) * (1.0 + BALL_TOLERANCE)
-        dist, idx = tree.query(centres[todo], k=k, workers=QUERY_WORKERS, distance_upper_bound=bound)
-        dist, idx = dist.reshape(len(todo), k), idx.reshape(len(todo), k)
-        idx = np.minimum(idx, nv - 1)  # past the bound the tree answers n (and inf): never inside
-        inside = dist < (1.0 - BALL_TOLERANCE) * radii[todo, None]
-        hit = inside & (np.einsum("ikj,ij->ik", directions[idx + side[todo, None]], m[todo]) < 0.0)
-        has = hit.any(axis=1)
-        out[todo[has]] = idx[has, np.argmax(hit[has], axis=1)] + side[todo[has]]
-        undecided = ~has & inside[:, -1]
-        if k >= min(MAX_NEIGHBOURS, tree.n):
-            break
-        todo = todo[undecided]
-        k = min(4 * k, MAX_NEIGHBOURS, tree.n)
+    counts = _bucket_counts(lengths, bound, len(points))
+    first, order = k.bucket_vertices(points, lengths, counts)
+    out = np.empty(len(starts))
+    k.ball_radii(points, normals, float(sign), np.ascontiguousarray(starts),
+                 float(bound), lengths, counts, first, order, out)
     return out
 
 
@@ -204,34 +151,25 @@ def thinnest_feature(vertices: np.ndarray, faces: np.ndarray, lengths, origin=(0
         ``inf`` on both sides for an empty mesh; a side with no feature narrower than
         ``cap`` reports ``cap``.
     """
-    from scipy.spatial import cKDTree
-
     lengths = np.asarray(lengths, dtype=float)
     if len(vertices) == 0:
         return Thickness(np.inf, np.inf)
     pts = np.mod(np.asarray(vertices, dtype=float) - np.asarray(origin, dtype=float), lengths)
-    pts = np.minimum(pts, np.nextafter(lengths, 0))  # cKDTree wants [0, L)
+    pts = np.ascontiguousarray(np.minimum(pts, np.nextafter(lengths, 0)))  # buckets want [0, L)
     n = vertex_normals(pts, faces, lengths) if normals is None else np.asarray(normals, dtype=float)
-    tree = cKDTree(pts, leafsize=TREE_LEAF_SIZE, boxsize=lengths)
+    n = np.ascontiguousarray(n)
     r0 = INITIAL_RADIUS_FRACTION * float(np.min(lengths))
     if cap is not None:
         r0 = min(r0, 0.5 * float(cap))
-    nv = len(pts)
     # balls start at every SAMPLE_STRIDE-th vertex (marching cubes numbers vertices cell
     # by cell, so a stride samples the whole surface); every vertex can stop a ball
-    starts = np.arange(0, nv, SAMPLE_STRIDE)
-    side = np.concatenate([starts, starts + nv])
-    both_p, both_m = np.concatenate([pts, pts]), np.concatenate([-n, n])
-    # two passes: the balls of a sparse subset bound each side's minimum from above;
-    # then every start's ball begins at that bound (a ball converges to its maximal
-    # radius from any start above it, and one wider than the bound cannot be the
-    # minimum), so the searches stay small where the figure is small
-    k = len(starts)
-    coarse = np.concatenate([np.arange(0, k, COARSE_STRIDE), k + np.arange(0, k, COARSE_STRIDE)])
-    r_coarse = _shrink(tree, both_p, both_m, lengths, np.full(len(both_p), r0), side[coarse])
-    kc = len(coarse) // 2
-    bound = np.empty(len(both_p))
-    bound[:nv] = min(r0, float(np.min(r_coarse[:kc])) * (1.0 + BALL_TOLERANCE))
-    bound[nv:] = min(r0, float(np.min(r_coarse[kc:])) * (1.0 + BALL_TOLERANCE))
-    r = _shrink(tree, both_p, both_m, lengths, bound, side)
-    return Thickness(inside=2.0 * float(np.min(r[:k])), outside=2.0 * float(np.min(r[k:])))
+    starts = np.arange(0, len(pts), SAMPLE_STRIDE)
+    out = []
+    for sign in (-1.0, 1.0):  # inside (m = −n), outside (m = +n)
+        # two passes: the balls of a sparse subset bound the side's minimum from above;
+        # the second visits, for every start, only the vertices within that bound
+        coarse = starts[::COARSE_STRIDE]
+        bound = float(np.min(_radii(pts, n, sign, coarse, r0, lengths)))
+        r = _radii(pts, n, sign, starts, bound, lengths) if bound > 0 else [0.0]
+        out.append(2.0 * float(np.min(r)))
+    return Thickness(inside=out[0], outside=out[1])

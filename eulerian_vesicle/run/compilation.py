@@ -49,10 +49,11 @@ __all__ = ["KERNEL_MODULES", "COMPILE_SECONDS", "kernel_modules", "modules_of", 
 KERNEL_MODULES = {
     "fluid": ("eulerian_vesicle", "model/fluid_kernels.py"),
     "geometry": ("eulerian_vesicle", "analysis/_kernels.py"),
+    "thickness": ("eulerian_vesicle", "analysis/_thickness_kernels.py"),
 }
 
 #: Seconds to compile each core module's kernels (measured: ``NUMBA_CACHE_DIR`` empty, 32³).
-COMPILE_SECONDS = {"fluid": 5, "geometry": 30}
+COMPILE_SECONDS = {"fluid": 5, "geometry": 30, "thickness": 3}
 
 
 def _backend_modules(spec) -> dict[str, tuple[str, str, float]]:
@@ -111,6 +112,8 @@ def modules_of(scene) -> list[str]:
         out += list(_backend_modules(spec))
         if scene.output.mesh_every > 0 or spec.uses_ruler_kernels:
             out.append("geometry")  # the ruler (measuring the surface, or inside the backend's step)
+        if scene.output.mesh_every > 0:
+            out.append("thickness")  # the thinnest-feature figure of a measurement
     return out
 
 

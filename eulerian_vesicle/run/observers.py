@@ -137,6 +137,13 @@ class Observer:
         """Return whether output ``index`` is one of this observer's."""
         return self.every > 0 and index % self.every == 0
 
+    def prepare(self, assembly: Assembly) -> None:
+        """Load the code observing will run (imports, compiled kernels), at the run's start-up.
+
+        Called once while the simulation is built, so that a one-time cost is booked as
+        start-up and not as the first output's measurement (default: nothing).
+        """
+
     def open(self, ctx: RunContext) -> None:
         """Prepare the observer's files in ``ctx.run_dir``."""
 
@@ -162,6 +169,13 @@ class SurfaceObserver(Observer):
     def applies(self, assembly: Assembly) -> bool:
         """Return whether there is an interface to measure."""
         return assembly.backend is not None
+
+    def prepare(self, assembly: Assembly) -> None:
+        """Load the ruler's kernels and trimesh (:func:`~eulerian_vesicle.analysis.warm_up`)."""
+        if self.every > 0:
+            from .. import analysis as geometry
+
+            geometry.warm_up(assembly.backend.indicator_profile)
 
     def observe(self, out: Output) -> Mapping[str, Any]:
         """Return the mesh columns of the output's surface."""

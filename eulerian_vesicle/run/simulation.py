@@ -300,6 +300,8 @@ class Simulation:
             raise ValueError("observers write into a run directory: give the simulation a run_dir")
         self.observers: list[Observer] = list(observers)
         self._active = [ob for ob in self.observers if ob.applies(a)]
+        for ob in self._active:
+            ob.prepare(a)  # imports and kernels: start-up, not the first output's measurement
         self._scene_toml = tomli_w.dumps(dict(scene.raw))
         self._diag: CsvLog | None = None
         self._opened = False
