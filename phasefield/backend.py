@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from functools import cached_property
 from typing import ClassVar, Mapping
 
 import numexpr as ne
@@ -184,6 +185,10 @@ class PhaseFieldState:
     #: checkpointed, so that a resumed run chooses the same steps.
     tension_norm: float = math.nan
     tension_age: int = 0
+    #: ``½⟨φ, Lφ⟩`` of the SAV split at this level: a derived cache, computed on first use
+    #: (:meth:`PhaseFieldBackend._sav_quadratic`), so that a step does not recompute its
+    #: predecessor's.
+    sav_quad: float | None = None
 
 
 class PhaseFieldBackend:
@@ -289,9 +294,38 @@ class PhaseFieldBackend:
         return "multipliers" in (self.physics.area.mode, self.physics.volume.mode)
 
     # -- pieces of a level ---------------------------------------------------------
+    def _compiled(self, *arrays: np.ndarray) -> bool:
+        """Whether the compiled passes take these arrays (3D, contiguous, one grid)."""
+        return self.grid.ndim == 3 and all(a.flags.c_contiguous for a in arrays)
+
     def _gradient(self, phi_hat: np.ndarray) -> np.ndarray:
-        """``∇φ`` on the nodes (3 backward FFTs)."""
-        return self.transform.backward(spectral.gradient(self.grid, phi_hat), overwrite_input=True)
+        """``∇φ`` on the nodes (3 backward FFTs, one batch)."""
+        if not self._compiled(phi_hat):
+            return self.transform.backward(spectral.gradient(self.grid, phi_hat), overwrite_input=True)
+        from . import _spectral_kernels as k
+
+        grad_hat = self.transform.empty_spectral((3,))
+        k.gradient_hat(phi_hat, *self._k1d, grad_hat)
+        return self.transform.backward(grad_hat, overwrite_input=True)
+
+    @cached_property
+    def _k1d(self) -> tuple[np.ndarray, ...]:
+        """The Nyquist-free wavenumbers of each axis as 1D arrays (:attr:`Grid.k`)."""
+        return tuple(np.ascontiguousarray(ka.reshape(-1)) for ka in self.grid.k)
+
+    @property
+    def _nyquist_plane(self) -> bool:
+        return self.grid.shape[-1] % 2 == 0
+
+    def _quadratic_form(self, phi_hat: np.ndarray) -> float:
+        """``½⟨φ, Lφ⟩`` of the SAV split (Parseval; no FFT)."""
+        g = self.grid
+        if not self._compiled(phi_hat):
+            return 0.5 * spectral.spectral_inner(g, phi_hat, self._sav_symbol * phi_hat)
+        from . import _spectral_kernels as k
+
+        return 0.5 * float(np.sum(k.quadratic(phi_hat, self._sav_symbol, self._nyquist_plane))) * (
+            g.volume / g.size**2)
 
     def _grad(self, state: PhaseFieldState) -> np.ndarray:
         """``∇φ`` of ``state``, computed on first use and kept (a derived cache)."""
@@ -442,14 +476,23 @@ class PhaseFieldBackend:
             state = replace(state, sav_r=math.sqrt(bending - quad + offset), sav_offset=offset)
         return state
 
-    def _sav_quadratic(self, phi_hat: np.ndarray) -> float:
-        """``½⟨φ, Lφ⟩`` of the SAV split (Parseval; no FFT)."""
-        return 0.5 * spectral.spectral_inner(self.grid, phi_hat, self._sav_symbol * phi_hat)
+    def _sav_quadratic(self, state_or_hat) -> float:
+        """``½⟨φ, Lφ⟩`` of the SAV split (Parseval; no FFT), kept on a state once computed."""
+        if not isinstance(state_or_hat, PhaseFieldState):
+            return self._quadratic_form(state_or_hat)
+        if state_or_hat.sav_quad is None:
+            object.__setattr__(state_or_hat, "sav_quad", self._quadratic_form(state_or_hat.phi_hat))
+        return state_or_hat.sav_quad
 
     def force(self, state: PhaseFieldState) -> np.ndarray:
         """``f = ξ ∇φ`` of (2.2) on the nodes."""
         grad = self._grad(state)
         out = np.empty_like(grad)
+        if self._compiled(state.xi, grad):
+            from . import _spectral_kernels as k
+
+            k.force(state.xi, grad, out)
+            return out
         for a in range(grad.shape[0]):
             ne.evaluate("xi * ga", local_dict={"xi": state.xi, "ga": grad[a]}, out=out[a])
         return out
@@ -482,12 +525,7 @@ class PhaseFieldBackend:
         hold_v = self.physics.volume.mode == "multipliers"
         hold_a = self.physics.area.mode == "multipliers"
         lap = _functional.laplacian_on_nodes(g, self.transform, phi_hat)
-        w = _functional.curvature_from_laplacian(phi, lap, p)
-        area, sp_ = _functional.area_from_laplacian(g, phi, lap, p)
-        kind = p.volume_functional
-        volume = _functional.volume_functional(g, phi, kind)
-        vp_ = 1.0 if kind == "bulk" else _functional.volume_variation(g, phi, kind)
-        energy_before = p.interface_width / (2.0 * BENDING_NORMALIZATION) * spectral.inner(g, w, w)
+        energy_before, area, volume, w, sp_, vp_ = _functional.values_from_laplacian(g, phi, lap, p)
         energy_before += self.physics.penalty_energy(area, volume, area_target, volume_target)
         del lap, w
         terms = None
@@ -632,8 +670,7 @@ class PhaseFieldBackend:
         g, tr = self.grid, self.transform
         symbol = self._sav_symbol
         terms, a0, v0 = state.terms, state.area_target, state.volume_target
-        l_phi_hat = symbol * state.phi_hat
-        quad = 0.5 * spectral.spectral_inner(g, state.phi_hat, l_phi_hat)
+        quad = self._sav_quadratic(state)
         bending = terms.bending_energy  # E₁ = G_ε − ½⟨φ,Lφ⟩: the penalties are rows of the solve
         r, offset = state.sav_r, state.sav_offset
         if bending - quad + offset < _sav.OFFSET_MARGIN * offset:
@@ -644,8 +681,13 @@ class PhaseFieldBackend:
         big_r = math.sqrt(bending - quad + offset)
         # b̂ = (F[G'] − Lφ̂)/R: the quadratic part is subtracted in Fourier space (1 FFT)
         b_hat = tr.forward(terms.bending_variation)
-        b_hat -= l_phi_hat
-        b_hat *= 1.0 / big_r
+        if self._compiled(b_hat, state.phi_hat):
+            from . import _spectral_kernels as k
+
+            k.finish_b(b_hat, state.phi_hat, symbol, 1.0 / big_r)
+        else:
+            b_hat -= symbol * state.phi_hat
+            b_hat *= 1.0 / big_r
         # one row per held constraint: a multiplier (compliance 0) or a penalty (1/M)
         constraint_hats, compliances, offsets, held = [], [], [], []
         for name, spec, value, target, direction in (
@@ -717,7 +759,7 @@ class PhaseFieldBackend:
         aux = dict(zip([n for n, c in zip(held, compliances) if c > 0], penalty_aux))
         penalty_state = (aux.get("volume", 0.0), aux.get("area", 0.0)) if aux else ()
         new = replace(new, sav_r=r_new, sav_offset=offset, sav_gap=gap, transport_history=history,
-                      sav_penalty=penalty_state)
+                      sav_penalty=penalty_state, sav_quad=quad_new)
         if exchange is not None:
             return new, sol.exchange_q, sol.exchange
         return new
@@ -806,10 +848,17 @@ class PhaseFieldBackend:
         g = self.grid
         sp_ = state.terms.area_variation
         grad = self._grad(state)
-        w_hat = self.transform.forward(sp_ * grad)
-        spectral.leray_project(g, w_hat, out=w_hat)
-        w = g.rfft_weights
-        return float(np.sum(w * (w_hat.real**2 + w_hat.imag**2))) * g.volume / g.size**2
+        if not self._compiled(sp_, grad):
+            w_hat = self.transform.forward(sp_ * grad)
+            spectral.leray_project(g, w_hat, out=w_hat)
+            w = g.rfft_weights
+            return float(np.sum(w * (w_hat.real**2 + w_hat.imag**2))) * g.volume / g.size**2
+        from . import _spectral_kernels as k
+
+        product = self.transform.empty_real((3,))
+        k.force(sp_, grad, product)  # S'∇φ
+        w_hat = self.transform.forward(product)
+        return float(np.sum(k.projected_norm(w_hat, *self._k1d, self._nyquist_plane))) * g.volume / g.size**2
 
     def _tension_coupling_cached(self, state: PhaseFieldState) -> float:
         """``‖P(S'∇φ)‖²`` as the level carries it (:meth:`_aged_tension`), or computed."""

@@ -230,7 +230,8 @@ SPEC = BackendSpec(
     name="phasefield",
     config=PhaseFieldConfig,
     target="phasefield.backend:PhaseFieldBackend",
-    kernel_modules=(("phasefield", "_sav_kernels.py", 3), ("phasefield", "_functional_kernels.py", 3)),
+    kernel_modules=(("phasefield", "_sav_kernels.py", 3), ("phasefield", "_functional_kernels.py", 3),
+                    ("phasefield", "_spectral_kernels.py", 3)),
     check=check,
     memory=memory,
 )

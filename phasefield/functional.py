@@ -109,6 +109,7 @@ __all__ = [
     "area_variation",
     "volume_functional",
     "volume_variation",
+    "values_from_laplacian",
     "enclosed_volume",
     "functional_terms",
     "chemical_potential",
@@ -451,8 +452,7 @@ def functional_terms(
     """
     phi_hat = _to_spectral(transform, phi, phi_hat)
     lap_phi = laplacian_on_nodes(grid, transform, phi_hat)
-    if (phi.ndim == 3 and phi.dtype == np.float64 and phi.flags.c_contiguous and lap_phi.flags.c_contiguous
-            and np.ndim(params.spontaneous_curvature) == 0):  # a κ field takes the numpy path
+    if _takes_compiled(phi, lap_phi, params):
         return _compiled_terms(grid, transform, phi, lap_phi, params)
     w = curvature_from_laplacian(phi, lap_phi, params)
     area, area_var = area_from_laplacian(grid, phi, lap_phi, params)
@@ -469,6 +469,44 @@ def functional_terms(
     )
 
 
+def _takes_compiled(phi: np.ndarray, lap_phi: np.ndarray, params: PhaseFieldParameters) -> bool:
+    """Whether the compiled passes take these arrays (3D contiguous float64, a constant ``κ``)."""
+    return bool(phi.ndim == 3 and phi.dtype == np.float64 and phi.flags.c_contiguous
+                and lap_phi.flags.c_contiguous and np.ndim(params.spontaneous_curvature) == 0)
+
+
+def values_from_laplacian(grid: Grid, phi: np.ndarray, lap_phi: np.ndarray, params: PhaseFieldParameters
+                          ) -> tuple[float, float, float, np.ndarray, np.ndarray, np.ndarray | float]:
+    """Return ``(G_ε, S_ε, V, W, S_ε', V')`` at ``φ`` from ``φ`` and ``Δ_h φ`` (no FFT).
+
+    Everything :func:`functional_terms` gives but the bending variation (which needs
+    ``ΔW``, 2 FFTs).  One compiled pass (:mod:`phasefield._functional_kernels`) for 3D
+    contiguous arrays and a constant ``κ``; the numpy pieces above otherwise (they are
+    the reference the pass is tested against).  ``V'`` is the float ``1.0`` for the bulk
+    volume functional.
+    """
+    eps = params.interface_width
+    kind = params.volume_functional
+    interface = kind != "bulk"
+    if not _takes_compiled(phi, lap_phi, params):
+        w = curvature_from_laplacian(phi, lap_phi, params)
+        area, sp_ = area_from_laplacian(grid, phi, lap_phi, params)
+        energy = eps / (2.0 * BENDING_NORMALIZATION) * spectral.inner(grid, w, w)
+        vp_ = volume_variation(grid, phi, kind) if interface else 1.0
+        return energy, area, volume_functional(grid, phi, kind), w, sp_, vp_
+    from . import _functional_kernels as k
+
+    w, sp_ = np.empty_like(phi), np.empty_like(phi)
+    vp_ = np.empty_like(phi) if interface else phi  # not written for the bulk functional
+    acc = np.empty((phi.shape[0], k.TERM_SUMS))
+    kappa = float(params.spontaneous_curvature)
+    k.terms_pass(phi, lap_phi, eps, kappa, AREA_NORMALIZATION, interface, w, sp_, vp_, acc)
+    phi_lap, well2, w2, g_sum = acc.sum(axis=0) * grid.cell_volume
+    return (eps / (2.0 * BENDING_NORMALIZATION) * w2,
+            (0.5 * eps * (-phi_lap) + well2 / (4.0 * eps)) / AREA_NORMALIZATION,
+            g_sum, w, sp_, vp_ if interface else 1.0)
+
+
 def _compiled_terms(grid: Grid, transform: Transform, phi: np.ndarray, lap_phi: np.ndarray,
                     params: PhaseFieldParameters) -> FunctionalTerms:
     """Compute :func:`functional_terms` from ``Δφ`` in two compiled passes and the 2 FFTs of ``ΔW``.
@@ -478,23 +516,18 @@ def _compiled_terms(grid: Grid, transform: Transform, phi: np.ndarray, lap_phi: 
     """
     from . import _functional_kernels as k
 
-    eps, kappa = params.interface_width, float(params.spontaneous_curvature)
-    interface = params.volume_functional != "bulk"
-    w, sp_ = np.empty_like(phi), np.empty_like(phi)
-    vp_ = np.empty_like(phi) if interface else phi  # not written for the bulk functional
-    acc = np.empty((phi.shape[0], k.TERM_SUMS))
-    k.terms_pass(phi, lap_phi, eps, kappa, AREA_NORMALIZATION, interface, w, sp_, vp_, acc)
-    phi_lap, well2, w2, g_sum = acc.sum(axis=0) * grid.cell_volume
+    energy, area, volume, w, sp_, vp_ = values_from_laplacian(grid, phi, lap_phi, params)
     lap_w = laplacian_on_nodes(grid, transform, transform.forward(w))
-    k.variation_pass(phi, w, lap_w, eps, kappa, BENDING_NORMALIZATION)
+    k.variation_pass(phi, w, lap_w, params.interface_width, float(params.spontaneous_curvature),
+                     BENDING_NORMALIZATION)
     return FunctionalTerms(
-        bending_energy=eps / (2.0 * BENDING_NORMALIZATION) * w2,
-        area=(0.5 * eps * (-phi_lap) + well2 / (4.0 * eps)) / AREA_NORMALIZATION,
-        volume=g_sum,
+        bending_energy=energy,
+        area=area,
+        volume=volume,
         curvature=w,
         bending_variation=lap_w,
         area_variation=sp_,
-        volume_variation=vp_ if interface else 1.0,
+        volume_variation=vp_,
     )
 
 

@@ -1,0 +1,107 @@
+"""Compiled passes of the phase-field step over the spectrum and the nodes (numba).
+
+Each replaces numpy expressions that made temporaries of the grid's size (a product, a
+stack, a mask) by one threaded pass that writes its result once:
+
+* :func:`gradient_hat`: ``i k_a φ̂`` for the three axes into one ``(3, …)`` array
+  (``k`` with the Nyquist mode zeroed, :attr:`Grid.k`), ready for one batched backward FFT;
+* :func:`quadratic`: ``Σ w L |φ̂|²`` (the SAV split's ``⟨φ, Lφ⟩`` before Parseval's factor);
+* :func:`finish_b`: ``b̂ ← (b̂ − L φ̂)/R`` in place (``b = E₁'/√(E₁ + C)``, docs/phasefield.md);
+* :func:`projected_norm`: ``Σ w (|ŵ|² − |k·ŵ|²/|k|²)``, the Leray-projected ``‖P w‖²``
+  of a vector field without projecting it (``k`` Nyquist-free, the mean mode kept);
+* :func:`force`: ``f_a = ξ ∂_a φ`` on the nodes (the membrane force of (2.2)).
+
+``w`` is the half-spectrum multiplicity (1 on the planes ``k_last = 0`` and, for even
+``N``, ``N/2``; 2 elsewhere); sums are unnormalized: the caller applies ``|Ω|/N²``
+(:func:`eulerian_vesicle.numerics.spectral.spectral_inner`).  The per-plane partial
+sums are added by numpy in plane order, so a total does not depend on the thread count.
+"""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+__all__ = ["gradient_hat", "quadratic", "finish_b", "projected_norm", "force"]
+
+_JIT = {"parallel": True, "cache": True, "fastmath": False, "nogil": True}
+
+
+@nb.njit(**_JIT)
+def gradient_hat(f_hat, kx, ky, kz, out):  # pragma: no cover - compiled
+    """``out[a] = i k_a f̂`` (``kx, ky, kz`` 1D, Nyquist zeroed)."""
+    nx, ny, nz = f_hat.shape
+    for i in nb.prange(nx):
+        ax = kx[i]
+        for j in range(ny):
+            ay = ky[j]
+            for ell in range(nz):
+                v = f_hat[i, j, ell]
+                iv = complex(-v.imag, v.real)  # i v
+                out[0, i, j, ell] = ax * iv
+                out[1, i, j, ell] = ay * iv
+                out[2, i, j, ell] = kz[ell] * iv
+
+
+@nb.njit(**_JIT)
+def quadratic(f_hat, symbol, nyquist_plane):  # pragma: no cover - compiled
+    """Per-plane ``Σ w s |f̂|²`` (``s`` the symbol on the half spectrum)."""
+    nx, ny, nz = f_hat.shape
+    acc = np.zeros(nx)
+    for i in nb.prange(nx):
+        total = 0.0
+        for j in range(ny):
+            for ell in range(nz):
+                w = 1.0 if (ell == 0 or (nyquist_plane and ell == nz - 1)) else 2.0
+                v = f_hat[i, j, ell]
+                total += w * symbol[i, j, ell] * (v.real * v.real + v.imag * v.imag)
+        acc[i] = total
+    return acc
+
+
+@nb.njit(**_JIT)
+def finish_b(b_hat, phi_hat, symbol, scale):  # pragma: no cover - compiled
+    """``b̂ ← scale (b̂ − s φ̂)`` in place."""
+    nx, ny, nz = b_hat.shape
+    for i in nb.prange(nx):
+        for j in range(ny):
+            for ell in range(nz):
+                b_hat[i, j, ell] = scale * (b_hat[i, j, ell] - symbol[i, j, ell] * phi_hat[i, j, ell])
+
+
+@nb.njit(**_JIT)
+def projected_norm(w_hat, kx, ky, kz, nyquist_plane):  # pragma: no cover - compiled
+    """Per-plane ``Σ w (|ŵ|² − |k·ŵ|²/|k|²)`` of a ``(3, …)`` spectrum (``k`` Nyquist-free)."""
+    nx, ny, nz = w_hat.shape[1:]
+    acc = np.zeros(nx)
+    for i in nb.prange(nx):
+        total = 0.0
+        ax = kx[i]
+        for j in range(ny):
+            ay = ky[j]
+            for ell in range(nz):
+                w = 1.0 if (ell == 0 or (nyquist_plane and ell == nz - 1)) else 2.0
+                az = kz[ell]
+                v0, v1, v2 = w_hat[0, i, j, ell], w_hat[1, i, j, ell], w_hat[2, i, j, ell]
+                norm = (v0.real * v0.real + v0.imag * v0.imag + v1.real * v1.real + v1.imag * v1.imag
+                        + v2.real * v2.real + v2.imag * v2.imag)
+                k2 = ax * ax + ay * ay + az * az
+                if k2 > 0.0:
+                    kv = ax * v0 + ay * v1 + az * v2
+                    norm -= (kv.real * kv.real + kv.imag * kv.imag) / k2
+                total += w * norm
+        acc[i] = total
+    return acc
+
+
+@nb.njit(**_JIT)
+def force(xi, grad, out):  # pragma: no cover - compiled
+    """``out[a] = ξ grad[a]`` on the nodes."""
+    nx, ny, nz = xi.shape
+    for i in nb.prange(nx):
+        for j in range(ny):
+            for ell in range(nz):
+                x = xi[i, j, ell]
+                out[0, i, j, ell] = x * grad[0, i, j, ell]
+                out[1, i, j, ell] = x * grad[1, i, j, ell]
+                out[2, i, j, ell] = x * grad[2, i, j, ell]

@@ -1,0 +1,74 @@
+"""The phase field's compiled spectral and nodal passes against the numpy formulas they replace.
+
+Each pass of ``phasefield/_spectral_kernels.py`` is compared with the numpy expression it
+stands for (``numerics/spectral.py``'s gradient, Leray projection and Parseval sums), on
+random fields of an odd and an even grid, so that the Nyquist planes and the mean mode
+are exercised; and the backend's results through them (the force, the SAV quadratic
+form, the tension norm) with the numpy paths the backend keeps for other layouts.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from eulerian_vesicle.model.backend import ConstraintSpec, MembranePhysics
+from eulerian_vesicle.model.shapes import spheroid
+from eulerian_vesicle.numerics import spectral
+from eulerian_vesicle.numerics.fft import make_transform
+from eulerian_vesicle.numerics.grid import Grid
+from phasefield import _spectral_kernels as k
+from phasefield.backend import PhaseFieldBackend
+
+
+def _k1d(g):
+    return tuple(np.ascontiguousarray(ka.reshape(-1)) for ka in g.k)
+
+
+def _random_hat(g, T, rng, batch=()):
+    return T.forward(rng.standard_normal(batch + g.shape))
+
+
+@pytest.mark.parametrize("n", [(12, 10, 8), (9, 11, 7)])
+def test_spectral_passes_equal_the_numpy_expressions(n):
+    g = Grid(n, (2.0, 2.5, 3.0))
+    T = make_transform(g.shape, threads=1)
+    rng = np.random.default_rng(1)
+    f_hat = _random_hat(g, T, rng)
+    nyq = g.shape[-1] % 2 == 0
+    # gradient
+    out = np.empty((3, *f_hat.shape), complex)
+    k.gradient_hat(f_hat, *_k1d(g), out)
+    np.testing.assert_allclose(out, spectral.gradient(g, f_hat), rtol=0, atol=1e-13 * np.abs(f_hat).max())
+    # quadratic form and b
+    symbol = (g.k2 + 3.0) ** 2
+    total = np.sum(k.quadratic(f_hat, symbol, nyq)) * g.volume / g.size**2
+    assert total == pytest.approx(spectral.spectral_inner(g, f_hat, symbol * f_hat), rel=1e-13)
+    b_hat = _random_hat(g, T, rng)
+    expected = (b_hat - symbol * f_hat) * 0.7
+    k.finish_b(b_hat, f_hat, symbol, 0.7)
+    np.testing.assert_allclose(b_hat, expected, rtol=1e-14, atol=1e-12)
+    # the Leray-projected norm of a vector field, projection not applied
+    w_hat = _random_hat(g, T, rng, (3,))
+    proj = spectral.leray_project(g, w_hat)
+    norm = spectral.spectral_inner(g, proj, proj)
+    got = np.sum(k.projected_norm(w_hat, *_k1d(g), nyq)) * g.volume / g.size**2
+    assert got == pytest.approx(norm, rel=1e-12)
+    assert got < spectral.spectral_inner(g, w_hat, w_hat)  # a projection shortens
+
+
+def test_backend_results_through_the_passes_equal_its_numpy_path(monkeypatch):
+    """Force, quadratic form and tension norm: compiled and numpy paths of the same backend."""
+    g = Grid.cube(24)
+    T = make_transform(g.shape, threads=1)
+    physics = MembranePhysics(area=ConstraintSpec("multipliers"), volume=ConstraintSpec("multipliers"))
+    b = PhaseFieldBackend(g, T, physics)
+    x, y, z = g.coords
+    state = b.initialize(np.broadcast_to(spheroid(x, y, z, 1.2, 1.7), g.shape).copy())
+    compiled = (b.force(state), b._quadratic_form(state.phi_hat), b.tension_coupling(state))
+    monkeypatch.setattr(PhaseFieldBackend, "_compiled", lambda self, *a: False)
+    fresh = b.initialize(np.broadcast_to(spheroid(x, y, z, 1.2, 1.7), g.shape).copy())
+    reference = (b.force(fresh), b._quadratic_form(fresh.phi_hat), b.tension_coupling(fresh))
+    np.testing.assert_allclose(compiled[0], reference[0], rtol=1e-13, atol=1e-13 * np.abs(reference[0]).max())
+    assert compiled[1] == pytest.approx(reference[1], rel=1e-13)
+    assert compiled[2] == pytest.approx(reference[2], rel=1e-12)
