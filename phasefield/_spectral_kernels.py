@@ -9,7 +9,11 @@ stack, a mask) by one threaded pass that writes its result once:
 * :func:`finish_b`: ``b̂ ← (b̂ − L φ̂)/R`` in place (``b = E₁'/√(E₁ + C)``, docs/phasefield.md);
 * :func:`projected_norm`: ``Σ w (|ŵ|² − |k·ŵ|²/|k|²)``, the Leray-projected ``‖P w‖²``
   of a vector field without projecting it (``k`` Nyquist-free, the mean mode kept);
-* :func:`force`: ``f_a = ξ ∂_a φ`` on the nodes (the membrane force of (2.2)).
+* :func:`force`: ``f_a = ξ ∂_a φ`` on the nodes (the membrane force of (2.2));
+* :func:`laplacian_hat`: ``−|k|² f̂`` into a given array;
+* :func:`flow_rates`: the constraints' rates ``⟨V' u·∇φ⟩``, ``⟨S' u·∇φ⟩`` for ``u`` and
+  ``u_prev`` in one pass over the nodes (no ``S'∇φ`` temporaries);
+* :func:`gram`: the Gram matrix ``⟨V'V'⟩, ⟨V'S'⟩, ⟨S'S'⟩`` of the constraint directions.
 
 ``w`` is the half-spectrum multiplicity (1 on the planes ``k_last = 0`` and, for even
 ``N``, ``N/2``; 2 elsewhere); sums are unnormalized: the caller applies ``|Ω|/N²``
@@ -22,7 +26,8 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-__all__ = ["gradient_hat", "quadratic", "finish_b", "projected_norm", "force"]
+__all__ = ["gradient_hat", "quadratic", "finish_b", "projected_norm", "force", "laplacian_hat", "flow_rates",
+           "gram"]
 
 _JIT = {"parallel": True, "cache": True, "fastmath": False, "nogil": True}
 
@@ -105,3 +110,67 @@ def force(xi, grad, out):  # pragma: no cover - compiled
                 out[0, i, j, ell] = x * grad[0, i, j, ell]
                 out[1, i, j, ell] = x * grad[1, i, j, ell]
                 out[2, i, j, ell] = x * grad[2, i, j, ell]
+
+
+@nb.njit(**_JIT)
+def laplacian_hat(f_hat, k2, out):  # pragma: no cover - compiled
+    """``out = −|k|² f̂`` (``k2`` the full symbol, Nyquist kept: :attr:`Grid.k2`)."""
+    nx, ny, nz = f_hat.shape
+    for i in nb.prange(nx):
+        for j in range(ny):
+            for ell in range(nz):
+                out[i, j, ell] = -k2[i, j, ell] * f_hat[i, j, ell]
+
+
+@nb.njit(**_JIT)
+def flow_rates(vp, sp, grad, u, u_prev, has_prev, bulk):  # pragma: no cover - compiled
+    """Per-plane ``Σ V' ∇φ·u``, ``Σ S' ∇φ·u`` and the same with ``u_prev`` (zeros without it).
+
+    ``bulk``: ``V' = 1`` (``vp`` is not read).
+    """
+    nx, ny, nz = sp.shape
+    acc = np.zeros((nx, 4))
+    for i in nb.prange(nx):
+        a0 = 0.0
+        a1 = 0.0
+        a2 = 0.0
+        a3 = 0.0
+        for j in range(ny):
+            for ell in range(nz):
+                g0, g1, g2 = grad[0, i, j, ell], grad[1, i, j, ell], grad[2, i, j, ell]
+                v = 1.0 if bulk else vp[i, j, ell]
+                s = sp[i, j, ell]
+                gu = g0 * u[0, i, j, ell] + g1 * u[1, i, j, ell] + g2 * u[2, i, j, ell]
+                a0 += v * gu
+                a1 += s * gu
+                if has_prev:
+                    gp = g0 * u_prev[0, i, j, ell] + g1 * u_prev[1, i, j, ell] + g2 * u_prev[2, i, j, ell]
+                    a2 += v * gp
+                    a3 += s * gp
+        acc[i, 0] = a0
+        acc[i, 1] = a1
+        acc[i, 2] = a2
+        acc[i, 3] = a3
+    return acc
+
+
+@nb.njit(**_JIT)
+def gram(vp, sp, bulk):  # pragma: no cover - compiled
+    """Per-plane ``Σ V'V'``, ``Σ V'S'``, ``Σ S'S'`` (``bulk``: ``V' = 1``, ``vp`` not read)."""
+    nx, ny, nz = sp.shape
+    acc = np.zeros((nx, 3))
+    for i in nb.prange(nx):
+        a0 = 0.0
+        a1 = 0.0
+        a2 = 0.0
+        for j in range(ny):
+            for ell in range(nz):
+                v = 1.0 if bulk else vp[i, j, ell]
+                s = sp[i, j, ell]
+                a0 += v * v
+                a1 += v * s
+                a2 += s * s
+        acc[i, 0] = a0
+        acc[i, 1] = a1
+        acc[i, 2] = a2
+    return acc

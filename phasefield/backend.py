@@ -345,6 +345,20 @@ class PhaseFieldBackend:
         if velocity is None:
             return 0.0, 0.0
         dv = self.grid.cell_volume
+        vp_, sp_ = terms.volume_variation, terms.area_variation
+        with_prev = velocity_prev is not None and ratio != 0.0
+        if self._compiled(sp_, grad_phi, velocity) and (np.ndim(vp_) == 0 or vp_.flags.c_contiguous):
+            from . import _spectral_kernels as k
+
+            bulk = np.ndim(vp_) == 0
+            acc = k.flow_rates(sp_ if bulk else vp_, sp_, grad_phi, velocity,
+                               velocity_prev if with_prev else velocity, with_prev, bulk)
+            rv, ra, rv_prev, ra_prev = acc.sum(axis=0) * dv
+            if bulk:
+                rv, rv_prev = float(vp_) * rv, float(vp_) * rv_prev
+            if with_prev:
+                return (1.0 + ratio) * rv - ratio * rv_prev, (1.0 + ratio) * ra - ratio * ra_prev
+            return rv, ra
         s_grad = terms.area_variation * grad_phi  # S'∇φ
         vp_ = terms.volume_variation
         v_grad = grad_phi if np.ndim(vp_) == 0 else vp_ * grad_phi  # V'∇φ (V' = 1: ∇φ)
@@ -381,6 +395,20 @@ class PhaseFieldBackend:
         else:
             mu = (rhs[1] - matrix[1, 0] * lam) / matrix[1, 1]
         return float(lam), float(mu)
+
+    def _gram(self, vp_, sp_) -> tuple[float, float, float]:
+        """``(⟨V'V'⟩, ⟨V'S'⟩, ⟨S'S'⟩)``: the Gram matrix of the constraint directions."""
+        g = self.grid
+        bulk = np.ndim(vp_) == 0
+        if self._compiled(sp_) and (bulk or vp_.flags.c_contiguous):
+            from . import _spectral_kernels as k
+
+            vv, vs, ss = k.gram(sp_ if bulk else vp_, sp_, bulk).sum(axis=0) * g.cell_volume
+            if bulk:
+                return float(vp_) ** 2 * g.volume, float(vp_) * vs, ss
+            return vv, vs, ss
+        int_vv, int_vs, _ = self._volume_gram(vp_, sp_, sp_)
+        return int_vv, int_vs, spectral.inner(g, sp_, sp_)
 
     def _volume_gram(self, vp_, sp_, gp_) -> tuple[float, float, float]:
         """``(⟨V'V'⟩, ⟨V'S'⟩, ⟨V'G'⟩)`` (``V' = 1`` for the bulk functional: ``|Ω|``, ``∫S'``, ``∫G'``)."""
@@ -540,10 +568,9 @@ class PhaseFieldBackend:
                 break
             # Newton along the constraint gradients, φ ← φ + a V' + b S': the Jacobian is
             # the Gram matrix of the held variations
-            int_vv, int_vs, _ = self._volume_gram(vp_, sp_, sp_)
-            gram = {("volume", "volume"): int_vv, ("volume", "area"): int_vs, ("area", "volume"): int_vs}
-            if hold_a:
-                gram["area", "area"] = spectral.inner(g, sp_, sp_)
+            int_vv, int_vs, int_ss = self._gram(vp_, sp_)
+            gram = {("volume", "volume"): int_vv, ("volume", "area"): int_vs, ("area", "volume"): int_vs,
+                    ("area", "area"): int_ss}
             coef = dict(zip(holds, newton_coefficients([[gram[i, j] for j in holds] for i in holds],
                                                        residual)))
             a, b = coef.get("volume", 0.0), coef.get("area", 0.0)

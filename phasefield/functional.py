@@ -215,7 +215,13 @@ def _to_spectral(transform: Transform, phi: np.ndarray, phi_hat: np.ndarray | No
 
 def laplacian_on_nodes(grid: Grid, transform: Transform, f_hat: np.ndarray) -> np.ndarray:
     """``Δ_h f`` on the nodes (one backward FFT; ``f_hat`` is left untouched)."""
-    return transform.backward(spectral.laplacian(grid, f_hat), overwrite_input=True)
+    if f_hat.ndim != 3 or not f_hat.flags.c_contiguous:
+        return transform.backward(spectral.laplacian(grid, f_hat), overwrite_input=True)
+    from . import _spectral_kernels as k
+
+    lap_hat = transform.empty_spectral()
+    k.laplacian_hat(f_hat, grid.k2, lap_hat)
+    return transform.backward(lap_hat, overwrite_input=True)
 
 
 def curvature_from_laplacian(phi: np.ndarray, lap_phi: np.ndarray,

@@ -55,6 +55,14 @@ class CountingTransform:
         self.backward_calls += 1
         return self.inner.backward(a_hat, out, overwrite_input)
 
+    def empty_spectral(self, batch=()):
+        """Return an aligned spectral array (no FFT)."""
+        return self.inner.empty_spectral(batch)
+
+    def empty_real(self, batch=()):
+        """Return an aligned real array (no FFT)."""
+        return self.inner.empty_real(batch)
+
     @property
     def calls(self):
         """Forward plus backward transforms so far."""

@@ -55,6 +55,25 @@ def test_spectral_passes_equal_the_numpy_expressions(n):
     got = np.sum(k.projected_norm(w_hat, *_k1d(g), nyq)) * g.volume / g.size**2
     assert got == pytest.approx(norm, rel=1e-12)
     assert got < spectral.spectral_inner(g, w_hat, w_hat)  # a projection shortens
+    # the Laplacian
+    lap = np.empty_like(f_hat)
+    k.laplacian_hat(f_hat, g.k2, lap)
+    np.testing.assert_allclose(lap, spectral.laplacian(g, f_hat), rtol=1e-15, atol=0)
+
+
+@pytest.mark.parametrize("bulk", [False, True])
+def test_nodal_sums_equal_numpy_dot_products(bulk):
+    rng = np.random.default_rng(2)
+    shape = (7, 6, 5)
+    vp, sp = rng.standard_normal(shape), rng.standard_normal(shape)
+    grad, u, u_prev = (rng.standard_normal((3, *shape)) for _ in range(3))
+    v = np.ones(shape) if bulk else vp
+    acc = k.flow_rates(sp if bulk else vp, sp, grad, u, u_prev, True, bulk).sum(axis=0)
+    gu, gp = np.einsum("a...,a...->...", grad, u), np.einsum("a...,a...->...", grad, u_prev)
+    np.testing.assert_allclose(acc, [np.sum(v * gu), np.sum(sp * gu), np.sum(v * gp), np.sum(sp * gp)],
+                               rtol=1e-12)
+    gram = k.gram(sp if bulk else vp, sp, bulk).sum(axis=0)
+    np.testing.assert_allclose(gram, [np.sum(v * v), np.sum(v * sp), np.sum(sp * sp)], rtol=1e-12)
 
 
 def test_backend_results_through_the_passes_equal_its_numpy_path(monkeypatch):
