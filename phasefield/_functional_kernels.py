@@ -8,7 +8,10 @@ here it is two, threaded over the first axis, each writing its outputs once:
 
 * :func:`terms_pass`: ``W``, ``S_ε'``, ``V'`` and the per-plane sums of ``φΔφ``,
   ``(φ² − 1)²``, ``W²`` and ``g(φ)``;
-* :func:`variation_pass`: ``G_ε'`` in place of ``ΔW``.
+* :func:`variation_pass`: ``G_ε'`` in place of ``ΔW``;
+* :func:`projection_sums`: the nodal sums the constraint projection's Newton iterations
+  need at ``φ + c_V a_V + c_S a_S`` without forming it (:mod:`phasefield.backend`);
+* :func:`shifted`: that field, once the iterations have converged.
 
 The formulas are those of :mod:`phasefield.functional` (equation numbers there), with
 ``ε``, ``κ``, ``c₀``, ``c₁`` passed in.
@@ -18,7 +21,7 @@ from __future__ import annotations
 
 import numba as nb
 
-__all__ = ["terms_pass", "variation_pass", "TERM_SUMS"]
+__all__ = ["terms_pass", "variation_pass", "projection_sums", "shifted", "TERM_SUMS", "PROJECTION_SUMS"]
 
 _JIT = {"parallel": True, "cache": True, "fastmath": False, "nogil": True}
 
@@ -75,3 +78,60 @@ def variation_pass(phi, w, lap_w, eps, kappa, c0):  # pragma: no cover
                 p = phi[i, j, ell]
                 slope = (3.0 * p * p - 1.0) * inv_e2 + (4.0 / eps) * kappa * p
                 lap_w[i, j, ell] = scale * (lap_w[i, j, ell] - slope * w[i, j, ell])
+
+
+#: Per-plane sums of :func:`projection_sums`: ``Σ (φ_c² − 1)²``, ``Σ g(φ_c)``,
+#: ``Σ (φ_c³ − φ_c) a_V``, ``Σ (φ_c³ − φ_c) a_S``, ``Σ g'(φ_c) a_V``, ``Σ g'(φ_c) a_S``.
+PROJECTION_SUMS = 6
+
+
+@nb.njit(**_JIT)
+def projection_sums(phi, a_v, a_s, c_v, c_s, interface_volume, acc):  # pragma: no cover
+    """Sum what ``S_ε``, ``V`` and their slopes need at ``φ_c = φ + c_V a_V + c_S a_S``.
+
+    ``φ_c`` is not stored; ``g = (3φ − φ³)/2``, ``g' = 3(1 − φ²)/2`` (or ``g = φ``,
+    ``g' = 1``, ``interface_volume`` false).  Sums of :data:`PROJECTION_SUMS` per plane.
+    """
+    nx, ny, nz = phi.shape
+    for i in nb.prange(nx):
+        s0 = 0.0
+        s1 = 0.0
+        s2 = 0.0
+        s3 = 0.0
+        s4 = 0.0
+        s5 = 0.0
+        for j in range(ny):
+            for ell in range(nz):
+                av = a_v[i, j, ell]
+                as_ = a_s[i, j, ell]
+                p = phi[i, j, ell] + c_v * av + c_s * as_
+                well = p * p - 1.0
+                s0 += well * well
+                cubic = well * p
+                s2 += cubic * av
+                s3 += cubic * as_
+                if interface_volume:
+                    s1 += 0.5 * p * (3.0 - p * p)
+                    slope = -1.5 * well
+                    s4 += slope * av
+                    s5 += slope * as_
+                else:
+                    s1 += p
+                    s4 += av
+                    s5 += as_
+        acc[i, 0] = s0
+        acc[i, 1] = s1
+        acc[i, 2] = s2
+        acc[i, 3] = s3
+        acc[i, 4] = s4
+        acc[i, 5] = s5
+
+
+@nb.njit(**_JIT)
+def shifted(phi, a_v, a_s, c_v, c_s, out):  # pragma: no cover
+    """``out = φ + c_V a_V + c_S a_S`` (works on spectra too: the arrays may be complex)."""
+    nx, ny, nz = phi.shape
+    for i in nb.prange(nx):
+        for j in range(ny):
+            for ell in range(nz):
+                out[i, j, ell] = phi[i, j, ell] + c_v * a_v[i, j, ell] + c_s * a_s[i, j, ell]

@@ -13,7 +13,9 @@ stack, a mask) by one threaded pass that writes its result once:
 * :func:`laplacian_hat`: ``−|k|² f̂`` into a given array;
 * :func:`flow_rates`: the constraints' rates ``⟨V' u·∇φ⟩``, ``⟨S' u·∇φ⟩`` for ``u`` and
   ``u_prev`` in one pass over the nodes (no ``S'∇φ`` temporaries);
-* :func:`gram`: the Gram matrix ``⟨V'V'⟩, ⟨V'S'⟩, ⟨S'S'⟩`` of the constraint directions.
+* :func:`gram`: the Gram matrix ``⟨V'V'⟩, ⟨V'S'⟩, ⟨S'S'⟩`` of the constraint directions;
+* :func:`stiffness_sums`: the ``|k|²``-weighted Parseval sums of ``φ̂`` and two directions
+  that the constraint projection needs to evaluate ``S_ε`` without an FFT.
 
 ``w`` is the half-spectrum multiplicity (1 on the planes ``k_last = 0`` and, for even
 ``N``, ``N/2``; 2 elsewhere); sums are unnormalized: the caller applies ``|Ω|/N²``
@@ -27,7 +29,7 @@ import numba as nb
 import numpy as np
 
 __all__ = ["gradient_hat", "quadratic", "finish_b", "projected_norm", "force", "laplacian_hat", "flow_rates",
-           "gram"]
+           "gram", "stiffness_sums"]
 
 _JIT = {"parallel": True, "cache": True, "fastmath": False, "nogil": True}
 
@@ -173,4 +175,33 @@ def gram(vp, sp, bulk):  # pragma: no cover - compiled
         acc[i, 0] = a0
         acc[i, 1] = a1
         acc[i, 2] = a2
+    return acc
+
+
+@nb.njit(**_JIT)
+def stiffness_sums(p, a_v, a_s, k2, nyquist_plane):  # pragma: no cover - compiled
+    """Per-plane ``Σ w |k|² Re(conj(x) y)`` of six pairs of ``p, a_V, a_S``.
+
+    The pairs, in order: ``(p, p), (p, a_V), (p, a_S), (a_V, a_V), (a_V, a_S), (a_S, a_S)``.
+
+    With ``φ_c = φ + c_V a_V + c_S a_S`` these give ``⟨φ_c, −Δφ_c⟩`` and ``⟨−Δφ_c, a_j⟩``
+    as quadratic and linear functions of ``(c_V, c_S)`` (the constraint projection).
+    """
+    nx, ny, nz = p.shape
+    acc = np.zeros((nx, 6))
+    for i in nb.prange(nx):
+        r = np.zeros(6)
+        for j in range(ny):
+            for ell in range(nz):
+                w = 1.0 if (ell == 0 or (nyquist_plane and ell == nz - 1)) else 2.0
+                kk = w * k2[i, j, ell]
+                x, v, s = p[i, j, ell], a_v[i, j, ell], a_s[i, j, ell]
+                r[0] += kk * (x.real * x.real + x.imag * x.imag)
+                r[1] += kk * (x.real * v.real + x.imag * v.imag)
+                r[2] += kk * (x.real * s.real + x.imag * s.imag)
+                r[3] += kk * (v.real * v.real + v.imag * v.imag)
+                r[4] += kk * (v.real * s.real + v.imag * s.imag)
+                r[5] += kk * (s.real * s.real + s.imag * s.imag)
+        for c in range(6):
+            acc[i, c] = r[c]
     return acc

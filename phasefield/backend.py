@@ -77,6 +77,13 @@ PROFILE_OVERLAP = 0.05
 #: target); the correction is O(Δt³) per step, so one iteration reaches it.
 PROJECTION_MAX_ITERATIONS = 6
 PROJECTION_TOLERANCE = 1e-13
+#: Halvings of a Newton step of the projection that does not shrink the residual
+#: (never needed on the steps of the tests and scenes; a grid-scale ripple of a
+#: hundredth of a cell in the distance made the full step overshoot by 1e3).
+PROJECTION_BACKTRACKS = 12
+#: Fresh starts of the projection (new directions at the point reached, 3 FFTs each)
+#: when the plane of the directions holds no root: never on the tests' and scenes' steps.
+PROJECTION_RESTARTS = 4
 
 #: Fraction of the explicit-penalty stability limit ``1/(γ M ⟨X'²⟩)`` that
 #: :meth:`PhaseFieldBackend.max_stable_dt` allows.
@@ -540,50 +547,127 @@ class PhaseFieldBackend:
         return n_hat
 
     def _project(
-        self, phi: np.ndarray, phi_hat: np.ndarray, area_target: float, volume_target: float
+        self, phi: np.ndarray, phi_hat: np.ndarray, area_target: float, volume_target: float,
     ) -> tuple[np.ndarray, np.ndarray, FunctionalTerms, float]:
-        """Newton-restore the multiplier-held functionals.
+        """Newton-restore the multiplier-held functionals along the variations at ``φ``.
 
-        Returns ``φ, φ̂``, the functional terms at the corrected ``φ`` and the exact energy
-        change ``E(φ_corrected) − E(φ)`` (bending plus any penalty).  The functionals at
-        the uncorrected ``φ`` need only ``Δφ`` (1 FFT): ``S, S', V`` and ``G`` are
-        pointwise in ``φ, Δφ``.
+        ``φ_c = φ + c_V a_V + c_S a_S`` with ``a_V = V'(φ)``, ``a_S = S_ε'(φ)`` fixed and
+        ``(c_V, c_S)`` solving the held constraints by Newton's method in that plane
+        (docs/phasefield.md, "Constraint projection").  (The step's own level-``n``
+        rows would save the directions' 2 FFTs, but after a large SAV step they point at
+        where the interface was: an oblate start then gained energy in the projection.)
+
+        Returns ``φ_c, φ̂_c``, the functional terms at ``φ_c`` and the exact energy change
+        ``E(φ_c) − E(φ)`` (bending plus any penalty).  FFTs: ``Δφ`` 1, the directions
+        2 (1 for the bulk volume functional, whose ``V' = 1``), the terms at ``φ_c`` 3;
+        the iterations none: ``S_ε(φ_c)`` is
+        ``(1/c₁)[(ε/2)⟨φ_c, −Δφ_c⟩ + ∫(φ_c² − 1)²/(4ε)]`` with the first term a quadratic in
+        ``(c_V, c_S)`` of Parseval sums taken once, and ``V(φ_c)`` is pointwise.
         """
-        g, p = self.grid, self.params
+        g, p, tr = self.grid, self.params, self.transform
         hold_v = self.physics.volume.mode == "multipliers"
         hold_a = self.physics.area.mode == "multipliers"
-        lap = _functional.laplacian_on_nodes(g, self.transform, phi_hat)
-        energy_before, area, volume, w, sp_, vp_ = _functional.values_from_laplacian(g, phi, lap, p)
-        energy_before += self.physics.penalty_energy(area, volume, area_target, volume_target)
-        del lap, w
-        terms = None
         holds = tuple(w for w, on in zip(HELD_ORDER, (hold_v, hold_a)) if on)
         targets = {"volume": volume_target, "area": area_target}
         # V = ∫φ may vanish: its residual is judged against the box's volume too
         scales = {"volume": max(abs(volume_target), g.volume), "area": abs(area_target)}
-        for _ in range(PROJECTION_MAX_ITERATIONS):
+        energy_before = None
+        for restart in range(PROJECTION_RESTARTS + 1):
+            lap = _functional.laplacian_on_nodes(g, tr, phi_hat)
+            energy, area, volume, _, sp_, vp_ = _functional.values_from_laplacian(g, phi, lap, p)
+            energy += self.physics.penalty_energy(area, volume, area_target, volume_target)
+            del lap
+            if energy_before is None:
+                energy_before = energy
             residual = held_residual(holds, {"volume": volume, "area": area}, targets, scales,
                                      PROJECTION_TOLERANCE)
             if residual is None:
+                if restart == 0:  # already on the constraint: nothing changes
+                    return phi, phi_hat, functional_terms(g, tr, phi, p, phi_hat), 0.0
                 break
-            # Newton along the constraint gradients, φ ← φ + a V' + b S': the Jacobian is
-            # the Gram matrix of the held variations
-            int_vv, int_vs, int_ss = self._gram(vp_, sp_)
-            gram = {("volume", "volume"): int_vv, ("volume", "area"): int_vs, ("area", "volume"): int_vs,
-                    ("area", "area"): int_ss}
-            coef = dict(zip(holds, newton_coefficients([[gram[i, j] for j in holds] for i in holds],
-                                                       residual)))
-            a, b = coef.get("volume", 0.0), coef.get("area", 0.0)
-            env = {"phi": phi, "a": a, "b": b, "sp": sp_, "vp": vp_}
-            phi = ne.evaluate("phi + a * vp + b * sp", local_dict=env)
-            phi_hat = self.transform.forward(phi)
-            terms = functional_terms(g, self.transform, phi, p, phi_hat)
-            area, volume, sp_, vp_ = terms.area, terms.volume, terms.area_variation, terms.volume_variation
-        if terms is None:  # already on the constraint: nothing changed
-            return phi, phi_hat, functional_terms(g, self.transform, phi, p, phi_hat), 0.0
-        energy_after = terms.bending_energy + self.physics.penalty_energy(area, volume, area_target,
-                                                                          volume_target)
+            own = {"volume": np.broadcast_to(vp_, g.shape), "area": sp_}
+            directions = {name: (np.ascontiguousarray(own[name]), tr.forward(own[name])) for name in holds}
+            # an unheld constraint's coefficient stays 0: any held direction fills its slot
+            a_v, av_hat = directions.get("volume", directions[holds[-1]])
+            a_s, as_hat = directions.get("area", directions[holds[0]])
+            coef, converged = self._newton_in_plane(phi, phi_hat, (a_v, a_s), (av_hat, as_hat), holds,
+                                                    residual, targets, scales)
+            phi, phi_hat = self._shifted(phi, a_v, a_s, coef), self._shifted(phi_hat, av_hat, as_hat, coef)
+            if converged:
+                break
+        terms = functional_terms(g, tr, phi, p, phi_hat)
+        energy_after = terms.bending_energy + self.physics.penalty_energy(
+            terms.area, terms.volume, area_target, volume_target)
         return phi, phi_hat, terms, energy_after - energy_before
+
+    def _newton_in_plane(self, phi, phi_hat, nodal, spectral_dirs, holds, residual, targets, scales
+                         ) -> tuple[tuple[float, float], bool]:
+        """Return ``(c_V, c_S)`` that put ``φ + c_V a_V + c_S a_S`` on the held constraints (no FFT).
+
+        And whether they do (to :data:`PROJECTION_TOLERANCE`): the plane may hold no
+        root, when the directions are far from the ones at the root; :meth:`_project`
+        then starts again from the point reached.  ``residual`` is that of ``c = 0``.
+        Each iteration is one compiled pass over the nodes
+        (:func:`phasefield._functional_kernels.projection_sums`); the ``|k|²`` sums of
+        ``⟨φ_c, −Δφ_c⟩`` are taken once (:func:`phasefield._spectral_kernels.stiffness_sums`).
+        """
+        from . import _functional_kernels as kf
+        from . import _spectral_kernels as ks
+
+        g, eps, c1 = self.grid, self.params.interface_width, _functional.AREA_NORMALIZATION
+        a_v, a_s = (np.ascontiguousarray(a, dtype=float) for a in nodal)
+        k = ks.stiffness_sums(phi_hat, *spectral_dirs, g.k2, self._nyquist_plane).sum(axis=0)
+        k *= g.volume / g.size**2
+        interface = self.params.volume_functional != "bulk"
+        acc = np.empty((g.shape[0], kf.PROJECTION_SUMS))
+        c = np.zeros(2)
+        cols = [{"volume": 0, "area": 1}[name] for name in holds]
+        size = [abs(r) / scales[name] for r, name in zip(residual, holds)]
+
+        def evaluate(trial):
+            """Return the held residual at ``trial`` (None: on target) and its scaled size; fill ``acc``."""
+            kf.projection_sums(phi, a_v, a_s, trial[0], trial[1], interface, acc)
+            well2, vol = acc[:, :2].sum(axis=0) * g.cell_volume
+            grad_energy = (k[0] + 2.0 * (trial[0] * k[1] + trial[1] * k[2]) + trial[0] ** 2 * k[3]
+                           + 2.0 * trial[0] * trial[1] * k[4] + trial[1] ** 2 * k[5])
+            area = (0.5 * eps * grad_energy + well2 / (4.0 * eps)) / c1
+            values = {"volume": vol, "area": area}
+            r = held_residual(holds, values, targets, scales, PROJECTION_TOLERANCE)
+            return r, max(abs(values[name] - targets[name]) / scales[name] for name in holds)
+
+        kf.projection_sums(phi, a_v, a_s, 0.0, 0.0, interface, acc)
+        size = max(size)
+        for _ in range(PROJECTION_MAX_ITERATIONS):
+            _, _, cub_v, cub_s, slope_v, slope_s = acc.sum(axis=0) * g.cell_volume
+            # ∂S/∂c_j = (1/c₁)[ε⟨−Δφ_c, a_j⟩ + ⟨φ_c³ − φ_c, a_j⟩/ε],  ∂V/∂c_j = ⟨g'(φ_c), a_j⟩
+            jac = {"volume": (slope_v, slope_s),
+                   "area": ((eps * (k[1] + c[0] * k[3] + c[1] * k[4]) + cub_v / eps) / c1,
+                            (eps * (k[2] + c[0] * k[4] + c[1] * k[5]) + cub_s / eps) / c1)}
+            step = np.zeros(2)
+            step[cols] = newton_coefficients([[jac[name][j] for j in cols] for name in holds], residual)
+            # backtracking: a step that does not shrink the residual is halved (the
+            # quadratic |k|² term can make the full Newton step overshoot on a rough field)
+            for _ in range(PROJECTION_BACKTRACKS):
+                trial = c + step
+                new_residual, new_size = evaluate(trial)
+                if new_size < size or new_residual is None:
+                    break
+                step *= 0.5
+            c, residual, size = trial, new_residual, new_size
+            if residual is None:
+                break
+        return (float(c[0]), float(c[1])), residual is None
+
+    def _shifted(self, base: np.ndarray, a_v: np.ndarray, a_s: np.ndarray,
+                 coef: tuple[float, float]) -> np.ndarray:
+        """Return ``base + c_V a_V + c_S a_S`` (nodes or spectrum), in one pass."""
+        if not self._compiled(base, a_v, a_s):
+            return base + coef[0] * a_v + coef[1] * a_s
+        from . import _functional_kernels as kf
+
+        out = np.empty_like(base)
+        kf.shifted(base, a_v, a_s, coef[0], coef[1], out)
+        return out
 
     def advance(self, state: PhaseFieldState, velocity: np.ndarray | None, dt: float) -> PhaseFieldState:
         """Take one step of ``φ_t = −u·∇φ − γξ`` with the backend's scheme.

@@ -552,14 +552,14 @@ class _CountingTransform:
 
 
 @pytest.mark.parametrize(
-    "with_flow, mode, expected", [(False, "penalty", 5), (True, "penalty", 8), (True, "multipliers", 10)]
+    "with_flow, mode, expected", [(False, "penalty", 5), (True, "penalty", 8), (True, "multipliers", 11)]
 )
 def test_fft_count_per_step(with_flow, mode, expected, transform_factory):
     """The documented FFT counts per step hold.
 
     1 (explicit term) + 1 (new φ) + 3 (functional) + 3 (∇φ,
-    with a flow) + 2 (projection: one Newton iteration when the step's constraint error
-    is small, as it is at γ = 0.01; a fresh tanh profile at γ = 1 needs three).
+    with a flow) + 3 (projection: ``Δφ`` and the directions ``F[V']``, ``F[S_ε']``; the
+    Newton iterations take none, however many the step needs).
     """
     grid = Grid.cube(16)
     T = _CountingTransform(transform_factory(grid.shape))

@@ -91,3 +91,37 @@ def test_backend_results_through_the_passes_equal_its_numpy_path(monkeypatch):
     np.testing.assert_allclose(compiled[0], reference[0], rtol=1e-13, atol=1e-13 * np.abs(reference[0]).max())
     assert compiled[1] == pytest.approx(reference[1], rel=1e-13)
     assert compiled[2] == pytest.approx(reference[2], rel=1e-12)
+
+
+@pytest.mark.parametrize("volume_functional", ["interface", "bulk"])
+def test_projection_lands_on_the_constraints_as_the_functional_measures_them(volume_functional):
+    """The FFT-free Newton iterations put the functionals of ``functional_terms`` on target.
+
+    A spheroid's phase field displaced off both targets (a 2 % swelling of the distance
+    and a random ripple, which makes the projection start again from new directions) is
+    projected; the area and volume that the full functional
+    (a separate code path: ``Δφ`` by FFT, sums on the nodes) measures at the result
+    must equal the targets to 1e-12 relative, and the booked energy change must be the
+    difference of the energies the functional gives before and after.
+    """
+    from phasefield.functional import functional_terms
+
+    g = Grid.cube(24)
+    T = make_transform(g.shape, threads=1)
+    physics = MembranePhysics(area=ConstraintSpec("multipliers"), volume=ConstraintSpec("multipliers"))
+    b = PhaseFieldBackend(g, T, physics, volume_functional=volume_functional)
+    x, y, z = g.coords
+    s0 = b.initialize(np.broadcast_to(spheroid(x, y, z, 1.3, 1.6), g.shape).copy())
+    rng = np.random.default_rng(3)
+    ripple = 0.01 * rng.standard_normal(g.shape)  # on the grid scale: the plane of the first directions
+    d = np.broadcast_to(spheroid(x, y, z, 1.3 * 1.02, 1.6 * 1.02), g.shape) + ripple  # holds no root
+    phi = np.tanh(d / (np.sqrt(2.0) * b.interface_width))
+    phi_hat = T.forward(phi)
+    before = functional_terms(g, T, phi, b.params, phi_hat)
+    assert abs(before.area / s0.area_target - 1) > 1e-3  # off target to begin with
+    phi_c, phi_c_hat, terms, upkeep = b._project(phi, phi_hat, s0.area_target, s0.volume_target)
+    after = functional_terms(g, T, phi_c, b.params, T.forward(phi_c))
+    assert after.area == pytest.approx(s0.area_target, rel=1e-12)
+    assert after.volume == pytest.approx(s0.volume_target, rel=1e-12, abs=1e-12 * g.volume)
+    np.testing.assert_allclose(T.backward(phi_c_hat), phi_c, atol=1e-12)
+    assert upkeep == pytest.approx(after.bending_energy - before.bending_energy, rel=1e-10)

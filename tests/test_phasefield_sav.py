@@ -310,16 +310,17 @@ def test_sav_ledger_residual_is_first_order(fluid, grid32, transform_factory):
 
 
 @pytest.mark.parametrize(
-    "with_flow, mode, expected", [(False, "penalty", 7), (True, "penalty", 11), (True, "multipliers", 17)]
+    "with_flow, mode, expected", [(False, "penalty", 7), (True, "penalty", 11), (True, "multipliers", 14)]
 )
 def test_sav_fft_count_per_step(with_flow, mode, expected, transform_factory):
     """The documented FFT counts of an SAV step (``docs/phasefield.md``).
 
     ``b`` 1 (``F[G'] − Lφ̂``, the quadratic part subtracted in Fourier space), one per
     held constraint (2), ``φ⁺`` 1, the functional at the new level 3 (7); with a flow the
-    transport 1 and ``∇φ⁺`` 3 (11); the projection of multiplier-held constraints 2 more
-    (``Δφ`` before the correction, ``φ̂`` after it) and 4 per further Newton iteration
-    (``φ̂`` and the functional): here two iterations reach the 1e-13 tolerance (17).
+    transport 1 and ``∇φ⁺`` 3 (11); the projection of multiplier-held constraints 3 more
+    (``Δφ`` before the correction and the two directions ``F[V']``, ``F[S_ε']``; its
+    Newton iterations take none, and its functional at the corrected level replaces the
+    plain one) (14; 17 when each Newton iteration cost the functional's 4).
     """
     from tests.test_phasefield_backend import _CountingTransform
 
