@@ -11,6 +11,7 @@ import os
 import platform
 import subprocess
 import sys
+import time
 
 import numpy as np
 
@@ -52,3 +53,48 @@ def planned_fft_times(transform, repeats: int) -> tuple[float, float]:
         transform.backward(b, out=a, overwrite_input=True, normalized=False)
         tb.append(time.perf_counter() - t0)
     return float(np.median(tf)), float(np.median(tb))
+
+
+class TimingTransform:
+    """Wraps a transform; counts scalar FFTs (a vector of 3 counts 3) and times them."""
+
+    def __init__(self, inner):
+        self.inner = inner
+        self.count = 0
+        self.seconds = 0.0
+        self.real_shape, self.spectral_shape, self.threads = (
+            inner.real_shape,
+            inner.spectral_shape,
+            inner.threads,
+        )
+
+    def reset(self):
+        """Zero the counters."""
+        self.count, self.seconds = 0, 0.0
+
+    def _tally(self, a):
+        self.count += int(np.prod(a.shape[: a.ndim - len(self.real_shape)]))
+
+    def forward(self, a, out=None):
+        """Count, time, forward-transform."""
+        self._tally(a)
+        t0 = time.perf_counter()
+        r = self.inner.forward(a, out)
+        self.seconds += time.perf_counter() - t0
+        return r
+
+    def backward(self, a_hat, out=None, overwrite_input=False, normalized=True):
+        """Count, time, backward-transform."""
+        self._tally(a_hat)
+        t0 = time.perf_counter()
+        r = self.inner.backward(a_hat, out, overwrite_input, normalized)
+        self.seconds += time.perf_counter() - t0
+        return r
+
+    def empty_real(self, batch=()):
+        """Delegate (no FFT)."""
+        return self.inner.empty_real(batch)
+
+    def empty_spectral(self, batch=()):
+        """Delegate (no FFT)."""
+        return self.inner.empty_spectral(batch)

@@ -40,7 +40,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from _driver import machine_line, measure_in_subprocess  # noqa: E402
+from _driver import TimingTransform, machine_line, measure_in_subprocess  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
@@ -48,51 +48,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 STABILITY_STEPS = 300
 STABILITY_MAX_KINETIC = 1.0
 STABILITY_MAX_ENERGY_RISE = 0.1
-
-
-class TimingTransform:
-    """Wraps a transform; counts scalar FFTs (a vector of 3 counts 3) and times them."""
-
-    def __init__(self, inner):
-        self.inner = inner
-        self.count = 0
-        self.seconds = 0.0
-        self.real_shape, self.spectral_shape, self.threads = (
-            inner.real_shape,
-            inner.spectral_shape,
-            inner.threads,
-        )
-
-    def reset(self):
-        """Zero the counters."""
-        self.count, self.seconds = 0, 0.0
-
-    def _tally(self, a):
-        self.count += int(np.prod(a.shape[: a.ndim - len(self.real_shape)]))
-
-    def forward(self, a, out=None):
-        """Count, time, forward-transform."""
-        self._tally(a)
-        t0 = time.perf_counter()
-        r = self.inner.forward(a, out)
-        self.seconds += time.perf_counter() - t0
-        return r
-
-    def backward(self, a_hat, out=None, overwrite_input=False, normalized=True):
-        """Count, time, backward-transform."""
-        self._tally(a_hat)
-        t0 = time.perf_counter()
-        r = self.inner.backward(a_hat, out, overwrite_input, normalized)
-        self.seconds += time.perf_counter() - t0
-        return r
-
-    def empty_real(self, batch=()):
-        """Delegate (no FFT)."""
-        return self.inner.empty_real(batch)
-
-    def empty_spectral(self, batch=()):
-        """Delegate (no FFT)."""
-        return self.inner.empty_spectral(batch)
 
 
 def _assemble(scene_name: str, backend: str, n: int, threads: int, effort: str, overrides=()):

@@ -1,11 +1,14 @@
 """Cost of one coupled step (Navier–Stokes + phase field) against its floor, the FFTs.
 
 Prints, for N = 32, 64, 128 (or ``--sizes``), for the two constraint modes (multipliers
-with the Newton projection, penalties): seconds per coupled step through
+with the projection, penalties): seconds per coupled step through
 :class:`~eulerian_vesicle.model.coupling.Coupling` (median of ``--repeats`` runs of several
-steps), the fluid step and the interface advance timed alone, the FFT count per coupled
-step (the fluid's 9 plus the backend's, counted by a wrapping transform, not quoted),
-the time of one planned FFT of that size, and the ratio step ÷ (FFT count × FFT time).
+steps), its FFT count (the fluid's 9 plus the backend's, counted by a wrapping transform,
+not quoted), the time of one FFT *inside the step* (the same wrapper times every FFT the
+step does) and the ratio step ÷ (FFT count × in-step s/FFT), i.e. step time ÷ its FFT
+time; the same three figures for the fluid step alone, beside it; and the time of one
+planned FFT repeated on one pair of arrays ("cached", the older ruler, which no step
+reaches: ``benchmarks/README.md``).
 
 The scene is a prolate spheroid (semi-axes 1.2, 1.8) with ``ε = 2.5h`` in a planar strain
 of rate 1, ``ν = 0.1``, ``γ = 0.01``, ``Δt`` half the smaller of the fluid's CFL-0.2 step and the
@@ -26,33 +29,7 @@ import time
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from _driver import machine_line, measure_in_subprocess, planned_fft_times  # noqa: E402
-
-
-class _Counting:
-    """Wraps a transform and counts scalar FFTs (a batch of 3 counts 3)."""
-
-    def __init__(self, inner):
-        self.inner, self.calls = inner, 0
-        self.real_shape, self.spectral_shape, self.threads = (
-            inner.real_shape,
-            inner.spectral_shape,
-            inner.threads,
-        )
-
-    def forward(self, a, out=None):
-        self.calls += 1 if a.ndim == len(self.real_shape) else a.shape[0]
-        return self.inner.forward(a, out)
-
-    def backward(self, a_hat, out=None, overwrite_input=False, **kw):
-        self.calls += 1 if a_hat.ndim == len(self.real_shape) else a_hat.shape[0]
-        return self.inner.backward(a_hat, out, overwrite_input, **kw)
-
-    def empty_real(self, batch=()):
-        return self.inner.empty_real(batch)
-
-    def empty_spectral(self, batch=()):
-        return self.inner.empty_spectral(batch)
+from _driver import TimingTransform, machine_line, measure_in_subprocess, planned_fft_times  # noqa: E402
 
 
 def _setup(n, mode, transform):
@@ -81,48 +58,48 @@ def _setup(n, mode, transform):
 
 
 def measure(n: int, repeats: int, threads: int | None, effort: str) -> dict:
-    """Time both constraint modes at ``n³`` (in this process) and count their FFTs."""
+    """Time both constraint modes at ``n³`` (in this process), their FFTs counted and timed in the step."""
     from eulerian_vesicle.numerics.fft import make_transform
 
     T = make_transform((n, n, n), threads=threads, planner_effort=effort)
     for batch in ((), (3,)):
         T.backward(T.forward(np.zeros(batch + (n, n, n))))
+    timing = TimingTransform(T)
     out = {"N": n, "threads": T.threads}
     steps_per_run = max(2, 128 // n)
     for mode in ("multipliers", "penalty"):
-        grid, c, state, dt = _setup(n, mode, T)
+        grid, c, state, dt = _setup(n, mode, timing)
         for _ in range(3):  # warm-up: ETD2/ETD3 histories, coefficient caches
             state, _ = c.step(state, dt)
-        coupled, fluid_t, iface_t = [], [], []
+        coupled, ratio, fluid_t, fluid_ratio, counts, fluid_counts = [], [], [], [], [], []
         for _ in range(repeats):
+            timing.reset()
             t0 = time.perf_counter()
             for _ in range(steps_per_run):
                 state, _ = c.step(state, dt)
-            coupled.append((time.perf_counter() - t0) / steps_per_run)
-            # the two halves alone, from the same level
+            elapsed = time.perf_counter() - t0
+            coupled.append(elapsed / steps_per_run)
+            ratio.append(elapsed / timing.seconds)  # step ÷ (FFT count × in-step s/FFT)
+            counts.append(timing.count / steps_per_run)
+            # the fluid alone, from the same level
             force = c.backend.force(state.interface)
+            timing.reset()
             t0 = time.perf_counter()
             c.fluid.step(state.fluid, force, dt)
-            fluid_t.append(time.perf_counter() - t0)
-            t0 = time.perf_counter()
-            c.backend.advance(state.interface, state.fluid.u, dt)
-            iface_t.append(time.perf_counter() - t0)
-        # FFT count of one coupled step, by a counting wrapper around the same plans
-        counting = _Counting(T)
-        _, c2, s2, _ = _setup(n, mode, counting)
-        for _ in range(3):
-            s2, _ = c2.step(s2, dt)
-        counting.calls = 0
-        c2.step(s2, dt)
+            elapsed = time.perf_counter() - t0
+            fluid_t.append(elapsed)
+            fluid_ratio.append(elapsed / timing.seconds)
+            fluid_counts.append(timing.count)
         out[mode] = {
             "step_s": float(np.median(coupled)),
+            "ratio": float(np.median(ratio)),
+            "fft_count": float(np.median(counts)),
             "fluid_s": float(np.median(fluid_t)),
-            "interface_s": float(np.median(iface_t)),
-            "fft_count": counting.calls,
+            "fluid_ratio": float(np.median(fluid_ratio)),
+            "fluid_fft_count": float(np.median(fluid_counts)),
         }
+        out[mode]["fft_in_step_s"] = out[mode]["step_s"] / (out[mode]["ratio"] * out[mode]["fft_count"])
     out["fft_s"] = 0.5 * sum(planned_fft_times(T, repeats))
-    for mode in ("multipliers", "penalty"):
-        out[mode]["ratio"] = out[mode]["step_s"] / (out[mode]["fft_count"] * out["fft_s"])
     return out
 
 
@@ -140,16 +117,17 @@ def main() -> None:
         return
     print(machine_line(args.threads, args.effort))
     print(
-        f"{'N':>5} {'thr':>4} {'mode':>12} {'s/step':>10} {'fluid':>10} {'interface':>10} {'FFTs':>5} "
-        f"{'s/FFT':>10} {'ratio':>6}"
+        f"{'N':>5} {'thr':>4} {'mode':>12} {'s/step':>10} {'FFTs':>6} {'s/FFT step':>11} {'ratio':>6} "
+        f"{'fluid s':>10} {'FFTs':>5} {'ratio':>6} {'s/FFT cached':>13}"
     )
     for n in args.sizes:
         r = measure_in_subprocess(__file__, n, args.repeats, args.threads, args.effort)
         for mode in ("multipliers", "penalty"):
             m = r[mode]
             print(
-                f"{n:>5} {r['threads']:>4} {mode:>12} {m['step_s']:>10.4g} {m['fluid_s']:>10.4g} "
-                f"{m['interface_s']:>10.4g} {m['fft_count']:>5} {r['fft_s']:>10.3g} {m['ratio']:>6.2f}"
+                f"{n:>5} {r['threads']:>4} {mode:>12} {m['step_s']:>10.4g} {m['fft_count']:>6.1f} "
+                f"{m['fft_in_step_s']:>11.3g} {m['ratio']:>6.2f} {m['fluid_s']:>10.4g} "
+                f"{m['fluid_fft_count']:>5.0f} {m['fluid_ratio']:>6.2f} {r['fft_s']:>13.3g}"
             )
 
 
