@@ -351,6 +351,7 @@ def test_paper_scene_runs_with_only_the_backend_switched(tmp_path):
             "time.t_end=0.002",
             "time.output_interval=0.001",
             "output.ply=false",
+            "output.mesh_every=1",
         ],
     )
     result = Simulation(scene, tmp_path / "run", quiet=True).run()

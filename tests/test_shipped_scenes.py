@@ -37,8 +37,11 @@ class Outcome:
     summary: dict
 
     def col(self, name: str) -> np.ndarray:
-        """Return one column of ``diagnostics.csv`` as floats."""
-        return np.array([float(r[name]) for r in self.rows])
+        """Return one column of ``diagnostics.csv`` as floats, from the outputs that hold it.
+
+        A mesh column is filled at every ``output.mesh_every``-th output only.
+        """
+        return np.array([float(r[name]) for r in self.rows if r[name] != ""])
 
 
 def _run(name: str, tmp_path: Path, monkeypatch) -> Outcome:
