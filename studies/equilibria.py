@@ -1,4 +1,4 @@
-"""Equilibria study: the phase field relaxed to rest against the sharp Helfrich minima.
+"""Equilibria study: both models relaxed to rest against the sharp Helfrich minima.
 
 Each run relaxes the phase field with no fluid (``fluid.model = "none"``), area and
 volume held by multipliers and the default SAV scheme, which decreases its modified
@@ -26,8 +26,13 @@ the reference is fitted as ``err(ε) = err₀ + a ε²`` (least squares), the le
 ε-bias of the diffuse bending energy (``studies/calibration/phasefield_epsilon_bias.py``), and
 ``err₀`` is the ε → 0 estimate at that grid.
 
+The level set relaxes only by moving the fluid: its runs (:data:`LEVELSET_CASE`, from
+the minimum and from its spheroid, :data:`LEVELSET_SIZES`) are in a Stokes fluid, with
+the area held by the tension in its force (``docs/levelset.md``), measured by the same
+ruler against the same reference.
+
 Run: ``python studies/equilibria.py --out studies/results/equilibria [--quick]
-[--workers 1]``
+[--workers 1] [--levelset-sizes 32 48 64]``
 """
 
 from __future__ import annotations
@@ -45,7 +50,6 @@ from scipy import optimize  # noqa: E402
 from eulerian_vesicle.analysis import measure_surface  # noqa: E402
 from eulerian_vesicle.model import axisymmetric  # noqa: E402
 from eulerian_vesicle.model.initial import disc_semi_axes  # noqa: E402
-from eulerian_vesicle.numerics.grid import Grid  # noqa: E402
 from eulerian_vesicle.run.harness import Study, Variant  # noqa: E402
 
 SCENE = "helfrich_relaxation"
@@ -78,6 +82,16 @@ OUTPUT_INTERVAL = 2.5
 #: steps of γΔt = 0.2 (slightly more progress per step than 0.1).
 SPHEROID_DT = 0.2
 SPHEROID_T_END = 100.0
+#: The level set: it relaxes only by moving the fluid, so its runs are in a Stokes fluid
+#: (ν = 1) with the area held by the tension in the force and the volume by its
+#: multiplier (docs/levelset.md), from the prolate v = 0.9 minimum and its spheroid.
+#: Adaptive steps (the bending bound sets them: ≈ 1.5e-3 at 64³), to t = 2, by which a
+#: 64³ spheroid start has settled (docs/levelset.md, "Off the minimum").
+LEVELSET_CASE = ("prolate", 0.9)
+LEVELSET_SIZES = (32, 48, 64)
+LEVELSET_TIME = ("time.cfl=0.2", "time.dt=1e-3", "time.dt_max=0.02", "time.t_end=2.0",
+                 "time.output_interval=0.25")
+LEVELSET_FLUID = ('backend.name="levelset"', 'fluid.model="stokes"', "fluid.viscosity=1.0")
 SPHEROID_OUTPUT_INTERVAL = 10.0
 #: --quick: 32³, one v, short.
 QUICK = {"sizes": (32,), "volumes": {"prolate": (0.9,)}, "t_end": 2.0, "output_interval": 1.0,
@@ -153,8 +167,8 @@ def variants(sizes, volumes, eps_cells, spheroid_sizes, fixed, fixed_spheroid) -
                 cells = eps_cells if n == sizes[0] and branch != "stomatocyte" else (DEFAULT_EPS_CELLS,)
                 for c in cells:
                     ov = (*fixed, helfrich, f"grid.n={n}", f"phasefield.interface_width_cells={c}")
-                    out.append(Variant(SCENE, ov, {"branch": branch, "v0": v, "start": "minimum", "N": n,
-                                                   "eps/h": c}))
+                    out.append(Variant(SCENE, ov, {"backend": "phasefield", "branch": branch, "v0": v,
+                                                   "start": "minimum", "N": n, "eps/h": c}))
             if branch == "stomatocyte":
                 continue
             a, c = spheroid_semi_axes(v, area, branch)
@@ -162,19 +176,37 @@ def variants(sizes, volumes, eps_cells, spheroid_sizes, fixed, fixed_spheroid) -
             for n in spheroid_sizes:
                 out.append(Variant(SCENE, (*fixed_spheroid, spheroid, f"grid.n={n}",
                                            f"phasefield.interface_width_cells={DEFAULT_EPS_CELLS}"),
-                                   {"branch": branch, "v0": v, "start": f"{branch} spheroid", "N": n,
-                                    "eps/h": DEFAULT_EPS_CELLS}))
+                                   {"backend": "phasefield", "branch": branch, "v0": v,
+                                    "start": f"{branch} spheroid", "N": n, "eps/h": DEFAULT_EPS_CELLS}))
     return out
 
 
+def levelset_variants(sizes) -> list[Variant]:
+    """Build the level set's runs: the minimum and the spheroid of :data:`LEVELSET_CASE`, per grid."""
+    branch, v = LEVELSET_CASE
+    area = area_of(branch)
+    a, c = spheroid_semi_axes(v, area, branch)
+    starts = {"minimum": f'shape={{kind="helfrich", branch="{branch}", reduced_volume={v!r}, '
+                         f'area={area!r}, axis="z"}}',
+              f"{branch} spheroid": f'shape={{kind="spheroid", equatorial={a!r}, polar={c!r}}}'}
+    return [Variant(SCENE, (*LEVELSET_FLUID, *LEVELSET_TIME, "output.ply=false", shape, f"grid.n={n}"),
+                    {"backend": "levelset", "branch": branch, "v0": v, "start": start, "N": n,
+                     "eps/h": math.nan})
+            for n in sizes for start, shape in starts.items()]
+
+
 def final_shape(row) -> dict:
-    """Shape class of the run's last field (its checkpoint): prolate/oblate/stomatocyte."""
-    n = int(row["N"])
-    grid = Grid((n,) * 3, (2.0 * math.pi,) * 3)
-    with np.load(Path(row["run_dir"]) / "checkpoint.npz", allow_pickle=False) as data:
-        phi = np.array(data["a/interface/phi"])
-        t = float(data["a/interface/t"])
-    m = measure_surface(phi, grid.spacing, grid.origin, profile="tanh")
+    """Shape class of the run's last field (its checkpoint): prolate/oblate/stomatocyte.
+
+    The field is the backend's own indicator (``φ`` or ``ρ``), read back through the
+    run's checkpoint, so either backend's run is classified the same way.
+    """
+    from eulerian_vesicle.run import Simulation
+
+    sim = Simulation.from_checkpoint(Path(row["run_dir"]) / "checkpoint.npz", run_dir=None, quiet=True)
+    b, g = sim.assembly.backend, sim.assembly.grid
+    t = float(sim.state.t)
+    m = measure_surface(b.indicator(sim.state.interface), g.spacing, g.origin, profile=b.indicator_profile)
     mesh = m.mesh
     moments, axes = mesh.principal_inertia_components, mesh.principal_inertia_vectors
     order = np.argsort(moments)
@@ -217,7 +249,7 @@ def analyse(row) -> dict:
     glob = min(finite, key=finite.get)
     nearest = min(finite, key=lambda b: abs(finite[b] - e_end))
     out = {
-        **{k: row[k] for k in ("branch", "v0", "start", "N", "eps/h")},
+        **{k: row[k] for k in ("backend", "branch", "v0", "start", "N", "eps/h")},
         "eps": float(row["eps/h"]) * 2.0 * math.pi / int(row["N"]),
         "status": row["status"], "steps": row["steps"], "t": row["t"],
         "E/2pi": e_end, "v": v_end, "A": area[-1],
@@ -237,8 +269,42 @@ def analyse(row) -> dict:
         "checkpoint_t": shape["checkpoint_t"], "I1/I3": shape["I1/I3"], "I2/I3": shape["I2/I3"],
         "asymmetry": shape["asymmetry"], "genus": shape["genus"],
         "wall_s": row["wall_time_s"],
+        # kinetic energy at the end and its largest value, per bending energy (mesh)
+        "KE/E end": floats(d, "kinetic_energy")[-1] / e[-1] if row["backend"] == "levelset" else math.nan,
+        "KE/E max": max(floats(d, "kinetic_energy")) / e[-1] if row["backend"] == "levelset" else math.nan,
     }
     return out
+
+
+def levelset_findings(ls_table) -> list[str]:
+    """Write the level set's findings: the error at the end, how far from rest, the cost."""
+    out = []
+    for start in sorted({r["start"] for r in ls_table}):
+        rs = sorted((r for r in ls_table if r["start"] == start), key=lambda r: r["N"])
+        parts = [f"N = {r['N']}: {r['rel err']:+.2%} (from {r['E0/2pi'] / r['ref prolate'] - 1:+.2%}; "
+                 f"KE/E {r['KE/E max']:.1e} at most, {r['KE/E end']:.1e} at the end; "
+                 f"{'at rest' if r['stopped'] else 'still moving'}; {r['wall_s']:.0f} s)" for r in rs]
+        finest = rs[-1]
+        verdict = (f"within the {ENERGY_TARGET:.0%} target at {finest['N']}³" if abs(finest["rel err"])
+                   <= ENERGY_TARGET else f"outside the {ENERGY_TARGET:.0%} target at {finest['N']}³")
+        out.append(f"- **Level set, {start}, v = {rs[0]['v0']}** (Stokes, mesh `∫½H²` at t = 2 against the "
+                   "sharp minimum at the final v): " + "; ".join(parts) + f": {verdict}.")
+    return out
+
+
+def levelset_section(ls_table) -> str:
+    """Return the summary's section of the level set's runs: how they were run, and the table."""
+    fmt = {"E0/2pi": ".5f", "E/2pi": ".5f", "ref prolate": ".5f", "rel err": "+.3%", "v drift": "+.1e",
+           "A drift": "+.1e", "V drift": "+.1e", "last dE/E": "+.0e", "KE/E max": ".1e", "KE/E end": ".1e",
+           "wall_s": ".0f"}
+    return ("## Level set\n\n" + f"Scene `{SCENE}` with `" + "`, `".join((*LEVELSET_FLUID, *LEVELSET_TIME))
+            + "`: a Stokes fluid, both multipliers (the area's a tension in the force), adaptive steps "
+            "(the bending bound).  `KE/E`: kinetic energy per mesh `∫½H²`, at the end and its largest over "
+            "the outputs; drifts: mesh, end against start; `ref prolate`: the sharp minimum at the final "
+            "mesh v.\n\n"
+            + markdown_table(ls_table, ["start", "N", "status", "steps", "E0/2pi", "E/2pi", "ref prolate",
+                                        "rel err", "A drift", "V drift", "v drift", "last dE/E", "KE/E max",
+                                        "KE/E end", "ends on", "wall_s"], fmt))
 
 
 def eps_fit(table, branch, v0, n) -> dict:
@@ -267,7 +333,12 @@ def main() -> None:
                       extra=[("--sizes", {"type": int, "nargs": "+", "help": "grids (default 64 96 128)"}),
                              ("--spheroid-sizes", {"type": int, "nargs": "+",
                                                    "help": "grids of the spheroid starts (default: --sizes)"}
-                              )])
+                              ),
+                             ("--levelset-sizes", {"type": int, "nargs": "*",
+                                                   "help": "grids of the level set's runs (default 32 48 64; "
+                                                           "none: no level set)"}),
+                             ("--backends", {"nargs": "+", "choices": ["phasefield", "levelset"],
+                                             "help": "the models to run (default both)"})])
     if args.quick:
         sizes, volumes, eps_cells = QUICK["sizes"], QUICK["volumes"], QUICK["eps_cells"]
         t_end, out_int = QUICK["t_end"], QUICK["output_interval"]
@@ -284,12 +355,29 @@ def main() -> None:
     else:
         fixed_spheroid = (f"time.dt={SPHEROID_DT!r}", f"time.t_end={SPHEROID_T_END!r}",
                           f"time.output_interval={SPHEROID_OUTPUT_INTERVAL!r}", "output.ply=false")
-    rows = study.run(variants(sizes, volumes, eps_cells, spheroid_sizes, fixed, fixed_spheroid))
-    table = [analyse(r) for r in rows]
+    ls_sizes = args.levelset_sizes
+    if ls_sizes is None:
+        ls_sizes = (32,) if args.quick else LEVELSET_SIZES
+    backends = args.backends or ["phasefield", "levelset"]
+    pf_variants = variants(sizes, volumes, eps_cells, spheroid_sizes, fixed, fixed_spheroid)
+    rows = study.run((pf_variants if "phasefield" in backends else [])
+                     + (levelset_variants(ls_sizes) if "levelset" in backends else []))
+    everything = [analyse(r) for r in rows]
+    table = [r for r in everything if r["backend"] == "phasefield"]
+    ls_table = [r for r in everything if r["backend"] == "levelset"]
+    if not table:  # the level set alone
+        Study.write_table(rows, args.out / "equilibria_runs.csv")
+        Study.write_table(everything, args.out / "equilibria.csv")
+        write_summary(args.out, "Level-set equilibria against the sharp Helfrich minimum",
+                      "python studies/equilibria.py " + " ".join(sys.argv[1:]),
+                      ["## Findings\n\n" + "\n".join(levelset_findings(ls_table)),
+                       levelset_section(ls_table),
+                       "Data: `equilibria.csv`, `equilibria_runs.csv`."])
+        return
     fits = [f for b, vs in volumes.items() if b != "stomatocyte" for v in vs
             if (f := eps_fit(table, b, v, sizes[0]))]
     Study.write_table(rows, args.out / "equilibria_runs.csv")
-    Study.write_table(table, args.out / "equilibria.csv")
+    Study.write_table(everything, args.out / "equilibria.csv")
     if fits:
         Study.write_table(fits, args.out / "eps_extrapolation.csv")
 
@@ -443,7 +531,7 @@ def main() -> None:
             f"{stomatocyte_neck(r['v0']):.3f} against ε = {r['eps']:.3f}): ends as {r['ends on']}, "
             f"E/2π = {r['E/2pi']:.4f}, v = {r['v']:.4f}, against {r['ref stomatocyte']:.4f} on the "
             f"stomatocyte branch.")
-    findings.append("- The level set is not part of this study yet: its stabilized bending is pending.")
+    findings += levelset_findings(ls_table)
     cols = ["branch", "v0", "start", "N", "eps/h", "status", "steps", "E0/2pi", "E/2pi", "v", "A", "A target",
             "ref prolate", "ref oblate", "ref stomatocyte", "ends on", "global minimum", "rel err",
             "v drift", "A drift", "V drift", "last dE/E", "stopped", "genus", "I1/I3", "I2/I3", "asymmetry",
@@ -469,6 +557,8 @@ def main() -> None:
         f"{ASYMMETRY_THRESHOLD:g}).",
         "## Runs\n\n" + markdown_table(table, cols, fmt),
     ]
+    if ls_table:
+        sections.append(levelset_section(ls_table))
     if fits:
         sections.append("## ε → 0 extrapolation (minimum starts)\n\n" + markdown_table(
             fits, ["branch", "v0", "N", "points", "at rest", "eps range", "err at eps/h=2.5", "err0 (eps->0)",

@@ -190,9 +190,10 @@ def main() -> None:
         raise SystemExit("paper_scene.py: --scheduler is for the studies of many variants; this one runs "
                          "its two backends on this machine (--workers 2)")
     backends = args.backends or available_backends()
-    fixed = []
+    # every output measured: the snapshot table reads the surface at the paper's times
+    fixed = ["output.mesh_every=1"]
     if args.quick:
-        fixed = [f"grid.n={QUICK['n']}", f"time.t_end={QUICK['t_end']}", "output.ply=false"]
+        fixed += [f"grid.n={QUICK['n']}", f"time.t_end={QUICK['t_end']}", "output.ply=false"]
     else:
         fixed += [f"grid.n={args.n}"] if args.n else []
         fixed += [f"time.t_end={args.t_end}"] if args.t_end else []
