@@ -23,7 +23,7 @@ from eulerian_vesicle.run.cli import main
 from eulerian_vesicle.run.scene import load_scene
 from eulerian_vesicle.storage import load_checkpoint
 
-FAST = ["numerics.planner=FFTW_ESTIMATE", "output.checkpoint_every=2"]
+FAST = ["numerics.planner=FFTW_ESTIMATE", "output.checkpoint_every=2", "output.mesh_every=1"]
 
 #: name → (scene, overrides, the step to interrupt at, extension (t1, t2) or None)
 CONFIGS = {

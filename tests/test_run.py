@@ -18,7 +18,8 @@ from eulerian_vesicle.run.columns import DIAGNOSTIC_COLUMNS
 from eulerian_vesicle.run.scene import load_scene
 from eulerian_vesicle.storage import load_checkpoint
 
-SMALL = ["grid.n=16", "numerics.planner=FFTW_ESTIMATE"]
+# every output measured (sphere_at_rest as shipped measures every fifth)
+SMALL = ["grid.n=16", "numerics.planner=FFTW_ESTIMATE", "output.mesh_every=1"]
 
 
 def _rows(run_dir):
@@ -84,7 +85,8 @@ def test_fluid_only_run(tmp_path):
 
 
 @pytest.mark.parametrize("scene_name, extra", [
-    ("sphere_at_rest", ["time.t_end=0.2", "time.output_interval=0.04", "output.checkpoint_every=1"]),
+    ("sphere_at_rest", ["time.t_end=0.2", "time.output_interval=0.04", "output.checkpoint_every=1",
+                        "output.mesh_every=1"]),
     ("taylor_green", ["time.t_end=0.4", "time.output_interval=0.08", "output.checkpoint_every=1"]),
 ])
 def test_resume_equals_uninterrupted(tmp_path, monkeypatch, scene_name, extra):
@@ -187,7 +189,7 @@ def test_levelset_run_writes_a_well_formed_directory(tmp_path):
     """The same shipped scene with only the backend switched."""
     code = main(["run", "sphere_at_rest", "--backend", "levelset", "--out", str(tmp_path / "ls"), "--quiet",
                  "--set", "grid.n=24", "--set", "numerics.planner=FFTW_ESTIMATE", "--set", "time.t_end=0.1",
-                 "--set", "time.output_interval=0.05"])
+                 "--set", "time.output_interval=0.05", "--set", "output.mesh_every=1"])
     assert code == 0
     d = tmp_path / "ls"
     rows = _rows(d)

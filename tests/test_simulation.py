@@ -21,7 +21,7 @@ from eulerian_vesicle.storage import CheckpointError, load_checkpoint, save_chec
 #: A coupled scene (Navier–Stokes, phase field) on 16³: 20 steps, an output every 2
 #: (11 outputs), a checkpoint every 3 outputs, fields every 2, meshes at every output.
 OVERRIDES = ["grid.n=16", 'numerics.planner="FFTW_ESTIMATE"', "time.t_end=0.2", "time.output_interval=0.02",
-             "output.checkpoint_every=3", "output.fields_every=2"]
+             "output.checkpoint_every=3", "output.fields_every=2", "output.mesh_every=1"]
 
 
 def _scene(*extra):

@@ -1088,3 +1088,28 @@ def lift_components(verts, edges, labels, n_components, lengths):  # pragma: no 
             if abs(img - d) > 1e-9 * lengths[k]:
                 wraps[labels[a]] = True
     return lifted, wraps
+
+
+# --- sums --------------------------------------------------------------------------------
+
+
+@nb.njit(**_JIT)
+def compensated_sum(x):  # pragma: no cover - compiled
+    """``Σ x`` by Neumaier's compensated summation, in array order.
+
+    Accurate to a few units in the last place of the total for the ruler's per-face
+    arrays (tens of thousands of terms of one sign, or of both with a total of their
+    size), and deterministic: one order, no SIMD reassociation, so a resumed run
+    measures the same bits.  ``math.fsum`` (exactly rounded) costs 50–100× more.
+    """
+    total = 0.0
+    comp = 0.0
+    for i in range(x.shape[0]):
+        v = x[i]
+        t = total + v
+        if abs(total) >= abs(v):
+            comp += (total - t) + v
+        else:
+            comp += (v - t) + total
+        total = t
+    return total + comp

@@ -280,11 +280,11 @@ def measure_surface(
     )
     clock("quadrature")
 
-    # exactly rounded sums (math.fsum): independent of order and of memory alignment
-    # (numpy's SIMD reductions are not), so a resumed run measures the same bits
-    area = math.fsum(quad.area)
-    bending = math.fsum(quad.bending)
-    gauss_field = math.fsum(quad.gauss)
+    # compensated sums in array order: deterministic, unlike numpy's SIMD reductions
+    # (which depend on memory alignment), so a resumed run measures the same bits
+    area = _sum(quad.area)
+    bending = _sum(quad.bending)
+    gauss_field = _sum(quad.gauss)
     volume, volume_exact = _volume(mesh, quad, wraps, field, level, cell_volume)
 
     hmin = float(np.min(h))
@@ -301,7 +301,7 @@ def measure_surface(
             RuntimeWarning,
             stacklevel=2,
         )
-    gauss = float(2.0 * math.pi * mesh.n_vertices - math.fsum(quad.angle_sum))
+    gauss = float(2.0 * math.pi * mesh.n_vertices - _sum(quad.angle_sum))
     clock("sums")
     thick = thinnest_feature(projected, mesh.faces, mesh.lengths, mesh.origin, normals=vertex_normal,
                              cap=max(THICKNESS_CAP_CELLS * hmin, thickness_cap or 0.0))
@@ -322,7 +322,7 @@ def measure_surface(
         volume_exact=volume_exact,
         wraps=bool(wraps.any()),
         surface_residual=residual,
-        mesh_area=math.fsum(quad.flat_area),
+        mesh_area=_sum(quad.flat_area),
         component_euler_characteristics=topo.component_euler_characteristics,
         thinnest_inside=thick.inside,
         thinnest_outside=thick.outside,
@@ -369,6 +369,13 @@ def warm_up(profile: str = "identity") -> float:
     return time.perf_counter() - start
 
 
+def _sum(values) -> float:
+    """``Σ values`` (compensated, deterministic: :func:`._kernels.compensated_sum`)."""
+    from ._kernels import compensated_sum
+
+    return float(compensated_sum(np.ascontiguousarray(values, dtype=float).reshape(-1)))
+
+
 def _cell_keys(cells, shape):
     """Linear index of wrapped cell lower nodes."""
     return (cells[:, 0] * shape[1] + cells[:, 1]) * shape[2] + cells[:, 2]
@@ -386,7 +393,7 @@ def _volume(mesh: PeriodicMesh, quad, wraps, field, level, cell_volume):
         ramp = WRAPPED_VOLUME_RAMP * float(np.min(h))
         dist = (field - level) / np.maximum(np.sqrt(grad2), 1e-300)
         return float(np.sum(np.clip(0.5 + dist / ramp, 0.0, 1.0)) * cell_volume), False
-    signed = math.fsum(quad.volume)
+    signed = _sum(quad.volume)
     shift = round((count - signed) / box)
     return signed + shift * box, True
 
