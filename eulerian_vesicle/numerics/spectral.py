@@ -36,8 +36,15 @@ def mean_mode_index(grid: Grid) -> tuple[int, ...]:
 
 
 def gradient(grid: Grid, f_hat: np.ndarray) -> np.ndarray:
-    """``∇f``: ``(ndim, *spectral_shape)`` from a scalar ``f_hat``."""
-    return np.stack([1j * ka * f_hat for ka in grid.k])
+    """``∇f``: ``(ndim, *spectral_shape)`` from a scalar ``f_hat``.
+
+    Each component is written once into the result (no per-component temporaries and
+    no stacking copy).
+    """
+    out = np.empty((grid.ndim, *f_hat.shape), dtype=np.result_type(f_hat, 1j))
+    for a, ka in enumerate(grid.k):
+        np.multiply(1j * ka, f_hat, out=out[a])
+    return out
 
 
 def divergence(grid: Grid, v_hat: np.ndarray) -> np.ndarray:
