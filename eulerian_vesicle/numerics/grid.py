@@ -165,6 +165,12 @@ class Grid:
         return total
 
     @cached_property
+    def inverse_k2_odd(self) -> np.ndarray:
+        """``1/|k|²`` of :attr:`k2_odd`, 0 where it vanishes (the mean mode, all-Nyquist modes)."""
+        k2 = self.k2_odd
+        return np.divide(1.0, k2, out=np.zeros_like(k2), where=k2 > 0)
+
+    @cached_property
     def dealias_mask(self) -> np.ndarray:
         """Boolean 2/3-rule mask: keeps ``|n_a| < (2/3)(N_a/2)`` on every axis."""
         mask = np.ones(self.spectral_shape, dtype=bool)

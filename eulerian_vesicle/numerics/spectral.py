@@ -91,9 +91,7 @@ def leray_project(grid: Grid, v_hat: np.ndarray, out: np.ndarray | None = None) 
     mode passes unchanged.  ``out`` may be ``v_hat`` (in place).
     """
     k = grid.k
-    k2 = grid.k2_odd
-    with np.errstate(invalid="ignore", divide="ignore"):
-        inv_k2 = np.where(k2 > 0, 1.0 / np.where(k2 > 0, k2, 1.0), 0.0)
+    inv_k2 = grid.inverse_k2_odd
     kv = k[0] * v_hat[0]
     for a in range(1, grid.ndim):
         kv += k[a] * v_hat[a]
