@@ -622,7 +622,7 @@ class PhaseFieldBackend:
         acc = np.empty((g.shape[0], kf.PROJECTION_SUMS))
         c = np.zeros(2)
         cols = [{"volume": 0, "area": 1}[name] for name in holds]
-        size = [abs(r) / scales[name] for r, name in zip(residual, holds)]
+        size = max(abs(r) / scales[name] for r, name in zip(residual, holds))
 
         def evaluate(trial):
             """Return the held residual at ``trial`` (None: on target) and its scaled size; fill ``acc``."""
@@ -636,7 +636,6 @@ class PhaseFieldBackend:
             return r, max(abs(values[name] - targets[name]) / scales[name] for name in holds)
 
         kf.projection_sums(phi, a_v, a_s, 0.0, 0.0, interface, acc)
-        size = max(size)
         for _ in range(PROJECTION_MAX_ITERATIONS):
             _, _, cub_v, cub_s, slope_v, slope_s = acc.sum(axis=0) * g.cell_volume
             # ∂S/∂c_j = (1/c₁)[ε⟨−Δφ_c, a_j⟩ + ⟨φ_c³ − φ_c, a_j⟩/ε],  ∂V/∂c_j = ⟨g'(φ_c), a_j⟩
