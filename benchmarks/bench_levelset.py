@@ -24,7 +24,7 @@ it the backend's own bound ``max_stable_dt`` at the start.
 Usage::
 
     python benchmarks/bench_levelset.py [--sizes 32 64] [--repeats 3] [--threads N]
-    python benchmarks/bench_levelset.py --stability [--sizes 32 64]
+    python benchmarks/bench_levelset.py --stability [--sizes 32 64] [--free] [--scheme etdrk4]
 """
 
 from __future__ import annotations
@@ -140,10 +140,21 @@ def measure(n: int, repeats: int, threads: int, effort: str) -> dict:
 
 
 def _free():
-    """Return the overrides that switch the constraints off (``BENCH_LEVELSET_FREE``)."""
+    """Return the overrides of ``--free`` (constraints off) and ``--scheme`` (the fluid's time scheme)."""
+    out = []
     if os.environ.get("BENCH_LEVELSET_FREE"):
-        return ['membrane.area.constraint="off"', 'membrane.volume.constraint="off"']
-    return []
+        out += ['membrane.area.constraint="off"', 'membrane.volume.constraint="off"']
+    scheme = os.environ.get("BENCH_LEVELSET_SCHEME")
+    if scheme:
+        out.append(f'time.scheme="{scheme}"')
+    return out
+
+
+def _backend_bound(a, s) -> float:
+    """Return the backend's bending bound at ``s`` (no flow); the staged one in the ETDRK4 step."""
+    b = a.backend
+    bound = b.staged_max_stable_dt if a.coupling._staged else b.max_stable_dt
+    return bound(s.interface, np.zeros((3, *a.grid.shape)))
 
 
 def _stable(n, dt, stabilization, threads):
@@ -190,7 +201,7 @@ def stability(n: int, threads: int) -> dict:
             [*RELAXATION[1], *_free(), f'levelset.bending_stabilization="{stab}"'],
         )
         s = a.initial_state()
-        bound = a.backend.max_stable_dt(s.interface, np.zeros((3, *a.grid.shape)))
+        bound = _backend_bound(a, s)
         lo, hi = bound / 4, None
         while _stable(n, lo, stab, threads) is False:
             lo /= 2
@@ -221,6 +232,7 @@ def main() -> None:
     p.add_argument("--effort", default="FFTW_MEASURE")
     p.add_argument("--stability", action="store_true")
     p.add_argument("--free", action="store_true", help="--stability with the constraints off")
+    p.add_argument("--scheme", default=None, help="--stability with this time.scheme (e.g. etdrk4: staged)")
     p.add_argument("--one", type=int, help=argparse.SUPPRESS)
     args = p.parse_args()
     from eulerian_vesicle.numerics.fft import default_threads
@@ -237,6 +249,8 @@ def main() -> None:
         os.environ["BENCH_LEVELSET_STABILITY"] = "1"
         if args.free:
             os.environ["BENCH_LEVELSET_FREE"] = "1"
+        if args.scheme:
+            os.environ["BENCH_LEVELSET_SCHEME"] = args.scheme
         rows = [measure_in_subprocess(__file__, n, 1, args.threads, args.effort) for n in args.sizes]
         print(f"{'N':>5} {'stabilization':>13} {'dt_stable':>10} {'max_stable_dt':>13} {'ratio':>6}")
         for r in rows:

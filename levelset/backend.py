@@ -123,6 +123,12 @@ BENDING_STABILITY_CONSTANT = 0.5
 #: that, while acting on every bending mode shorter than ``2πλ/4 = 1.6λ``.
 PROFILE_SPECTRUM_CUTOFF = 4.0
 
+#: The coupled ETDRK4 step's bounds against the Jacobi step's (:meth:`LevelSetBackend.staged_max_stable_dt`):
+#: the smaller of the linear models' ratios, RK4 against AB3 with a one-step lag, for one
+#: bending mode (``Δt ω``: 2.82 against 0.72, 3.9; overdamped ``Δt λ``: 1.45 against 0.14)
+#: and for advection on the imaginary axis (CFL 0.9003 against 0.2303, 3.9).
+STAGED_GAIN = 3.9
+
 #: The level-set bending modulus ``κ`` (``F`` per level is ``∫H² = ∫¼(Δζ)²``).
 LEVEL_SET_BENDING_MODULUS = 0.5
 
@@ -204,6 +210,9 @@ class LevelSetState:
     tension : float
         The area multiplier ``σ`` in this level's force (energy per length² in the
         units of ``F``; 0 unless the area is held by multipliers with ``area_tension``).
+    tension_potential : array or None
+        ``m μ_A`` on the nodes, the tension's potential per unit ``σ`` (its force is
+        ``σ m μ_A ∇ρ``); ``None`` without the tension.
     """
 
     t: float
@@ -226,6 +235,7 @@ class LevelSetState:
     coupling_filter: tuple = (0.0, math.inf, math.inf, 0.0)
     reinitialized: bool = False
     tension: float = 0.0
+    tension_potential: np.ndarray | None = field(default=None, repr=False)
     _transform: Any = field(default=None, repr=False)
     _cache: dict = field(default_factory=dict, repr=False)
 
@@ -253,6 +263,10 @@ class _Pending:
     dt: float = 0.0  # the step that produces the level (sets its coupling filter)
     energy_before_reinit: float | None = None  # E(ρ*) before a reinitialization
     projection: "_Projection | None" = None  # the Newton data, for further iterations
+    filter_key: tuple | None = None  # a stage's coupling filter: its level's, not the state's own
+    staged: bool = False  # the level ends a coupled ETDRK4 step (its filter uses the staged constant)
+    energy_before_projection: float | None = None  # E(ρ*) before the projection (staged: exact booking)
+    constraint_work: float = 0.0  # the tension's work on the fluid over the staged step
 
 
 @dataclass
@@ -331,9 +345,9 @@ class LevelSetBackend:
     #: No energy-stable coupled step: the level set's bending step is not an
     #: energy-stable gradient flow for the exchange scalar to complete.
     exchange_coupling: ClassVar[bool] = False
-    #: No stages for the coupled ETDRK4 step (its transport and reinitialization are
-    #: its own scheme): with time.scheme = "etdrk4" the fluid holds its force.
-    staged_coupling: ClassVar[bool] = False
+    #: The coupled ETDRK4 step evaluates the level set at its stages (the transport has
+    #: the zero symbol: classical RK4, the force and ``u·∇ρ`` of each stage's level).
+    staged_coupling: ClassVar[bool] = True
 
     def __init__(
         self,
@@ -576,8 +590,12 @@ class LevelSetBackend:
         sx, sy, sz = self._sigma1
         kernels.assemble_potential(f_hat[0:3], f_hat[3:9], f_hat[9], filtered, kx, ky, kz, sx, sy, sz,
                                    filtered, 1.0 / g.size, mu_hat, scaled)
-        alpha, kp, dt0 = self._stabilization(spacing, self._tension_of(area, a0))
-        step_dt = 0.0 if pending is None else pending.dt
+        if pending is not None and pending.filter_key is not None:
+            alpha, kp, dt0, step_dt = pending.filter_key
+        else:
+            staged = pending is not None and pending.staged
+            alpha, kp, dt0 = self._stabilization(spacing, self._tension_of(area, a0), staged)
+            step_dt = 0.0 if pending is None else pending.dt
         m = self._coupling_filter(alpha, kp, dt0, step_dt)
         if m is not None:
             scaled *= m
@@ -585,7 +603,7 @@ class LevelSetBackend:
         T.backward(scaled, out=mu, overwrite_input=True, normalized=False)
         if not filtered:
             mu += factors[9] if m is None else T.backward(m * T.forward(factors[9]))
-        tension = 0.0
+        tension, mu_a = 0.0, None
         if self._holds_area and self.area_tension:
             tension, mu_a_hat, mu_a = self._area_tension(phys, grad, mu, m)
             mu_hat += tension * mu_a_hat
@@ -593,7 +611,16 @@ class LevelSetBackend:
         energy_iface = bending + self.physics.penalty_energy(area, volume, a0, v0)
         reinit_change = projection_change = 0.0
         reinitialized = False
-        if pending is not None and pending.mu_hat is not None:
+        if pending is not None and pending.staged:
+            # the stages integrate the unprojected path: each upkeep is a jump, booked exactly,
+            # and the tension's work on the fluid (the stages' quadrature) with the projection
+            before = pending.energy_before_projection
+            after_reinit = energy_iface if before is None else before
+            projection_change = pending.constraint_work + (0.0 if before is None else energy_iface - before)
+            if pending.energy_before_reinit is not None:
+                reinitialized = True
+                reinit_change = after_reinit - pending.energy_before_reinit
+        elif pending is not None and pending.mu_hat is not None:
             if pending.projection_delta is not None:
                 mid = 0.5 * (pending.mu_hat + mu_hat)
                 projection_change = spectral.spectral_inner(g, mid, pending.projection_delta)
@@ -618,6 +645,7 @@ class LevelSetBackend:
             coupling_filter=(alpha, kp, dt0, step_dt) if m is not None else (0.0, math.inf, math.inf, 0.0),
             reinitialized=reinitialized,
             tension=tension,
+            tension_potential=mu_a,
             _transform=T,
             **extra,
         )
@@ -673,7 +701,7 @@ class LevelSetBackend:
                              {"volume": abs(v0), "area": abs(a0)}, PROJECTION_TOLERANCE)
 
     def _project(self, rho_hat: np.ndarray, area_target: float, volume_target: float,
-                 smoothing: np.ndarray | None = None):
+                 smoothing: np.ndarray | None = None, first: np.ndarray | None = None):
         """Newton steps ``ρ ← ρ + c_V |∇ρ|_δ + c_A μ_A`` onto the held targets.
 
         The first step uses the exact Jacobian at the transported level, later ones the
@@ -683,15 +711,19 @@ class LevelSetBackend:
         (``Sρ, ∇Sρ``); the Jacobian 2 forward for the volume (``ŵ``, the direction
         ``|∇ρ|_δ``) and 4 for the area (``μ̂_A``).  An evaluation is skipped when the
         observed contraction predicts the next residual below a tenth of the tolerance.
+        ``first``: ``(Sρ, ∇Sρ)`` of ``ρ̂`` when known (the first evaluation's 4 FFTs saved).
         """
         g, T = self.grid, self.transform
         holds = tuple(w for w, on in zip(HELD_ORDER, (self._holds_volume, self._holds_area)) if on)
         scale = np.array([abs(volume_target) if w == "volume" else abs(area_target) for w in holds])
         proj, total, previous = None, None, None
-        for _ in range(PROJECTION_MAX_ITERATIONS):
-            s_hat = self._filtered(rho_hat)
-            rho_s = T.backward(s_hat)
-            grad_s = T.backward(spectral.gradient(g, s_hat))
+        for iteration in range(PROJECTION_MAX_ITERATIONS):
+            if iteration == 0 and first is not None:
+                rho_s, grad_s = first[0], first[1:4]
+            else:
+                s_hat = self._filtered(rho_hat)
+                rho_s = T.backward(s_hat)
+                grad_s = T.backward(spectral.gradient(g, s_hat))
             area, volume, _, _ = self._functionals(np.concatenate([rho_s[None], grad_s]))
             residual = self._residuals(holds, area, volume, area_target, volume_target)
             if residual is None:
@@ -751,11 +783,16 @@ class LevelSetBackend:
         return tuple(out)
 
     # -- the bending stabilization -------------------------------------------------------
-    def stabilization(self, state: LevelSetState) -> tuple[float, float, float]:
-        """Return ``(α, k_p, Δt_0)`` of the stabilization at ``state`` (``(0, inf, inf)`` off)."""
-        return self._stabilization(state.spacing, self._tension(state))
+    def stabilization(self, state: LevelSetState, staged: bool = False) -> tuple[float, float, float]:
+        """Return ``(α, k_p, Δt_0)`` of the stabilization at ``state`` (``(0, inf, inf)`` off).
 
-    def _stabilization(self, spacing: float, sigma: float) -> tuple[float, float, float]:
+        ``staged``: for the coupled ETDRK4 step, whose bending constant is
+        :data:`STAGED_GAIN` times the Jacobi step's.
+        """
+        return self._stabilization(state.spacing, self._tension(state), staged)
+
+    def _stabilization(self, spacing: float, sigma: float,
+                       staged: bool = False) -> tuple[float, float, float]:
         """``(α, k_p, Δt_0)`` from the level's tension ``|σ|`` (``spacing`` is not used).
 
         ``k_p = 4/λ`` (:data:`PROFILE_SPECTRUM_CUTOFF`); ``Δt_0 = C_b/ω(k_max)`` the
@@ -778,7 +815,7 @@ class LevelSetBackend:
         kmax = self.grid.max_resolved_wavenumber()
         if kp >= kmax:
             return 0.0, math.inf, math.inf
-        cb = BENDING_STABILITY_CONSTANT
+        cb = BENDING_STABILITY_CONSTANT * (STAGED_GAIN if staged else 1.0)
         dt0 = cb / math.sqrt(self._omega2(kmax, sigma))
         dtp = cb / math.sqrt(self._omega2(kp, sigma))
         k = np.linspace(kp, kmax, 257)[1:]
@@ -858,8 +895,23 @@ class LevelSetBackend:
             rho_hat = self.integrator.advance(state.rho_hat, n_hat, state.history[:keep], dt)
             history = self.integrator.push(state.history, n_hat, dt)
             velocities = (velocity, *state.velocities)[:keep] if keep else ()
+        rho_hat, history = self._upkeep(state, rho_hat, history, velocities, steps, velocity is not None,
+                                        pending)
+        return self._complete(
+            state.t + dt, rho_hat, state.area_target, state.volume_target, pending=pending,
+            history=history, velocities=velocities, steps=steps,
+        )
+
+    def _upkeep(self, state: LevelSetState, rho_hat: np.ndarray, history: tuple, velocities: tuple,
+                steps: int, moved: bool, pending: _Pending) -> tuple[np.ndarray, tuple]:
+        """Do the scheduled upkeep of the transported ``ρ̂`` of the step from ``state``.
+
+        A reinitialization when it is due (every :attr:`reinitialize_every` steps, while
+        the level spacing is off by more than the tolerance), then the projection onto
+        the held constraints; ``pending`` receives what the new level books.  Returns
+        ``(ρ̂, history)`` (the history carried across a reinitialization's jump).
+        """
         a0, v0 = state.area_target, state.volume_target
-        moved = velocity is not None
         do_reinit = (
             moved
             and self.reinitialize_every > 0
@@ -873,13 +925,80 @@ class LevelSetBackend:
             rho_hat, pending.energy_before_reinit = self._reinitialize(rho_hat, a0, v0)
             history = self._carry_history(history, velocities, rho_hat - before_hat)
         if moved and (self._holds_volume or self._holds_area):
+            first = None
+            if pending.staged:  # E before the projection; its geometry is the projection's first
+                phys, _ = self._derivatives(rho_hat, unfiltered_gradient=False)
+                pending.energy_before_projection = self._energy_of(rho_hat, a0, v0, phys)
+                first = phys[:4].copy()
             rho_hat, pending.projection_delta, pending.projection = self._project(
-                rho_hat, a0, v0, smoothing=self._coupling_filter(*state.coupling_filter)
+                rho_hat, a0, v0, smoothing=self._coupling_filter(*state.coupling_filter), first=first
             )
-        return self._complete(
-            state.t + dt, rho_hat, a0, v0, pending=pending, history=history, velocities=velocities,
-            steps=steps,
-        )
+        return rho_hat, history
+
+    # -- the coupled ETDRK4 step's stages (StagedBackend) ----------------------------------
+    def spectral_unknown(self, state: LevelSetState) -> np.ndarray:
+        """Return ``ρ̂``: what the coupled ETDRK4 step's stages combine (symbol ``c = 0``)."""
+        return state.rho_hat
+
+    def rk4_coefficients(self, dt: float):
+        """Return the ETDRK4 multipliers of the transport's zero symbol: the classical RK4's.
+
+        ``E = E½ = 1``, ``Q = Δt/2``, ``F₁ = F₃ = Δt/6``, ``F₂ = Δt/3`` (broadcast views).
+        """
+        return self.integrator.rk4_coefficients(dt)
+
+    def stage(self, level: LevelSetState, rho_hat: np.ndarray, t: float,
+              velocity: np.ndarray | None) -> LevelSetState:
+        """Return the complete level of a stage ``ρ̂`` of the step from ``level`` (no upkeep).
+
+        Every stage of a step shares ``level``'s coupling filter, so that the force and
+        the transport of each stage see the same ``m`` (the exchange stays exact at every
+        stage).  FFTs: the complete level's 24 (35 with the area's tension).
+        """
+        return self._complete(t, rho_hat, level.area_target, level.volume_target,
+                              pending=_Pending(filter_key=level.coupling_filter), steps=level.steps)
+
+    def stage_rate(self, state: LevelSetState, velocity: np.ndarray | None) -> np.ndarray:
+        """``N̂ = −m F[u·∇ρ]`` at a stage (1 FFT): the filtered transport of docs/levelset.md."""
+        if velocity is None:
+            return np.zeros_like(state.rho_hat)
+        n_hat = self._explicit_hat(state, velocity)
+        m = self._coupling_filter(*state.coupling_filter)
+        if m is not None:
+            n_hat *= m
+        return n_hat
+
+    def constraint_power(self, state: LevelSetState, velocity: np.ndarray | None) -> float:
+        """Return ``σ⟨m μ_A ∇ρ, u⟩``: the power of the area's tension on the fluid (energy/time).
+
+        No FFT (a pass over the nodes); 0 without the tension or a flow.
+        """
+        if velocity is None or state.tension == 0.0 or state.tension_potential is None:
+            return 0.0
+        adv = self._buffer("advection", "real")
+        kernels.dot3(np.ascontiguousarray(velocity), state.grad_rho, adv)
+        return float(state.tension * np.vdot(adv.ravel(), state.tension_potential.ravel())
+                     * self.grid.cell_volume)
+
+    def finish_stages(self, level: LevelSetState, rho_hat: np.ndarray, t: float,
+                      velocity: np.ndarray | None, dt: float, constraint_work: float = 0.0) -> LevelSetState:
+        """Return the new level from the step's combined ``ρ̂``: upkeep done and booked.
+
+        The upkeep is that of :meth:`advance` (a due reinitialization, then the
+        projection).  The stages integrate the energy law along the *unprojected* path
+        to the scheme's order, so each upkeep is a jump booked exactly: a
+        reinitialization ``E(ρ_R) − E(ρ*)``, the projection ``E(ρ⁺) − E(ρ_R)`` plus
+        ``constraint_work``, the tension's work on the fluid that the stages' quadrature
+        of :meth:`constraint_power` gave (the kinetic energy gained it; no energy of the
+        level set accounts for it).  The exact booking costs 10 FFTs (``E`` before the
+        projection).  A one-step scheme carries no history.
+        """
+        steps = level.steps + 1
+        pending = _Pending(mu_hat=level.potential_hat, dt=float(dt), staged=True,
+                           constraint_work=float(constraint_work))
+        rho_hat, _ = self._upkeep(level, rho_hat, (), (), steps, velocity is not None, pending)
+        return self._complete(t, rho_hat, level.area_target, level.volume_target, pending=pending,
+                              steps=steps)
 
     def absorb(self, state: LevelSetState, retain: np.ndarray) -> LevelSetState:
         """Absorb: ``ρ ← ρ_ext + (ρ − ρ_ext)·retain``, the level rebuilt (an outflow zone).
@@ -965,21 +1084,38 @@ class LevelSetBackend:
 
         Without a flow (``velocity=None``) nothing moves and there is no bound.
         """
+        return self._step_bound(state, velocity, staged=False)
+
+    def staged_max_stable_dt(self, state: LevelSetState, velocity: np.ndarray | None) -> float:
+        """Return the step bound inside the coupled ETDRK4 step: :data:`STAGED_GAIN` times the Jacobi one.
+
+        With the force and the transport evaluated at the same RK4 stages there is no lag:
+        the linear model of one bending mode (docs/levelset.md, "Stages") is stable to
+        ``Δt ω ≤ 2.82`` (inviscid) and ``Δt λ ≤ 1.45`` (overdamped) against the Jacobi
+        step's 0.72 and 0.14, and the transport's RK4 to CFL 0.9003 against AB3's 0.2303:
+        both bounds are the Jacobi step's times the smaller ratio, 3.9.
+        """
+        return self._step_bound(state, velocity, staged=True)
+
+    def _step_bound(self, state: LevelSetState, velocity: np.ndarray | None, staged: bool) -> float:
+        """Return the advective and bending(-capillary) bounds (the staged ones ×:data:`STAGED_GAIN`)."""
         if velocity is None:
             return math.inf
         g = self.grid
-        bound = advective_bound(velocity, g.spacing, self.cfl, form=COURANT_FORM)
+        gain = STAGED_GAIN if staged else 1.0
+        bound = advective_bound(velocity, g.spacing, gain * self.cfl, form=COURANT_FORM)
         # a capillary wave of the penalty's tension and of the multiplier's
         sigma = self._tension(state) + abs(state.tension)
-        alpha, kp, _ = self.stabilization(state)
+        alpha, kp, _ = self.stabilization(state, staged)
         k_max = g.max_resolved_wavenumber()
         k = kp if alpha > 0 else k_max
-        bending = BENDING_STABILITY_CONSTANT / math.sqrt(self._omega2(k, sigma))
+        cb = gain * BENDING_STABILITY_CONSTANT
+        bending = cb / math.sqrt(self._omega2(k, sigma))
         if alpha > 0 and (self._holds_area or self._holds_volume):
             # the projections are a backwards curvature motion the factor does not see:
             # with them the stabilized bound is capped at a measured multiple of the
             # unstabilized one (SMEREKA_PROJECTED_GAIN)
-            plain = BENDING_STABILITY_CONSTANT / math.sqrt(self._omega2(k_max, sigma))
+            plain = cb / math.sqrt(self._omega2(k_max, sigma))
             bending = min(bending, SMEREKA_PROJECTED_GAIN * plain)
         return min(bound, bending)
 

@@ -708,6 +708,18 @@ class PhaseFieldBackend:
         """Return the ETDRK4 multipliers of the backend's symbol ``c`` for ``dt``."""
         return self.integrator.rk4_coefficients(dt)
 
+    def spectral_unknown(self, state: PhaseFieldState) -> np.ndarray:
+        """Return ``φ̂``: what the coupled ETDRK4 step's stages combine."""
+        return state.phi_hat
+
+    def staged_max_stable_dt(self, state: PhaseFieldState, velocity: np.ndarray | None) -> float:
+        """Return the step bound inside the coupled ETDRK4 step: :meth:`max_stable_dt`.
+
+        The phase field's own bounds (its ETD symbol's, the penalties', the multipliers')
+        are kept as measured for the multistep step; none was remeasured for the stages.
+        """
+        return self.max_stable_dt(state, velocity)
+
     def stage(self, level: PhaseFieldState, phi_hat: np.ndarray, t: float,
               velocity: np.ndarray | None) -> PhaseFieldState:
         """Return the state of a stage ``φ̂`` (no projection).
@@ -724,9 +736,14 @@ class PhaseFieldBackend:
         """``N̂ = F[−γξ − u·∇φ] − c φ̂`` at a stage (1 FFT)."""
         return self._explicit_hat(state, velocity)
 
+    def constraint_power(self, state: PhaseFieldState, velocity: np.ndarray | None) -> float:
+        """Return 0: the phase field's multipliers' work is booked with its projection."""
+        return 0.0
+
     def finish_stages(self, level: PhaseFieldState, phi_hat: np.ndarray, t: float,
-                      velocity: np.ndarray | None, dt: float) -> PhaseFieldState:
-        """Return the new level from the step's combined ``φ̂``.
+                      velocity: np.ndarray | None, dt: float,
+                      constraint_work: float = 0.0) -> PhaseFieldState:
+        """Return the new level from the step's combined ``φ̂`` (``constraint_work`` is 0 here).
 
         That is the projection onto the multiplier-held constraints (booked as upkeep)
         and the multipliers for the new velocity ``u⁺`` (known: the fluid advanced in the

@@ -243,6 +243,59 @@ class InterfaceBackend(Protocol[S]):
         ...
 
 
+@runtime_checkable
+class StagedBackend(InterfaceBackend[S], Protocol[S]):
+    """A backend the coupled ETDRK4 step can evaluate at its stages (``docs/coupling.md``).
+
+    The backend's unknown ``y`` (its spectral coefficients) obeys ``y_t = c y + N(y, u)``
+    with a fixed diagonal symbol ``c``; the coupling combines the stage rates with
+    :class:`~eulerian_vesicle.numerics.timestepping.RungeKuttaCoefficients` of ``c`` and
+    asks the backend for the stage states and for the new level.
+    """
+
+    #: Whether this configuration has stages (else the fluid holds the force over the step).
+    staged_coupling: bool
+
+    def spectral_unknown(self, state: S) -> np.ndarray:
+        """Return ``y``: the spectral coefficients the stages combine."""
+        ...
+
+    def rk4_coefficients(self, dt: float):
+        """Return the ETDRK4 multipliers of the backend's symbol ``c`` for ``dt``."""
+        ...
+
+    def stage(self, level: S, y_hat: np.ndarray, t: float, velocity: np.ndarray | None) -> S:
+        """Return the state of a stage ``y_hat`` of the step from ``level`` (no upkeep)."""
+        ...
+
+    def stage_rate(self, state: S, velocity: np.ndarray | None) -> np.ndarray:
+        """Return ``N̂`` at a stage (spectral, a rate of ``y``)."""
+        ...
+
+    def constraint_power(self, state: S, velocity: np.ndarray | None) -> float:
+        """Return the power the held constraints' forces put into the fluid at a stage (energy/time).
+
+        The multipliers' share of ``∫ f·u`` (a tension's): no energy of the backend
+        accounts for it, so the new level's upkeep books its work over the step.
+        """
+        ...
+
+    def finish_stages(self, level: S, y_hat: np.ndarray, t: float, velocity: np.ndarray | None,
+                      dt: float, constraint_work: float = 0.0) -> S:
+        """Return the new level from the step's combined ``y_hat`` (upkeep done and booked).
+
+        ``constraint_work``: the stages' quadrature of :meth:`constraint_power` times ``dt``.
+        """
+        ...
+
+    def staged_max_stable_dt(self, state: S, velocity: np.ndarray | None) -> float:
+        """Return the backend's step bound inside the coupled ETDRK4 step."""
+        ...
+
+
+__all__ += ["StagedBackend"]
+
+
 #: Backend name → ``"module:SPEC"``: where the backend's declaration (a
 #: :class:`~eulerian_vesicle.model.config.BackendSpec`) lives, in a light module that
 #: loads no numerics.  Resolved lazily (:func:`backend_spec`), so the core never

@@ -261,7 +261,8 @@ class Coupling:
         if self.zone is not None:
             zone_power = (report.force_power
                           - spectral.dot(membrane, fluid_state.u) * self.fluid.grid.cell_volume)
-        rates = np.array([report.viscous_dissipation, b.dissipation(iface), report.force_power, zone_power])
+        rates = np.array([report.viscous_dissipation, b.dissipation(iface), report.force_power, zone_power,
+                          b.constraint_power(iface, fluid_state.u)])
         return n_u, b.stage_rate(iface, fluid_state.u), report, membrane, rates
 
     def _staged_step(self, state: SimState, dt: float, t_new: float | None) -> tuple[SimState, LevelRecord]:
@@ -278,15 +279,16 @@ class Coupling:
         c = b.rk4_coefficients(dt)
         t = state.t
         u_hat, s0 = state.fluid.u_hat, state.interface
+        y0 = b.spectral_unknown(s0)
         n_u0, n_p0, report, membrane0, rates0 = self._stage_rates(state.fluid, s0, t, dt)
         # stage a
         ua_hat, ua = fl.stage_combine(u_hat, (n_u0,), half)
-        pa_hat = c.E_half * s0.phi_hat + c.Q * n_p0
+        pa_hat = c.E_half * y0 + c.Q * n_p0
         fa = FluidState(t=t + 0.5 * dt, u_hat=ua_hat, u=ua)
         n_ua, n_pa, _, _, rates_a = self._stage_rates(fa, b.stage(s0, pa_hat, t + 0.5 * dt, ua), t, dt)
         # stage b
         ub_hat, ub = fl.stage_combine(u_hat, (n_ua,), half)
-        pb_hat = c.E_half * s0.phi_hat + c.Q * n_pa
+        pb_hat = c.E_half * y0 + c.Q * n_pa
         fb = FluidState(t=t + 0.5 * dt, u_hat=ub_hat, u=ub)
         n_ub, n_pb, _, _, rates_b = self._stage_rates(fb, b.stage(s0, pb_hat, t + 0.5 * dt, ub), t, dt)
         del fb, ub, ub_hat
@@ -299,18 +301,20 @@ class Coupling:
         n_ua += n_ub
         del n_ub
         new_hat, new_u = fl.stage_combine(u_hat, (n_u0, n_ua, n_uc), final)
-        phi_hat = c.E * s0.phi_hat + c.F1 * n_p0 + c.F2 * (n_pa + n_pb) + c.F3 * n_pc
+        y_new = c.E * y0 + c.F1 * n_p0 + c.F2 * (n_pa + n_pb) + c.F3 * n_pc
         fluid_new = FluidState(t=t + dt, u_hat=new_hat, u=new_u, history=(), dt_prev=dt)
-        interface_new = b.finish_stages(s0, phi_hat, t + dt, new_u, dt)
+        # the energy law integrated by the same stages (ETDRK4's weights at a zero symbol);
+        # the last entry is the held constraints' work on the fluid, which the backend books
+        step_rates = (rates0 + 2.0 * rates_a + 2.0 * rates_b + rates_c) / 6.0
+        interface_new = b.finish_stages(s0, y_new, t + dt, new_u, dt,
+                                        constraint_work=float(step_rates[4]) * dt)
         absorbed = 0.0
         if self.zone is not None and self.zone.interface_rate != 0:
             before = sum(b.energy(interface_new).values())
             interface_new = b.absorb(interface_new, self.zone.retention(dt))
             absorbed = float(sum(b.energy(interface_new).values()) - before)
         record = self._record(state, report, self._zone_power(state, membrane0, report))
-        # the energy law integrated by the same stages (ETDRK4's weights at a zero symbol)
-        step_rates = (rates0 + 2.0 * rates_a + 2.0 * rates_b + rates_c) / 6.0
-        record = replace(record, step_rates=tuple(float(v) for v in step_rates))
+        record = replace(record, step_rates=tuple(float(v) for v in step_rates[:4]))
         t_next = t + dt if t_new is None else t_new
         new = SimState(step=state.step + 1, t=t_next, fluid=fluid_new, interface=interface_new,
                        zone_energy_change=absorbed)
@@ -399,7 +403,8 @@ class Coupling:
             # the energy-stable step has no transport bound of its own: the backend's
             # bound is its no-flow one (for the SAV scheme, none)
             velocity = None if self._exchanges else getattr(state.fluid, "u", None)
-            bounds["backend"] = self.backend.max_stable_dt(state.interface, velocity)
+            bound = self.backend.staged_max_stable_dt if self._staged else self.backend.max_stable_dt
+            bounds["backend"] = bound(state.interface, velocity)
         return bounds
 
     def cfl_limit(self) -> float:
