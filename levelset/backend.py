@@ -213,6 +213,12 @@ class LevelSetState:
     tension_potential : array or None
         ``m μ_A`` on the nodes, the tension's potential per unit ``σ`` (its force is
         ``σ m μ_A ∇ρ``); ``None`` without the tension.
+    area_variation_hat : complex array or None
+        ``μ̂_A = S F[δA/δρ]`` (with the tension only).
+    constraint_rows : _ConstraintRows or None
+        The held constraints' variations, directions and Jacobian at this level, for the
+        staged step's constraint-holding source (:meth:`LevelSetBackend.stage_rate`);
+        ``None`` outside the staged step (made on first use there).
     """
 
     t: float
@@ -236,6 +242,8 @@ class LevelSetState:
     reinitialized: bool = False
     tension: float = 0.0
     tension_potential: np.ndarray | None = field(default=None, repr=False)
+    area_variation_hat: np.ndarray | None = field(default=None, repr=False)
+    constraint_rows: "_ConstraintRows | None" = field(default=None, repr=False)
     _transform: Any = field(default=None, repr=False)
     _cache: dict = field(default_factory=dict, repr=False)
 
@@ -264,9 +272,23 @@ class _Pending:
     energy_before_reinit: float | None = None  # E(ρ*) before a reinitialization
     projection: "_Projection | None" = None  # the Newton data, for further iterations
     filter_key: tuple | None = None  # a stage's coupling filter: its level's, not the state's own
-    staged: bool = False  # the level ends a coupled ETDRK4 step (its filter uses the staged constant)
+    staged: bool = False  # a level of the coupled ETDRK4 step (staged constant; the constraints' rows)
     energy_before_projection: float | None = None  # E(ρ*) before the projection (staged: exact booking)
     constraint_work: float = 0.0  # the tension's work on the fluid over the staged step
+
+
+@dataclass(frozen=True)
+class _ConstraintRows:
+    """The held constraints at one level: ``δX/δρ`` (spectral), the directions ``m d_X``, ``J``.
+
+    ``J_XY = ⟨δX/δρ, m d_Y⟩`` (``d_V = |∇Sρ|_δ``, a uniform normal displacement;
+    ``d_A = μ_A``), rows and columns in :data:`HELD_ORDER`.
+    """
+
+    holds: tuple
+    variations: tuple
+    directions: tuple
+    jacobian: np.ndarray
 
 
 @dataclass
@@ -603,11 +625,14 @@ class LevelSetBackend:
         T.backward(scaled, out=mu, overwrite_input=True, normalized=False)
         if not filtered:
             mu += factors[9] if m is None else T.backward(m * T.forward(factors[9]))
-        tension, mu_a = 0.0, None
+        tension, mu_a, mu_a_hat = 0.0, None, None
         if self._holds_area and self.area_tension:
             tension, mu_a_hat, mu_a = self._area_tension(phys, grad, mu, m)
             mu_hat += tension * mu_a_hat
             mu += tension * mu_a
+        rows = None
+        if pending is not None and pending.staged and (self._holds_area or self._holds_volume):
+            rows = self._constraint_rows(phys, mu_a_hat, m)
         energy_iface = bending + self.physics.penalty_energy(area, volume, a0, v0)
         reinit_change = projection_change = 0.0
         reinitialized = False
@@ -646,6 +671,8 @@ class LevelSetBackend:
             reinitialized=reinitialized,
             tension=tension,
             tension_potential=mu_a,
+            area_variation_hat=mu_a_hat,
+            constraint_rows=rows,
             _transform=T,
             **extra,
         )
@@ -956,29 +983,71 @@ class LevelSetBackend:
         stage).  FFTs: the complete level's 24 (35 with the area's tension).
         """
         return self._complete(t, rho_hat, level.area_target, level.volume_target,
-                              pending=_Pending(filter_key=level.coupling_filter), steps=level.steps)
+                              pending=_Pending(filter_key=level.coupling_filter, staged=True),
+                              steps=level.steps)
 
-    def stage_rate(self, state: LevelSetState, velocity: np.ndarray | None) -> np.ndarray:
-        """``N̂ = −m F[u·∇ρ]`` at a stage (1 FFT): the filtered transport of docs/levelset.md."""
+    def stage_rate(self, state: LevelSetState, velocity: np.ndarray | None) -> tuple[np.ndarray, float]:
+        """Return ``(N̂, P_c)`` at a stage: the transport with the held constraints' source, and its power.
+
+        ``N̂ = −m F[u·∇ρ] + Σ_X c_X m d̂_X`` with ``c`` solving ``J c = −r``,
+        ``r_X = ⟨δX/δρ, −m F[u·∇ρ]⟩``: the held functionals do not change along the
+        stage's rate (so the stages stay on the constraints to the scheme's order and the
+        projection after the step only removes the ``O(Δt⁵)`` drift).  ``P_c`` is the
+        power the constraints put into the energy law, which no energy term accounts
+        for: ``⟨μ_E, s⟩`` (the source's change of ``E``; ``μ_E = μ̂ − σ μ̂_A``, the
+        potential without the tension) plus ``σ⟨m μ_A ∇ρ, u⟩`` (the tension's work on
+        the fluid).  FFTs: 1 (the first step of a run: 6 more for its level's rows).
+        """
         if velocity is None:
-            return np.zeros_like(state.rho_hat)
+            return np.zeros_like(state.rho_hat), 0.0
+        g = self.grid
         n_hat = self._explicit_hat(state, velocity)
         m = self._coupling_filter(*state.coupling_filter)
         if m is not None:
             n_hat *= m
-        return n_hat
+        power = 0.0
+        if self._holds_area or self._holds_volume:
+            rows = state.constraint_rows
+            if rows is None:
+                phys, _ = self._derivatives(state.rho_hat, unfiltered_gradient=False)
+                rows = self._constraint_rows(phys, state.area_variation_hat, m)
+            rates = np.array([spectral.spectral_inner(g, v, n_hat) for v in rows.variations])
+            coef = newton_coefficients(rows.jacobian, rates)
+            source = sum(c * d for c, d in zip(coef, rows.directions))
+            n_hat += source
+            mu_e = state.potential_hat
+            if state.tension != 0.0 and state.area_variation_hat is not None:
+                mu_e = mu_e - state.tension * state.area_variation_hat
+            power += spectral.spectral_inner(g, mu_e, source)
+        if state.tension != 0.0 and state.tension_potential is not None:
+            adv = self._buffer("advection", "real")
+            kernels.dot3(np.ascontiguousarray(velocity), state.grad_rho, adv)
+            power += float(state.tension * np.vdot(adv.ravel(), state.tension_potential.ravel())
+                           * g.cell_volume)
+        return n_hat, float(power)
 
-    def constraint_power(self, state: LevelSetState, velocity: np.ndarray | None) -> float:
-        """Return ``σ⟨m μ_A ∇ρ, u⟩``: the power of the area's tension on the fluid (energy/time).
+    def _constraint_rows(self, phys: np.ndarray, mu_a_hat: np.ndarray | None,
+                         m: np.ndarray | None) -> _ConstraintRows:
+        """Return the held constraints' :class:`_ConstraintRows` from a level's ``(Sρ, ∇Sρ)``.
 
-        No FFT (a pass over the nodes); 0 without the tension or a flow.
+        FFTs: 2 forward for the volume (``w``, ``|∇Sρ|_δ``), 4 for the area unless its
+        ``μ̂_A`` is given (the tension's).
         """
-        if velocity is None or state.tension == 0.0 or state.tension_potential is None:
-            return 0.0
-        adv = self._buffer("advection", "real")
-        kernels.dot3(np.ascontiguousarray(velocity), state.grad_rho, adv)
-        return float(state.tension * np.vdot(adv.ravel(), state.tension_potential.ravel())
-                     * self.grid.cell_volume)
+        g, T = self.grid, self.transform
+        holds = tuple(w for w, on in zip(HELD_ORDER, (self._holds_volume, self._holds_area)) if on)
+        grad_s = phys[1:4]
+        w, dw, a = self._window_and_norm(phys[0], grad_s)
+        variations, directions = [], []
+        for which in holds:
+            if which == "volume":
+                variations.append(self._filtered(T.forward(w)))
+                d = T.forward(a)
+            else:
+                d = mu_a_hat if mu_a_hat is not None else self._area_variation_hat(w, dw, a, grad_s)
+                variations.append(d)
+            directions.append(d if m is None else m * d)
+        jac = np.array([[spectral.spectral_inner(g, v, d) for d in directions] for v in variations])
+        return _ConstraintRows(holds, tuple(variations), tuple(directions), jac)
 
     def finish_stages(self, level: LevelSetState, rho_hat: np.ndarray, t: float,
                       velocity: np.ndarray | None, dt: float, constraint_work: float = 0.0) -> LevelSetState:
@@ -988,10 +1057,12 @@ class LevelSetBackend:
         projection).  The stages integrate the energy law along the *unprojected* path
         to the scheme's order, so each upkeep is a jump booked exactly: a
         reinitialization ``E(ρ_R) − E(ρ*)``, the projection ``E(ρ⁺) − E(ρ_R)`` plus
-        ``constraint_work``, the tension's work on the fluid that the stages' quadrature
-        of :meth:`constraint_power` gave (the kinetic energy gained it; no energy of the
-        level set accounts for it).  The exact booking costs 10 FFTs (``E`` before the
-        projection).  A one-step scheme carries no history.
+        ``constraint_work``, the constraints' work that the stages' quadrature of the
+        power of :meth:`stage_rate` gave (the tension's on the fluid and the source's on
+        ``E``; no energy of the
+        level set accounts for it).  The exact booking costs 6 FFTs (``E`` before the
+        projection, whose geometry the projection reuses).  A one-step scheme carries no
+        history.
         """
         steps = level.steps + 1
         pending = _Pending(mu_hat=level.potential_hat, dt=float(dt), staged=True,
@@ -1151,7 +1222,9 @@ class LevelSetBackend:
             np.array(arrays["rho_hat"]),
             float(arrays["area_target"]),
             float(arrays["volume_target"]),
-            pending=_Pending(dt=float(np.atleast_1d(arrays.get("coupling_filter", np.zeros(4)))[3])),
+            # the filter the level was made with, as stored (a staged step's constant differs)
+            pending=_Pending(filter_key=tuple(float(v) for v in np.atleast_1d(
+                arrays.get("coupling_filter", np.array([0.0, math.inf, math.inf, 0.0]))))),
             history=history,
             velocities=velocities,
             steps=int(arrays["steps"]),

@@ -732,13 +732,13 @@ class PhaseFieldBackend:
         return self._complete(t, phi, phi_hat, terms, level.area_target, level.volume_target,
                               velocity=velocity)
 
-    def stage_rate(self, state: PhaseFieldState, velocity: np.ndarray | None) -> np.ndarray:
-        """``N̂ = F[−γξ − u·∇φ] − c φ̂`` at a stage (1 FFT)."""
-        return self._explicit_hat(state, velocity)
+    def stage_rate(self, state: PhaseFieldState, velocity: np.ndarray | None) -> tuple[np.ndarray, float]:
+        """``(N̂, 0)``: ``N̂ = F[−γξ − u·∇φ] − c φ̂`` at a stage (1 FFT).
 
-    def constraint_power(self, state: PhaseFieldState, velocity: np.ndarray | None) -> float:
-        """Return 0: the phase field's multipliers' work is booked with its projection."""
-        return 0.0
+        The multipliers' work is in the phase field's own energy law (booked with its
+        projection), so the constraints' extra power is 0.
+        """
+        return self._explicit_hat(state, velocity), 0.0
 
     def finish_stages(self, level: PhaseFieldState, phi_hat: np.ndarray, t: float,
                       velocity: np.ndarray | None, dt: float,

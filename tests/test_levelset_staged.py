@@ -8,16 +8,22 @@ in the 3D Taylor–Green flow (ν = 0.1, 24³) to t = 0.2:
 * without held constraints, ρ and u converge at fourth order (measured 4.1, 3.9 and 4.1,
   4.1 over Δt = 0.02 → 0.005 against Δt = 0.0025) and the ledger residual too (3.6e-6,
   1.9e-7, 1.1e-8 of the peak viscous dissipation);
-* with both constraints held (projected after the step) and the area's tension in the
-  force, the ledger still closes at fourth order (5.0e-5, 2.8e-6, 1.6e-7: rates 4.2, 4.1)
-  because each upkeep is booked as an exact jump plus the tension's work integrated by
-  the stages (``LevelSetBackend.finish_stages``); the trapezoid booking of the Jacobi
-  step gave 1.8e-2, 1.5e-2, 9.7e-3 here;
+* with both constraints held and the area's tension in the force, the stages carry the
+  constraints' source (``LevelSetBackend.stage_rate``) and ρ, u converge at fourth order
+  too (ρ: 7.0e-8, 4.2e-9, 2.4e-10; rates 4.1, 4.1; u 4.0, 4.1).  With the projection
+  after the step alone they converged at first order (1.1, 1.5), as the Jacobi step's do
+  (1.2, 1.6 at Δt = 0.005 → 0.00125);
+* the ledger closes at fourth order there (2.9e-6, 1.6e-7, 9.2e-9): each upkeep is booked
+  as an exact jump plus the constraints' work integrated by the stages
+  (``LevelSetBackend.finish_stages``); the Jacobi step's trapezoid booking, used here,
+  gave 1.8e-2, 1.5e-2, 9.7e-3;
 * the FFTs of a step are those derived in docs/levelset.md ("Stages");
 * a CFL above the Jacobi step's 0.2303 is accepted with the level set in the staged step.
 """
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 import pytest
@@ -75,22 +81,39 @@ def test_staged_level_set_is_fourth_order(transform_factory):
     assert np.all(ledger_rates > 3.5), (residuals, ledger_rates)
 
 
-def test_staged_ledger_closes_at_fourth_order_with_held_constraints(transform_factory):
+def test_staged_step_with_held_constraints_is_fourth_order(transform_factory):
+    """Both constraints held, the tension in the force: ρ, u and the ledger converge at fourth order."""
     T = transform_factory((N, N, N))
-    residuals = []
+    _, ref, _ = _run(T, "multipliers", 0.0025)
+    errors, residuals = [], []
     for dt in (0.02, 0.01, 0.005):
         _, s, residual = _run(T, "multipliers", dt)
+        errors.append((np.sqrt(np.mean((s.interface.rho - ref.interface.rho) ** 2)),
+                       np.sqrt(np.mean((s.fluid.u - ref.fluid.u) ** 2))))
         residuals.append(residual)
     assert s.interface.tension != 0.0  # the tension is in the force
-    assert s.interface.projection_energy_change != 0.0  # and the projection acted
-    rates = np.log2(np.array(residuals[:-1]) / np.array(residuals[1:]))
-    assert np.all(rates > 3.5), (residuals, rates)
+    assert s.interface.projection_energy_change != 0.0  # and the upkeep booked work
+    rates = np.log2(np.array(errors[:-1]) / np.array(errors[1:]))
+    assert np.all(rates > 3.5), (errors, rates)
+    ledger_rates = np.log2(np.array(residuals[:-1]) / np.array(residuals[1:]))
+    assert np.all(ledger_rates > 3.5), (residuals, ledger_rates)
     assert residuals[-1] < 1e-6
+    # the area and the volume are held to the projection's tolerance
+    assert abs(s.interface.area / s.interface.area_target - 1) < 1e-10
+    assert abs(s.interface.volume / s.interface.volume_target - 1) < 1e-10
 
 
-@pytest.mark.parametrize("mode, expected", [("off", 136), ("multipliers", 200)])
+@pytest.mark.parametrize("mode, expected", [("off", 136), ("multipliers", 198)])
 def test_staged_step_fft_count(mode, expected, transform_factory):
-    """Count the FFTs of one staged step (docs/levelset.md, "Stages")."""
+    """Count the FFTs of one staged step (docs/levelset.md, "Stages").
+
+    The fluid's ETDRK4 36, the 4 stage rates 1 each, and 4 complete levels (3 stages,
+    the new level) 24 each: 136.  Both constraints held with the tension: each level
+    adds the tension's 11 and the source's rows 2 (``w``, ``|∇Sρ|_δ``; ``μ̂_A`` is the
+    tension's), and the projection's exact booking 10 (``E`` before it; its first
+    evaluation reuses that geometry); at this step the stages hold the constraints to
+    the projection's tolerance, so it takes no Newton step: 36 + 4 + 4·37 + 10 = 198.
+    """
     from tests.test_phasefield_backend import _CountingTransform
 
     T = _CountingTransform(transform_factory((16, 16, 16)))
@@ -110,3 +133,25 @@ def test_staged_step_lifts_the_cfl_cap_for_the_level_set():
         "grid.n=24", 'backend.name="levelset"', 'time.scheme="etdrk4"', "time.cfl=0.8"]))
     assert a.coupling._staged
     assert a.coupling.cfl_limit() == pytest.approx(2 * np.sqrt(2) / np.pi)
+
+
+@pytest.mark.parametrize("mode", ["off", "multipliers"])
+def test_staged_level_set_resumes_bit_for_bit(mode, transform_factory):
+    """A level written and read back (the checkpoint's arrays) steps on exactly as the original.
+
+    Above the unstabilized bound, so that the level's coupling filter (made with the
+    staged constant) is not the identity and must come back as it was.
+    """
+    T = transform_factory((16, 16, 16))
+    c, s = _system(T, mode, n=16)
+    b = c.backend
+    dt = 2.0 * b.staged_max_stable_dt(s.interface, np.zeros((3, 16, 16, 16))) / 3.0
+    for _ in range(3):
+        s, _ = c.step(s, dt)
+    assert s.interface.coupling_filter[0] > 0  # the filter acts
+    restored = b.from_arrays({k: np.array(v) for k, v in b.to_arrays(s.interface).items()})
+    assert restored.coupling_filter == s.interface.coupling_filter
+    a, _ = c.step(s, dt)
+    r, _ = c.step(dataclasses.replace(s, interface=restored), dt)
+    assert np.array_equal(a.interface.rho_hat, r.interface.rho_hat)
+    assert np.array_equal(a.fluid.u_hat, r.fluid.u_hat)

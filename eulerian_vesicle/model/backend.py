@@ -268,15 +268,13 @@ class StagedBackend(InterfaceBackend[S], Protocol[S]):
         """Return the state of a stage ``y_hat`` of the step from ``level`` (no upkeep)."""
         ...
 
-    def stage_rate(self, state: S, velocity: np.ndarray | None) -> np.ndarray:
-        """Return ``N̂`` at a stage (spectral, a rate of ``y``)."""
-        ...
+    def stage_rate(self, state: S, velocity: np.ndarray | None) -> tuple[np.ndarray, float]:
+        """Return ``(N̂, P_c)`` at a stage: ``N̂`` (spectral, a rate of ``y``) and the held constraints' power.
 
-    def constraint_power(self, state: S, velocity: np.ndarray | None) -> float:
-        """Return the power the held constraints' forces put into the fluid at a stage (energy/time).
-
-        The multipliers' share of ``∫ f·u`` (a tension's): no energy of the backend
-        accounts for it, so the new level's upkeep books its work over the step.
+        ``P_c`` (energy/time) is what the multipliers put into the energy law that no
+        energy of the backend accounts for (a tension's work on the fluid, a
+        constraint-holding source's change of the energy); the new level's upkeep books
+        its stage quadrature (``finish_stages``'s ``constraint_work``).
         """
         ...
 
@@ -284,7 +282,7 @@ class StagedBackend(InterfaceBackend[S], Protocol[S]):
                       dt: float, constraint_work: float = 0.0) -> S:
         """Return the new level from the step's combined ``y_hat`` (upkeep done and booked).
 
-        ``constraint_work``: the stages' quadrature of :meth:`constraint_power` times ``dt``.
+        ``constraint_work``: the stages' quadrature of the power of :meth:`stage_rate` times ``dt``.
         """
         ...
 

@@ -261,9 +261,10 @@ class Coupling:
         if self.zone is not None:
             zone_power = (report.force_power
                           - spectral.dot(membrane, fluid_state.u) * self.fluid.grid.cell_volume)
+        n_iface, constraint_power = b.stage_rate(iface, fluid_state.u)
         rates = np.array([report.viscous_dissipation, b.dissipation(iface), report.force_power, zone_power,
-                          b.constraint_power(iface, fluid_state.u)])
-        return n_u, b.stage_rate(iface, fluid_state.u), report, membrane, rates
+                          constraint_power])
+        return n_u, n_iface, report, membrane, rates
 
     def _staged_step(self, state: SimState, dt: float, t_new: float | None) -> tuple[SimState, LevelRecord]:
         """One ETDRK4 step of fluid and membrane together (``docs/coupling.md``).
