@@ -1086,7 +1086,7 @@ class LevelSetBackend:
         rho_hat = self.transform.forward(rho)
         new = self._complete(
             state.t, rho_hat, state.area_target, state.volume_target,
-            pending=_Pending(dt=state.coupling_filter[3]),
+            pending=_Pending(filter_key=state.coupling_filter),  # the level's filter, kept
             history=state.history, velocities=state.velocities, steps=state.steps,
         )
         return replace(

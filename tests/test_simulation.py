@@ -328,3 +328,28 @@ def test_every_field_of_a_level_is_checkpointed(tmp_path):
         assert np.array_equal(back.interface.phi, state.interface.phi)
         assert [h for _, h in back.fluid.history] == [h for _, h in state.fluid.history]
         np.testing.assert_allclose(back.fluid.u, state.fluid.u, rtol=0, atol=1e-13)
+
+
+def test_ruler_warnings_are_shown_once_and_summed_up(recwarn):
+    """An under-resolved surface warns at its first output; later ones are counted, summed up at the end."""
+    import warnings
+
+    from eulerian_vesicle.run.observers import SurfaceObserver
+
+    obs = SurfaceObserver(1)
+
+    def message(n, t):
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            warnings.warn(f"measure_surface: the surface is under-resolved on {n} faces (h = 0.1)",
+                          RuntimeWarning)
+        obs._digest(caught[0], t)
+
+    warnings.simplefilter("always")
+    for i, t in enumerate((0.1, 0.2, 0.3)):
+        message(4 + i, t)
+    shown = [str(w.message) for w in recwarn]
+    assert shown == ["measure_surface: the surface is under-resolved on 4 faces (h = 0.1)"]
+    obs.close()
+    last = str(recwarn[-1].message)
+    assert "again at 2 later outputs (t = 0.2 to 0.3)" in last

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 import sys
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar, Iterable, Mapping, Protocol, runtime_checkable
@@ -177,15 +178,52 @@ class SurfaceObserver(Observer):
 
             geometry.warm_up(assembly.backend.indicator_profile)
 
+    def __init__(self, every: int = 1) -> None:
+        super().__init__(every)
+        self._repeats: dict[str, list] = {}  # warning kind → [count, first t, last t]
+
     def observe(self, out: Output) -> Mapping[str, Any]:
-        """Return the mesh columns of the output's surface."""
-        m = out.surface()
+        """Return the mesh columns of the output's surface.
+
+        The ruler's warnings (an under-resolved surface) are shown once per kind; later
+        ones are counted and summed up when the run closes: the columns
+        ``thinnest_*_cells`` and ``events.csv`` hold them output by output.
+        """
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            m = out.surface()
+        for w in caught:
+            self._digest(w, out.state.t)
         h = min(out.assembly.grid.spacing)
         return {"mesh_area": m.area, "mesh_volume": m.volume, "mesh_bending_energy": m.bending_energy,
                 "mesh_gauss_integral": m.gauss_integral, "euler_characteristic": m.euler_characteristic,
                 "genus": m.genus, "components": m.components,
                 "thinnest_inside_cells": _cells(m.thinnest_inside, h),
                 "thinnest_outside_cells": _cells(m.thinnest_outside, h)}
+
+
+    def _digest(self, w: warnings.WarningMessage, t: float) -> None:
+        """Show a warning the first time its kind (its text before the first digit) occurs; count the rest."""
+        text = str(w.message)
+        kind = text[:next((i for i, c in enumerate(text) if c.isdigit()), len(text))].rstrip()
+        seen = self._repeats.get(kind)
+        if seen is None:
+            self._repeats[kind] = [0, t, t]
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+        else:
+            if seen[0] == 0:
+                seen[1] = t
+            seen[0] += 1
+            seen[2] = t
+
+    def close(self) -> None:
+        """Sum up the warnings shown once and repeated later."""
+        for kind, (count, first, last) in self._repeats.items():
+            if count:
+                warnings.warn(f"{kind} ...: again at {count} later outputs (t = {first:.6g} to "
+                              f"{last:.6g}); diagnostics.csv and events.csv hold each output's figures",
+                              RuntimeWarning, stacklevel=2)
+        self._repeats = {}
 
 
 def _cells(length: float, h: float) -> float | None:
