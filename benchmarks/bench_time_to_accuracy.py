@@ -16,6 +16,7 @@ runs) at which each scheme reaches 1e-4, 1e-6, 1e-8 and 1e-10.  Runs that go uns
 (advective CFL beyond the scheme's interval) are listed as such.  Usage::
 
     python benchmarks/bench_time_to_accuracy.py [--sizes 64 128] [--repeats 3] [--threads 2]
+        [--reference-steps 400] [--max-steps N]
 """
 
 from __future__ import annotations
@@ -111,11 +112,14 @@ def time_to(level: float, points: list[tuple[float, float]]) -> float:
     return math.nan
 
 
-def measure(n: int, repeats: int, threads: int | None, effort: str, dt_max: float) -> None:
+def measure(n: int, repeats: int, threads: int | None, effort: str, dt_max: float,
+            reference_steps: int = REFERENCE_STEPS, max_steps: int | None = None) -> None:
     """Print each scheme's error and wall time per step on Taylor–Green at ``n``³, and its time to each level.
 
-    The step is halved from ``dt_max`` until the error is below :data:`FLOOR`; wall times are
-    medians of ``repeats`` runs.
+    The step is halved from ``dt_max`` until the error is below :data:`FLOOR` (or a run
+    would take more than ``max_steps`` steps); wall times are medians of ``repeats``
+    runs, the first being the run that measured the error.  The reference is the plain
+    RK4 at ``Δt = 1/reference_steps``.
     """
     from eulerian_vesicle.model.fluid import NavierStokes
     from eulerian_vesicle.numerics.fft import default_threads, make_transform
@@ -129,7 +133,7 @@ def measure(n: int, repeats: int, threads: int | None, effort: str, dt_max: floa
                                       0 * z))
     plain = PlainRK4(n, threads)
     t0 = time.perf_counter()
-    e_ref = plain.run(u0, T_END / REFERENCE_STEPS)
+    e_ref = plain.run(u0, T_END / reference_steps)
     ref_wall = time.perf_counter() - t0
 
     def run(scheme: str, dt: float) -> tuple[float, float]:
@@ -152,18 +156,21 @@ def measure(n: int, repeats: int, threads: int | None, effort: str, dt_max: floa
     # the step sequence of each scheme: halve until the error is below FLOOR
     steps: dict[str, list[float]] = {}
     errors: dict[tuple[str, float], float] = {}
+    walls: dict[tuple[str, float], list[float]] = {}
     for scheme in SCHEMES:
         dt, seq = dt_max, []
         while True:
-            err, _ = run(scheme, dt)
+            err, wall = run(scheme, dt)
             seq.append(dt)
             errors[(scheme, dt)] = err
+            walls[(scheme, dt)] = [wall]
             if (math.isfinite(err) and err < FLOOR) or dt < 1e-3:
+                break
+            if max_steps is not None and round(2 * T_END / dt) > max_steps:
                 break
             dt /= 2
         steps[scheme] = seq
-    walls: dict[tuple[str, float], list[float]] = {}
-    for _ in range(repeats):
+    for _ in range(repeats - 1):
         for i in range(max(len(s) for s in steps.values())):
             for scheme in SCHEMES:
                 if i < len(steps[scheme]):
@@ -172,7 +179,8 @@ def measure(n: int, repeats: int, threads: int | None, effort: str, dt_max: floa
 
     h = 2 * math.pi / n
     print(f"Taylor-Green {n}^3, nu = {VISCOSITY}, E(t = 1) = {e_ref:.13f} by the plain RK4 at dt = "
-          f"1/{REFERENCE_STEPS} ({ref_wall:.1f} s); wall times: median of {repeats} runs")
+          f"1/{reference_steps} ({ref_wall:.1f} s); wall times: median of {repeats} runs"
+          + (f"; no run beyond {max_steps} steps" if max_steps else ""))
     print(f"{'scheme':>7} {'dt':>9} {'CFL':>6} {'|E - E_ref|':>12} {'order':>6} {'wall s':>9}")
     for scheme in SCHEMES:
         prev = None
@@ -198,10 +206,14 @@ def main() -> None:
     p.add_argument("--threads", type=int, default=None)
     p.add_argument("--effort", default="FFTW_MEASURE")
     p.add_argument("--dt-max", type=float, default=0.2, help="the largest step tried (default 0.2)")
+    p.add_argument("--reference-steps", type=int, default=REFERENCE_STEPS,
+                   help=f"steps of the plain RK4 reference to t = 1 (default {REFERENCE_STEPS})")
+    p.add_argument("--max-steps", type=int, default=None,
+                   help="stop halving a scheme's step before a run of more steps (default: no cap)")
     args = p.parse_args()
     print(machine_line(args.threads, args.effort))
     for n in args.sizes:
-        measure(n, args.repeats, args.threads, args.effort, args.dt_max)
+        measure(n, args.repeats, args.threads, args.effort, args.dt_max, args.reference_steps, args.max_steps)
 
 
 if __name__ == "__main__":

@@ -12,8 +12,9 @@
    The jet sets ``max|u| = 50π``.
 3. **Cost against accuracy** on the same scene: each composition at 0.8 × its largest
    stable step to the paper's t = 0.0257, every output measured; the bending energy of
-   the zero level at ``--t-compare`` and the hole's opening time against the default
-   composition at a quarter of its largest stable step; stepping wall time.
+   the zero level at ``--t-compare`` and the hole's opening time against the same
+   backend's default composition at a quarter of its largest stable step; stepping wall
+   time.
 
 Steps are fixed (``time.dt``) so that the limit measured is the scheme's, not the
 controller's; ``time.output_interval`` is the run's length in part 2.
@@ -44,7 +45,7 @@ COMPOSITIONS = {
                                        'phasefield.scheme="etd2"'],
     "phase field SAV, energy-stable": ['backend.name="phasefield"', 'time.coupling="energy-stable"'],
     "level set, fluid ETD3": ['backend.name="levelset"'],
-    "level set, fluid ETDRK4": ['backend.name="levelset"', 'time.scheme="etdrk4"'],
+    "level set, staged ETDRK4": ['backend.name="levelset"', 'time.scheme="etdrk4"'],
 }
 #: Steps of a Taylor–Green stability probe (an unstable mode grows by |g|^steps).
 TG_STEPS = 200
@@ -57,6 +58,11 @@ JET_SPEED = 50 * math.pi
 STEP_FRACTION = 0.8
 #: The reference of part 3: the default composition at this fraction of its largest stable step.
 REFERENCE_FRACTION = 0.25
+
+
+def backend_of(label: str) -> str:
+    """Return the backend of a composition (``COMPOSITIONS[label]``'s ``backend.name``)."""
+    return next(v.split("=", 1)[1].strip('"') for v in COMPOSITIONS[label] if v.startswith("backend.name="))
 
 
 def fixed_step_scene(name: str, out: Path) -> Path:
@@ -172,20 +178,22 @@ def main() -> None:
               f"time.dt={dt!r}", f"time.output_interval={k * dt!r}"]
         return Variant(scene, tuple(ov), {"composition": label, "tag": tag, "dt": dt})
 
-    default = next(iter(COMPOSITIONS))
-    if default not in compositions:
-        raise SystemExit("the reference composition (the phase field's default) must be among --backends")
+    # each backend against its own default composition at a fraction of its largest stable
+    # step: the two models' energies differ (F = 2E per level, a diffuse against a sharp surface)
+    defaults = {backend_of(k): k for k in reversed(list(compositions))}
     vs = [variant(k, STEP_FRACTION * v, "run") for k, v in limits.items() if math.isfinite(v)]
-    ref_v = variant(default, REFERENCE_FRACTION * limits[default], "reference")
-    rows = study.run([*vs, ref_v])
-    ref = rows[-1]
-    d = Study.diagnostics(ref)
-    t_ref, e_ref_series = floats(d, "t"), floats(d, "mesh_bending_energy")
-    e_ref = float(np.interp(t_cmp, t_ref, e_ref_series))
-    hole_ref, _ = hole_opening(ref)
+    ref_vs = {b: variant(k, REFERENCE_FRACTION * limits[k], "reference") for b, k in defaults.items()
+              if math.isfinite(limits[k])}
+    rows = study.run([*vs, *ref_vs.values()])
+    refs = {}
+    for b, r in zip(ref_vs, rows[len(vs):]):
+        d = Study.diagnostics(r)
+        e_ref = float(np.interp(t_cmp, floats(d, "t"), floats(d, "mesh_bending_energy")))
+        refs[b] = (e_ref, hole_opening(r)[0])
     acc_rows = []
-    for r in rows[:-1]:
+    for r in rows[:len(vs)]:
         ok = r["status"] == "completed"
+        e_ref, hole_ref = refs.get(backend_of(r["composition"]), (math.nan, math.nan))
         dd = Study.diagnostics(r)
         e = float(np.interp(t_cmp, floats(dd, "t"), floats(dd, "mesh_bending_energy"))) if ok else math.nan
         hole, _ = hole_opening(r) if ok else (math.nan, 0)
@@ -212,8 +220,11 @@ def main() -> None:
         + markdown_table(stab_rows, ["composition", "largest stable dt", "CFL", "limit"],
                          {"largest stable dt": ".3g", "CFL": ".3g"}),
         f"## Cost against accuracy at {STEP_FRACTION} × each largest stable step (to t = {t_end:g})\n\n"
-        f"Reference: the default composition at {REFERENCE_FRACTION} × its largest stable step "
-        f"(bending {e_ref:.6g} at t = {t_cmp:g}; hole at t = {hole_ref:.6g}).\n\n"
+        f"Reference: each backend's default composition (its first above) at {REFERENCE_FRACTION} × its "
+        "largest stable step ("
+        + "; ".join(f"{b}: bending {e:.6g} at t = {t_cmp:g}, hole at t = {hole:.6g}"
+                    for b, (e, hole) in refs.items())
+        + ").\n\n"
         + markdown_table(acc_rows, ["composition", "dt", "status", "steps", "bending error", "hole t",
                                     "hole t error", "stepping_s"],
                          {"dt": ".3g", "bending error": ".3g", "hole t": ".5g",
