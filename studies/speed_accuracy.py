@@ -1,7 +1,9 @@
 """Speed against accuracy: what each backend's error costs, on the paper's scene.
 
-For each backend, over N, ε/h (phase field) and the CFL number, the errors against the
-finest run of the same backend:
+For each backend, over N, ε/h (phase field), the time scheme (``--schemes``: the Jacobi
+step's ETD3, the coupled ETDRK4 step; :data:`SCHEMES`) and the CFL number up to each
+scheme's largest stable one, the errors against the finest run of the same backend (the
+default scheme at CFL 0.1):
 
 * bending energy of the zero level (the common ruler, ``mesh_bending_energy``) at the
   comparison time ``--t-compare`` (default 0.0139, a snapshot of the paper's: from
@@ -44,6 +46,16 @@ from eulerian_vesicle.run.harness import Study, Variant, variant_grid  # noqa: E
 from eulerian_vesicle.run.scene import load_scene  # noqa: E402
 
 LEVELS = (0.01, 0.05, 0.10)
+#: The time schemes compared (``time.scheme``), each at CFL numbers up to its largest
+#: stable one, and the keys a backend needs with it: ``etd3`` is every backend's default
+#: (the Jacobi step; CFL ≤ 0.2303), ``etdrk4`` the coupled ETDRK4 step (CFL ≤ 0.9003),
+#: which the phase field takes with its ETD2 scheme (its SAV step keeps an
+#: Adams–Bashforth-3 transport, ``docs/coupling.md``).
+SCHEMES = {
+    "etd3": {"cfl": [0.1, 0.2], "quick_cfl": [0.2], "with": {}},
+    "etdrk4": {"cfl": [0.4, 0.8], "quick_cfl": [0.8],
+               "with": {"phasefield": {"phasefield.scheme": ["etd2"]}}},
+}
 #: Outputs of the short run that measures a variant's peak memory in a fresh process.
 MEMORY_PROBE_OUTPUTS = 3
 
@@ -90,19 +102,21 @@ def hole_time_error(t_run: float, t_ref: float) -> float:
     return math.inf if math.isfinite(t_run) or math.isfinite(t_ref) else math.nan
 
 
-def cheapest_per_level(table, backend: str, key: str) -> list[dict]:
+def cheapest_per_level(table, backend: str, key: str, scheme: str | None = None) -> list[dict]:
     """Return, for each of :data:`LEVELS`, the cheapest run of ``backend`` that reaches it.
 
     The cheapest is the run with the least stepping time whose ``key`` error is at most
-    that level ("not reached" when none is).
+    that level ("not reached" when none is); among the runs of ``scheme`` only, if given.
     """
     out = []
     for level in LEVELS:
-        ok = [t for t in table if t["backend"] == backend and t[key] <= level]
+        ok = [t for t in table if t["backend"] == backend and t[key] <= level
+              and (scheme is None or t["scheme"] == scheme)]
         c = min(ok, key=lambda t: t["stepping_s"]) if ok else None
         out.append({"backend": backend, "error ≤": f"{level:.0%}", **(
-            {"N": c["N"], "eps/h": c["eps/h"], "cfl": c["cfl"], "stepping_s": c["stepping_s"],
-             "wall_s": c["wall_s"], "error": c[key]} if c else {"N": "not reached"})})
+            {"scheme": c["scheme"], "N": c["N"], "eps/h": c["eps/h"], "cfl": c["cfl"],
+             "stepping_s": c["stepping_s"], "wall_s": c["wall_s"], "error": c[key]}
+            if c else {"scheme": scheme or "", "N": "not reached"})})
     return out
 
 
@@ -132,25 +146,29 @@ def main() -> None:
                                                     "help": "the level set's reference grid "
                                                             "(default --finest)"}),
                              ("--scene", {"default": "disc_in_jet_outflow",
-                                          "help": "the scene (default: the paper's, with its z boundary)"})])
+                                          "help": "the scene (default: the paper's, with its z boundary)"}),
+                             ("--schemes", {"nargs": "+", "choices": list(SCHEMES), "default": list(SCHEMES),
+                                            "help": "the time schemes (default: all)"})])
     backends = args.backends or available_backends()
     if args.quick:
-        sizes, finest, widths, cfls = [24, 32], 40, [2.5, 3.0], [0.2]
+        sizes, finest, widths = [24, 32], 40, [2.5, 3.0]
         fixed = ["time.t_end=0.003", "time.output_interval=0.0005", "output.ply=false"]
         t_cmp = 0.0025
     else:
-        sizes, finest, widths, cfls = (args.sizes or [32, 48, 64], args.finest or 96, [2.0, 2.5, 3.0],
-                                       [0.1, 0.2])
+        sizes, finest, widths = args.sizes or [32, 48, 64], args.finest or 96, [2.0, 2.5, 3.0]
         fixed = ["output.ply=false"] + ([f"time.t_end={args.t_end}"] if args.t_end else [])
         t_cmp = args.t_compare
     study = Study(args.out, workers=args.workers, scheduler=args.scheduler)
     variants: list[Variant] = []
     for b in backends:
         ns = args.levelset_sizes if (b == "levelset" and args.levelset_sizes and not args.quick) else sizes
-        axes = {"backend.name": [b], "grid.n": ns, "time.cfl": cfls}
-        if b == "phasefield":
-            axes["phasefield.interface_width_cells"] = widths
-        variants += variant_grid(args.scene, axes, fixed=fixed)
+        for scheme in args.schemes:
+            spec = SCHEMES[scheme]
+            axes = {"backend.name": [b], "grid.n": ns, "time.scheme": [scheme],
+                    "time.cfl": spec["quick_cfl" if args.quick else "cfl"], **spec["with"].get(b, {})}
+            if b == "phasefield":
+                axes["phasefield.interface_width_cells"] = widths
+            variants += variant_grid(args.scene, axes, fixed=fixed)
     finest_of = {b: (args.levelset_finest if b == "levelset" and args.levelset_finest and not args.quick
                      else finest)
                  for b in backends}
@@ -176,7 +194,8 @@ def main() -> None:
         err_shape = max(err_e, abs(m["area_drift"] - ref["area_drift"]),
                         abs(m["volume_drift"] - ref["volume_drift"]))
         err = max(err_shape, 0.0 if math.isnan(err_t) else err_t)
-        table.append({"backend": b, "N": r["grid.n"], "eps/h": r.get("phasefield.interface_width_cells", ""),
+        table.append({"backend": b, "scheme": r["time.scheme"], "N": r["grid.n"],
+                      "eps/h": r.get("phasefield.interface_width_cells", ""),
                       "cfl": r["time.cfl"], "status": r["status"], "bending error": err_e,
                       "area drift": m["area_drift"], "volume drift": m["volume_drift"], "hole t": m["hole_t"],
                       "hole t error": err_t,
@@ -188,15 +207,21 @@ def main() -> None:
     Study.write_table(table, args.out / "speed_accuracy.csv")
     fig, axes = figure(1, 2, size=(5.2, 4.0))
     cheapest, cheapest_shape = [], []
+    per_scheme = []
     for b in backends:
         cheapest += cheapest_per_level(table, b, "error")
         cheapest_shape += cheapest_per_level(table, b, "shape error")
+        for scheme in args.schemes:
+            per_scheme += cheapest_per_level(table, b, "error", scheme)
         pts = [(t["stepping_s"], t["error"], t) for t in table
                if t["backend"] == b and math.isfinite(t["error"])]
         if not pts:
             continue
         color = f"C{backends.index(b)}"
-        axes[0][0].loglog([p[0] for p in pts], [max(p[1], 1e-12) for p in pts], "o", alpha=0.4, color=color)
+        for scheme, marker in zip(args.schemes, "os^v"):
+            mine = [p for p in pts if p[2]["scheme"] == scheme]
+            axes[0][0].loglog([p[0] for p in mine], [max(p[1], 1e-12) for p in mine], marker, alpha=0.4,
+                              color=color, label=f"{b}, {scheme}")
         front = pareto(pts)
         axes[0][0].loglog([p[0] for p in front], [max(p[1], 1e-12) for p in front], "-", lw=2, color=color,
                           label=f"{b}: Pareto front")
@@ -221,15 +246,21 @@ def main() -> None:
         f"{MEMORY_PROBE_OUTPUTS} outputs (surface measurements included) in a fresh process, "
         "interpreter and libraries included.",
         "## Cheapest setting per error level\n\n"
-        + markdown_table(cheapest, ["backend", "error ≤", "N", "eps/h", "cfl", "stepping_s", "wall_s",
-                                    "error"],
+        + markdown_table(cheapest, ["backend", "error ≤", "scheme", "N", "eps/h", "cfl", "stepping_s",
+                                    "wall_s", "error"],
+                         {"stepping_s": ".1f", "wall_s": ".1f", "error": ".2e"}),
+        "## Cheapest setting per error level and time scheme (`time.scheme`; etdrk4 = the coupled "
+        "ETDRK4 step)\n\n"
+        + markdown_table(per_scheme, ["backend", "scheme", "error ≤", "N", "eps/h", "cfl", "stepping_s",
+                                      "wall_s", "error"],
                          {"stepping_s": ".1f", "wall_s": ".1f", "error": ".2e"}),
         "## Cheapest setting per error level, shape only (bending energy, area and volume drift; no hole "
         "time)\n\n"
-        + markdown_table(cheapest_shape, ["backend", "error ≤", "N", "eps/h", "cfl", "stepping_s", "wall_s",
-                                          "error"],
+        + markdown_table(cheapest_shape, ["backend", "error ≤", "scheme", "N", "eps/h", "cfl", "stepping_s",
+                                          "wall_s", "error"],
                          {"stepping_s": ".1f", "wall_s": ".1f", "error": ".2e"}),
-        "## All runs\n\n" + markdown_table(table, ["backend", "N", "eps/h", "cfl", "status", "bending error",
+        "## All runs\n\n" + markdown_table(table, ["backend", "scheme", "N", "eps/h", "cfl", "status",
+                                                    "bending error",
                                                     "area drift", "volume drift", "hole t", "hole t error",
                                                     "stepping_s", "wall_s", "peak MiB"],
                                            {"bending error": ".2e", "area drift": "+.2e",
