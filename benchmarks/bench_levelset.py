@@ -23,7 +23,7 @@ it the backend's own bound ``max_stable_dt`` at the start.
 
 Usage::
 
-    python benchmarks/bench_levelset.py [--sizes 32 64] [--repeats 3] [--threads N]
+    python benchmarks/bench_levelset.py [--sizes 32 64] [--repeats 3] [--threads N] [--scheme etdrk4]
     python benchmarks/bench_levelset.py --stability [--sizes 32 64] [--free] [--scheme etdrk4]
 """
 
@@ -81,8 +81,21 @@ RELAXATION = (
 PAPER = ("disc_in_jet_outflow", [])
 
 
+def _scheme_overrides(backend: str) -> list[str]:
+    """``--scheme`` for the cost runs: ``time.scheme``, and the phase field's staged ETD2 with ``etdrk4``."""
+    scheme = os.environ.get("BENCH_LEVELSET_SCHEME")
+    if not scheme:
+        return []
+    out = [f'time.scheme="{scheme}"']
+    if scheme == "etdrk4" and backend == "phasefield":
+        out.append('phasefield.scheme="etd2"')
+    if scheme == "etdrk4":
+        out.append("time.cfl=0.8")  # the coupled ETDRK4 step at its own CFL, not the scene's 0.2
+    return out
+
+
 def _time_run(scene, backend, n, repeats, threads, effort):
-    a, T = _assemble(scene[0], backend, n, threads, effort, scene[1])
+    a, T = _assemble(scene[0], backend, n, threads, effort, [*scene[1], *_scheme_overrides(backend)])
     c = a.coupling
     s = a.initial_state()
     if a.fluid_is_dynamic and getattr(s.fluid, "u", None) is not None and not np.any(s.fluid.u):
@@ -109,9 +122,10 @@ def _time_run(scene, backend, n, repeats, threads, effort):
         "fft_s": float(np.median(fft_s)),
         "reinitialized": reinit,
         "steps": repeats * block,
+        "dt": dt,
     }
     out["ratio"] = out["step_s"] / (out["ffts"] * out["fft_s"])
-    if backend == "levelset":
+    if backend == "levelset" and not c._staged:  # the Jacobi step's own interface part
         b = a.backend
         u = s.fluid.u
         it, ic, isec = [], [], []
@@ -232,7 +246,8 @@ def main() -> None:
     p.add_argument("--effort", default="FFTW_MEASURE")
     p.add_argument("--stability", action="store_true")
     p.add_argument("--free", action="store_true", help="--stability with the constraints off")
-    p.add_argument("--scheme", default=None, help="--stability with this time.scheme (e.g. etdrk4: staged)")
+    p.add_argument("--scheme", default=None,
+                   help="this time.scheme (e.g. etdrk4: the coupled ETDRK4 step; the phase field with ETD2)")
     p.add_argument("--one", type=int, help=argparse.SUPPRESS)
     args = p.parse_args()
     from eulerian_vesicle.numerics.fft import default_threads
@@ -245,12 +260,12 @@ def main() -> None:
             print(json.dumps(measure(args.one, args.repeats, threads, args.effort)))
         return
     print(machine_line(args.threads, args.effort))
+    if args.scheme:
+        os.environ["BENCH_LEVELSET_SCHEME"] = args.scheme
     if args.stability:
         os.environ["BENCH_LEVELSET_STABILITY"] = "1"
         if args.free:
             os.environ["BENCH_LEVELSET_FREE"] = "1"
-        if args.scheme:
-            os.environ["BENCH_LEVELSET_SCHEME"] = args.scheme
         rows = [measure_in_subprocess(__file__, n, 1, args.threads, args.effort) for n in args.sizes]
         print(f"{'N':>5} {'stabilization':>13} {'dt_stable':>10} {'max_stable_dt':>13} {'ratio':>6}")
         for r in rows:
@@ -276,7 +291,7 @@ def main() -> None:
                 q = r[f"{label}_{backend}"]
                 extra = (
                     f"{q['interface_ratio']:>11.2f} ({q['interface_ffts']} FFTs)"
-                    if backend == "levelset"
+                    if "interface_ratio" in q
                     else ""
                 )
                 re = f"{q['reinitialized']}/{q['steps']}" if backend == "levelset" else ""
@@ -288,7 +303,9 @@ def main() -> None:
             ls, pf = r[f"{label}_levelset"], r[f"{label}_phasefield"]
             print(
                 f"{n:>5} {label:>10} level set ÷ phase field: step {ls['step_s'] / pf['step_s']:.2f}, "
-                f"FFT counts {ls['ffts'] / pf['ffts']:.2f}"
+                f"FFT counts {ls['ffts'] / pf['ffts']:.2f}; at half each one's bound, Δt "
+                f"{ls['dt']:.3g} and {pf['dt']:.3g}: seconds per unit time "
+                f"{(ls['step_s'] / ls['dt']) / (pf['step_s'] / pf['dt']):.2f}"
             )
 
 

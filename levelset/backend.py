@@ -85,11 +85,13 @@ __all__ = [
     "window_heaviside",
 ]
 
-#: With projected constraints (area or volume multipliers) the stabilized bending bound
-#: is capped at this multiple of the unstabilized one.  Measured (ellipsoid relaxation,
-#: ν = 1, both projected, 300 fixed steps): the largest stable step is 3.6× the
-#: unstabilized bound at 24³ (0.0275 against 0.0077) and 14.7× at 32³; without the cap
-#: the reported bound (0.061 at 24³) was above the measured limit.
+#: With projected constraints (area or volume multipliers) the Jacobi step's stabilized
+#: bending bound is capped at this multiple of the unstabilized one.  Measured (ellipsoid
+#: relaxation, ν = 1, both projected, 300 fixed steps): the largest stable step is 3.6×
+#: the unstabilized bound at 24³ (0.0275 against 0.0077) and 14.7× at 32³; without the
+#: cap the reported bound (0.061 at 24³) was above the measured limit.  The staged step
+#: (constraints held in its stage rates) is stable to 1.53 at 24³ and 0.88 at 32³ with
+#: the stabilization, 7.3 and 8.2 times its uncapped bound (0.209, 0.108): it has no cap.
 SMEREKA_PROJECTED_GAIN = 3.0
 
 #: The level spacing ``s`` (the reinitialization's trigger, the stabilization's cutoff)
@@ -1182,10 +1184,11 @@ class LevelSetBackend:
         k = kp if alpha > 0 else k_max
         cb = gain * BENDING_STABILITY_CONSTANT
         bending = cb / math.sqrt(self._omega2(k, sigma))
-        if alpha > 0 and (self._holds_area or self._holds_volume):
+        if alpha > 0 and (self._holds_area or self._holds_volume) and not staged:
             # the projections are a backwards curvature motion the factor does not see:
             # with them the stabilized bound is capped at a measured multiple of the
-            # unstabilized one (SMEREKA_PROJECTED_GAIN)
+            # unstabilized one (SMEREKA_PROJECTED_GAIN); the staged step holds the
+            # constraints in its stage rates instead, and needs no cap (measured)
             plain = cb / math.sqrt(self._omega2(k_max, sigma))
             bending = min(bending, SMEREKA_PROJECTED_GAIN * plain)
         return min(bound, bending)

@@ -155,3 +155,31 @@ def test_staged_level_set_resumes_bit_for_bit(mode, transform_factory):
     r, _ = c.step(dataclasses.replace(s, interface=restored), dt)
     assert np.array_equal(a.interface.rho_hat, r.interface.rho_hat)
     assert np.array_equal(a.fluid.u_hat, r.fluid.u_hat)
+
+
+def test_staged_relaxation_is_stable_at_its_bound():
+    """The ellipsoid relaxation (Navier–Stokes, ν = 1, both constraints held), 24³, at the staged bound.
+
+    The staged bound there is 0.209, 3.9 times the Jacobi step's uncapped one (measured
+    largest stable step 1.53, ``benchmarks/bench_levelset.py --stability --scheme
+    etdrk4``): 40 steps (to t = 8.4) stay bounded, the energy falls and the area stays
+    on its target.
+    """
+    from eulerian_vesicle.run.assembly import assemble
+    from eulerian_vesicle.run.scene import load_scene
+
+    a = assemble(load_scene("ellipsoid_relaxation", backend="levelset", overrides=[
+        "grid.n=24", 'fluid.model="navier-stokes"', "fluid.viscosity=1.0", 'flow.kind="zero"',
+        'time.scheme="etdrk4"']))
+    assert a.coupling._staged
+    s = a.initial_state()
+    e0 = a.backend.energy(s.interface)["bending"]
+    dt = a.backend.staged_max_stable_dt(s.interface, np.zeros((3, 24, 24, 24)))
+    assert 0.1 < dt < 1.53
+    energies = []
+    for _ in range(40):
+        s, rec = a.coupling.step(s, dt)
+        assert np.isfinite(rec.kinetic_energy) and rec.kinetic_energy < 1e-2
+        energies.append(rec.interface_energy["bending"])
+    assert energies[-1] < e0
+    assert abs(s.interface.area / s.interface.area_target - 1) < 1e-10
