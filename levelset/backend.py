@@ -20,7 +20,8 @@ upkeep changes, booked in its own column.
 opposite sign of the text after (5.3) (:mod:`levelset.energy` derives it).
 
 The module implements :class:`LevelSetBackend`: the initial profile, the transport
-(ETD3, with the bending stabilization), the complete level (geometry, force, energy;
+(ETD3, with the bending stabilization; or the coupled ETDRK4 step's stages, with the
+held constraints' source in each stage rate), the complete level (geometry, force, energy;
 compiled passes in :mod:`levelset.kernels`), the upkeep (reinitialization, constraint
 projection) and its booking, the step bounds and the checkpoint.  Each choice, with its
 derivation, its parameters and their measurements, is described in ``docs/levelset.md``:
