@@ -18,7 +18,8 @@ Method ``'closest-point'``: high-order closest points (Chopp, SIAM J. Sci. Compu
 2. **Nearest seed.**  Each node's nearest seed (a periodic k-d tree,
    :class:`scipy.spatial.cKDTree` with ``boxsize``) starts it within ``≈ h/2`` of its foot
    point.
-3. **Newton refinement** of the foot point ``x`` of node ``y`` (nodes with
+3. **Newton refinement** (compiled, :mod:`levelset._reinit_kernels`; the numpy
+   reference is :func:`_newton_foot_points`) of the foot point ``x`` of node ``y`` (nodes with
    ``|d| < REFINE_WIDTHS · λ`` only; farther out ``g`` is flat to ``g' < 2e-3`` and the
    seed distance is kept): ``x ← y + s n̂(x)``, ``s = (−ρ(x) − ∇ρ(x)·(y − x))/|∇ρ(x)|``,
    whose fixed point is the orthogonal foot point, ``REFINE_ITERATIONS`` times.
@@ -122,6 +123,19 @@ def _newton_foot_points(
     return x, lam
 
 
+def _compiled_foot_points(interp: LocalInterpolator, y: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """:func:`_newton_foot_points` in one compiled pass (:mod:`levelset._reinit_kernels`); returns ``x``."""
+    from . import _reinit_kernels
+
+    p1 = interp.order + 1
+    coef = np.ascontiguousarray(interp._deriv_coef[2].reshape(p1, 3, p1).transpose(1, 0, 2))
+    out = np.array(x, dtype=float, order="C")
+    _reinit_kernels.foot_points(interp._flat, interp._strides, np.asarray(interp.shape, dtype=np.int64),
+                                interp.origin, interp.spacing, coef, np.ascontiguousarray(y, dtype=float),
+                                out, REFINE_ITERATIONS)
+    return out
+
+
 def signed_distance(grid: Grid, rho: np.ndarray, refine_width: float, cap: float = np.inf) -> np.ndarray:
     """Return the signed distance (positive where ``ρ > 0``) to ``{ρ = 0}`` at every node.
 
@@ -149,7 +163,11 @@ def signed_distance(grid: Grid, rho: np.ndarray, refine_width: float, cap: float
     lengths = np.asarray(grid.lengths)
     tree = cKDTree(_wrap(seeds, grid), boxsize=lengths)
     nodes = _node_points(grid, np.ones(grid.shape, dtype=bool))
-    dist, nearest = tree.query(_wrap(nodes, grid), k=1, distance_upper_bound=cap)
+    # the query is the largest part left once the foot points are compiled: threaded like the kernels
+    import numba
+
+    dist, nearest = tree.query(_wrap(nodes, grid), k=1, distance_upper_bound=cap,
+                               workers=numba.get_num_threads())
     far = ~np.isfinite(dist)
     dist[far] = cap
     refine = dist < refine_width
@@ -157,7 +175,7 @@ def signed_distance(grid: Grid, rho: np.ndarray, refine_width: float, cap: float
     x = seeds[nearest[refine]]
     # minimum image of the seed relative to its node
     x = y + (np.mod(x - y + lengths / 2, lengths) - lengths / 2)
-    x, lam = _newton_foot_points(interp, y, x)
+    x = _compiled_foot_points(interp, y, x)
     dist[refine] = np.sqrt(np.einsum("mi,mi->m", y - x, y - x))
     sign = np.where(rho.reshape(-1) > 0, 1.0, -1.0)
     return (sign * dist).reshape(grid.shape)

@@ -430,9 +430,9 @@ def test_compile_stamps_follow_the_kernel_sources(tmp_path, monkeypatch):
     import numba.core.config
 
     monkeypatch.setattr(numba.core.config, "CACHE_DIR", str(tmp_path / "cache"))
-    assert compilation.pending(["fluid", "levelset"]) == ["fluid", "levelset"]
+    assert compilation.pending(["fluid", "levelset.kernels"]) == ["fluid", "levelset.kernels"]
     compilation.mark_compiled(["fluid"])
-    assert compilation.pending(["fluid", "levelset"]) == ["levelset"]
+    assert compilation.pending(["fluid", "levelset.kernels"]) == ["levelset.kernels"]
     path = compilation.stamp_path("fluid")
     assert str(tmp_path / "cache") in str(path) and path.exists()
     assert compilation.notice([]) is None and "about" in compilation.notice(["geometry"])
