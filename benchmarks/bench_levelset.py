@@ -21,10 +21,17 @@ above 1 or a bending energy 10 % above its start) by bisection, with and without
 bending stabilization, and the exponent ``p`` of ``Δt_max ∝ h^p`` between sizes; beside
 it the backend's own bound ``max_stable_dt`` at the start.
 
+``--bounds``: the paper's scene to its end at the coupled step bound, counting the bound
+that sets each step (the level set's split into its advective and its bending part).
+
+``--scheme etdrk4`` (any mode): the coupled ETDRK4 step (``time.scheme``; CFL 0.8 in the
+cost and bounds runs; the phase field with its ETD2 scheme).
+
 Usage::
 
     python benchmarks/bench_levelset.py [--sizes 32 64] [--repeats 3] [--threads N] [--scheme etdrk4]
     python benchmarks/bench_levelset.py --stability [--sizes 32 64] [--free] [--scheme etdrk4]
+    python benchmarks/bench_levelset.py --bounds [--sizes 64] [--scheme etdrk4]
 """
 
 from __future__ import annotations
@@ -237,6 +244,34 @@ def stability(n: int, threads: int) -> dict:
     return out
 
 
+def active_bounds(n: int, threads: int) -> dict:
+    """Run the paper's scene at ``N = n`` to its end at the bound; count the bound that sets each step.
+
+    The level set's own bound is split into its advective part and its bending part.
+    """
+    from eulerian_vesicle.numerics.timestepping import advective_bound
+    from levelset.backend import COURANT_FORM, STAGED_GAIN
+
+    a, _ = _assemble(PAPER[0], "levelset", n, threads, "FFTW_ESTIMATE",
+                     [*PAPER[1], *_scheme_overrides("levelset")])
+    c, b, g = a.coupling, a.backend, a.grid
+    cfl, t_end = a.scene.time.cfl, a.scene.time.t_end
+    s = a.initial_state()
+    counts: dict[str, int] = {}
+    t0 = time.perf_counter()
+    while s.t < t_end * (1 - 1e-12):
+        bounds = c.step_bounds(s, cfl)
+        which = min(bounds, key=bounds.get)
+        if which == "backend":
+            gain = STAGED_GAIN if c._staged else 1.0
+            own = advective_bound(s.fluid.u, g.spacing, gain * b.cfl, form=COURANT_FORM)
+            which = "level set: advection" if bounds["backend"] >= own * (1 - 1e-12) else "level set: bending"
+        counts[which] = counts.get(which, 0) + 1
+        s, _ = c.step(s, min(min(bounds.values()), t_end - s.t))
+    return {"N": n, "staged": c._staged, "cfl": cfl, "steps": sum(counts.values()), "counts": counts,
+            "wall_s": time.perf_counter() - t0}
+
+
 def main() -> None:
     """Run each size in a subprocess and print the tables."""
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -248,6 +283,8 @@ def main() -> None:
     p.add_argument("--free", action="store_true", help="--stability with the constraints off")
     p.add_argument("--scheme", default=None,
                    help="this time.scheme (e.g. etdrk4: the coupled ETDRK4 step; the phase field with ETD2)")
+    p.add_argument("--bounds", action="store_true",
+                   help="the paper's scene to its end at the bound: which bound sets each step")
     p.add_argument("--one", type=int, help=argparse.SUPPRESS)
     args = p.parse_args()
     from eulerian_vesicle.numerics.fft import default_threads
@@ -256,12 +293,22 @@ def main() -> None:
         threads = args.threads or default_threads(args.one**3)
         if os.environ.get("BENCH_LEVELSET_STABILITY"):
             print(json.dumps(stability(args.one, threads)))
+        elif os.environ.get("BENCH_LEVELSET_BOUNDS"):
+            print(json.dumps(active_bounds(args.one, threads)))
         else:
             print(json.dumps(measure(args.one, args.repeats, threads, args.effort)))
         return
     print(machine_line(args.threads, args.effort))
     if args.scheme:
         os.environ["BENCH_LEVELSET_SCHEME"] = args.scheme
+    if args.bounds:
+        os.environ["BENCH_LEVELSET_BOUNDS"] = "1"
+        for n in args.sizes:
+            r = measure_in_subprocess(__file__, n, 1, args.threads, args.effort)
+            print(f"N = {r['N']}, {'staged ETDRK4' if r['staged'] else 'Jacobi'} step, CFL {r['cfl']}: "
+                  f"{r['steps']} steps to the end ({r['wall_s']:.0f} s, no measurement); the bound that set "
+                  "each: " + ", ".join(f"{k} {v}" for k, v in sorted(r["counts"].items())))
+        return
     if args.stability:
         os.environ["BENCH_LEVELSET_STABILITY"] = "1"
         if args.free:
