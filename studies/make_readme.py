@@ -15,7 +15,8 @@ from pathlib import Path
 #: The comparison studies (``studies/*.py``) and their result folders first, then the
 #: per-backend calibrations (``studies/calibration/*.py``); other folders follow by name.
 ORDER = ["paper_scene", "paper_scene_outflow", "equilibria", "energy_law", "curvature", "topology",
-         "speed_accuracy", "stability", "stability_energy_stable", "coupled_step", "time_schemes",
+         "speed_accuracy_schemes", "speed_accuracy", "stability", "stability_energy_stable", "coupled_step",
+         "time_schemes",
          "volume_leak", "phasefield_step_cost", "phasefield_epsilon_bias", "phasefield_stability",
          "levelset_stability"]
 #: Where the studies live: the comparisons, then the calibrations.
@@ -37,6 +38,9 @@ STALE = {
                           "`python studies/calibration/levelset_stability.py`.",
     "phasefield_epsilon_bias": "The script moved to `studies/calibration/phasefield_epsilon_bias.py` (its "
                                "numbers stand).",
+    "speed_accuracy": "Written before the time-scheme axis (every run the default ETD3 step, the level set "
+                      "before its stages, its reinitialization compiled and its tension in the force); "
+                      "`speed_accuracy_schemes` has both schemes, at N = 32, 48 against 64³.",
     "phasefield_step_cost": "The script moved to `studies/calibration/phasefield_step_cost.py` (its numbers "
                             "stand).",
 }
