@@ -151,7 +151,7 @@ def main() -> None:
                                             "help": "the time schemes (default: all)"})])
     backends = args.backends or available_backends()
     if args.quick:
-        sizes, finest, widths = [24, 32], 40, [2.5, 3.0]
+        sizes, finest, widths = [24], 32, [2.5]  # the files and every column, not a front
         fixed = ["time.t_end=0.003", "time.output_interval=0.0005", "output.ply=false"]
         t_cmp = 0.0025
     else:
