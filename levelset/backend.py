@@ -86,13 +86,15 @@ __all__ = [
     "window_heaviside",
 ]
 
-#: With projected constraints (area or volume multipliers) the Jacobi step's stabilized
-#: bending bound is capped at this multiple of the unstabilized one.  Measured (ellipsoid
-#: relaxation, ν = 1, both projected, 300 fixed steps): the largest stable step is 3.6×
-#: the unstabilized bound at 24³ (0.0275 against 0.0077) and 14.7× at 32³; without the
-#: cap the reported bound (0.061 at 24³) was above the measured limit.  The staged step
-#: (constraints held in its stage rates) is stable to 1.53 at 24³ and 0.88 at 32³ with
-#: the stabilization, 7.3 and 8.2 times its uncapped bound (0.209, 0.108): it has no cap.
+#: With the area held by the projection alone (``area_tension=False``) the Jacobi step's
+#: stabilized bending bound is capped at this multiple of the unstabilized one.  Measured
+#: (ellipsoid relaxation, ν = 1, both projected, no tension, 300 fixed steps): the largest
+#: stable step is 3.6× the unstabilized bound at 24³ (0.0275 against 0.0077) and 14.7× at
+#: 32³; without the cap the reported bound (0.061 at 24³) was above the measured limit.
+#: With the tension in the force (the default) the same relaxation is stable to 0.477 at
+#: 24³ and 0.182 at 32³, 7.8 and 6.1 times the uncapped bound (0.061, 0.030); the staged
+#: step (constraints held in its stage rates) to 1.53 and 0.88, 7.3 and 8.2 times its
+#: uncapped bound (0.209, 0.108).  Neither is capped.
 SMEREKA_PROJECTED_GAIN = 3.0
 
 #: The level spacing ``s`` (the reinitialization's trigger, the stabilization's cutoff)
@@ -1185,11 +1187,12 @@ class LevelSetBackend:
         k = kp if alpha > 0 else k_max
         cb = gain * BENDING_STABILITY_CONSTANT
         bending = cb / math.sqrt(self._omega2(k, sigma))
-        if alpha > 0 and (self._holds_area or self._holds_volume) and not staged:
-            # the projections are a backwards curvature motion the factor does not see:
-            # with them the stabilized bound is capped at a measured multiple of the
-            # unstabilized one (SMEREKA_PROJECTED_GAIN); the staged step holds the
-            # constraints in its stage rates instead, and needs no cap (measured)
+        if alpha > 0 and self._holds_area and not self.area_tension and not staged:
+            # an area held by the projection alone is a backwards curvature motion the
+            # factor does not see: the stabilized bound is capped at a measured multiple
+            # of the unstabilized one (SMEREKA_PROJECTED_GAIN); with the tension in the
+            # force, or in the staged step (the constraints in its stage rates), no cap
+            # is needed (measured)
             plain = cb / math.sqrt(self._omega2(k_max, sigma))
             bending = min(bending, SMEREKA_PROJECTED_GAIN * plain)
         return min(bound, bending)

@@ -122,10 +122,12 @@ def test_stabilization_is_the_identity_below_the_unstabilized_bound(transform_fa
 
 
 def test_stabilized_bound_holds_with_projected_constraints(transform_factory):
-    """With both constraints projected the stabilized bound is capped, and stable at the reported bound.
+    """With both constraints held the stabilized bound holds: uncapped with the tension, capped without.
 
-    The cap is ``SMEREKA_PROJECTED_GAIN`` × the unstabilized bound (uncapped it was 0.061
-    at 24³, above the measured limit 0.0275): the relaxation is stable at the reported bound.
+    With the area's tension in the force (the default) the bound is the uncapped 0.061 at
+    24³ (measured stable to 0.477) and the relaxation is stable there; with the area held
+    by the projection alone it is capped at ``SMEREKA_PROJECTED_GAIN`` × the unstabilized
+    bound (uncapped it was above the measured limit 0.0275).
     """
     from eulerian_vesicle.model.backend import ConstraintSpec
     from levelset.backend import SMEREKA_PROJECTED_GAIN
@@ -133,6 +135,10 @@ def test_stabilized_bound_holds_with_projected_constraints(transform_factory):
     held = MembranePhysics(area=ConstraintSpec("multipliers"), volume=ConstraintSpec("multipliers"))
     _, _, b, s = _relax(24, 1e-3, "smereka", 1, transform_factory, physics=held)
     bound = b.max_stable_dt(s.interface, np.zeros((3, 24, 24, 24)))
-    assert bound <= SMEREKA_PROJECTED_GAIN * BENDING_STABILITY_CONSTANT / b.bending_frequency() * (1 + 1e-12)
+    plain = BENDING_STABILITY_CONSTANT / b.bending_frequency()
+    assert bound > 1.01 * SMEREKA_PROJECTED_GAIN * plain
     ok, kinetic, _, _ = _relax(24, bound, "smereka", 300, transform_factory, physics=held)
     assert ok, kinetic
+    b.area_tension = False
+    capped = b.max_stable_dt(s.interface, np.zeros((3, 24, 24, 24)))
+    assert capped <= SMEREKA_PROJECTED_GAIN * plain * (1 + 1e-12)
