@@ -687,3 +687,26 @@ def test_edges_that_load():
     with pytest.warns(SceneWarning, match="'phasefield.cfl' = 0.3"):
         parse_scene(base(phasefield__scheme="etd2", phasefield__cfl=0.3))
     assert parse_scene(base(), origin="/tmp/my scene (2).toml").name == "my_scene__2_"
+
+
+def test_per_backend_time_table():
+    """``[time.<backend>]`` sets the running backend's step numerics; an override of a common key wins.
+
+    The shipped paper scene runs the level set in the coupled ETDRK4 step and the phase
+    field in the default one; the resolved scene keeps the merged table only.
+    """
+    from eulerian_vesicle.run.scene import BACKEND_TIME_KEYS
+
+    pf = load_scene("disc_in_jet_outflow")
+    ls = load_scene("disc_in_jet_outflow", backend="levelset")
+    assert (pf.time.scheme, pf.time.cfl) == ("etd3", 0.2)
+    assert (ls.time.scheme, ls.time.cfl) == ("etdrk4", 0.8)
+    assert not any(isinstance(v, dict) for v in ls.raw["time"].values())
+    assert parse_scene(ls.raw).time == ls.time  # the resolved scene reads back as an equal one
+    over = load_scene("disc_in_jet_outflow", backend="levelset", overrides=["time.cfl=0.1"])
+    assert (over.time.scheme, over.time.cfl) == ("etdrk4", 0.1)
+    assert "cfl" in BACKEND_TIME_KEYS and "t_end" not in BACKEND_TIME_KEYS
+    with pytest.raises(SceneError, match=r"\[time\.levelst\]"):
+        load_scene("disc_in_jet_outflow", overrides=["time.levelst.cfl=0.5"])
+    with pytest.raises(SceneError, match="time.levelset.t_end"):
+        load_scene("disc_in_jet_outflow", overrides=["time.levelset.t_end=1.0"])

@@ -385,6 +385,37 @@ def _top_keys() -> tuple[str, ...]:
 
 
 _TIME_KEYS = ("t_end", "dt", "cfl", "output_interval", "dt_max", "dt_min", "coupling", "scheme")
+#: The ``[time]`` keys a scene may set per backend, in ``[time.<backend>]``: the step's
+#: numerics (the run's length and its outputs stay common to both backends).
+BACKEND_TIME_KEYS = ("scheme", "cfl", "dt", "dt_max", "dt_min", "coupling")
+
+
+def _merge_backend_time(doc: dict) -> None:
+    """Replace ``[time]``'s per-backend sub-tables by the running backend's values (in place).
+
+    ``[time.<backend>]`` holds what that backend's runs take instead of the common
+    ``[time]`` keys (:data:`BACKEND_TIME_KEYS`), so that one scene file gives each model
+    its own best step while ``backend.name`` still swaps the model.  The resolved scene
+    keeps the merged table only: it says what ran.
+    """
+    t = doc.get("time")
+    if not isinstance(t, dict):
+        return
+    subs = {k: t.pop(k) for k in list(t) if isinstance(t[k], dict)}
+    names = _backend_names()
+    for k, sub in subs.items():
+        if k not in names:
+            raise SceneError(f"scene table '[time.{k}]': a per-backend time table is named after a backend "
+                             f"({', '.join(names)}); the common time keys go in [time] itself")
+        bad = sorted(set(sub) - set(BACKEND_TIME_KEYS))
+        if bad:
+            raise SceneError(f"scene key 'time.{k}.{bad[0]}' = {sub[bad[0]]!r}: not a per-backend time key; "
+                             f"[time.{k}] may set {', '.join(BACKEND_TIME_KEYS)} (the others are common, "
+                             "in [time])")
+    backend = doc.get("backend")
+    running = backend.get("name") if isinstance(backend, dict) else None
+    if running in subs:
+        t.update(subs[running])
 _CONSTRAINT_KEYS = ("constraint", "target", "stiffness")
 
 _FLOW_PARAMS = {
@@ -724,6 +755,7 @@ def parse_scene(doc: Mapping[str, Any], origin: str = "<scene>") -> Scene:
     name = top.get("name", str, _safe_name(Path(origin).stem), check=_name_rule)
     description = top.get("description", str, "")
     grid = _parse_grid(top.sub("grid", required=True, allowed=("n", "length")))
+    _merge_backend_time(doc)
     time = _parse_time(top.sub("time", required=True, allowed=_TIME_KEYS), grid)
     ft = top.sub("fluid", allowed=("model", "viscosity"))
     fluid = FluidConfig(
@@ -945,6 +977,12 @@ def apply_overrides(doc: Mapping[str, Any], overrides: list[str]) -> dict:
             if not isinstance(node, dict):
                 raise SceneError(f"override {item!r}: '{k}' is not a table")
         node[keys[-1]] = _parse_value(text.strip())
+        if len(keys) == 2 and keys[0] == "time":
+            # an override of a common time key applies to every backend: it replaces the
+            # per-backend values ([time.<backend>]) of the same key
+            for sub in doc["time"].values():
+                if isinstance(sub, dict):
+                    sub.pop(keys[1], None)
     return doc
 
 
