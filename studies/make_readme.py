@@ -38,8 +38,8 @@ STALE = {
                           "`python studies/calibration/levelset_stability.py`.",
     "phasefield_epsilon_bias": "The script moved to `studies/calibration/phasefield_epsilon_bias.py` (its "
                                "numbers stand).",
-    "speed_accuracy": "Written before the time-scheme axis (every run the default ETD3 step, the level set "
-                      "before its stages, its reinitialization compiled and its tension in the force); "
+    "speed_accuracy": "Written before the time-scheme axis (every run the default ETD3 step), and before the "
+                      "level set's stages, its compiled reinitialization and its tension in the force; "
                       "`speed_accuracy_schemes` has both schemes, at N = 32, 48 against 64³.",
     "phasefield_step_cost": "The script moved to `studies/calibration/phasefield_step_cost.py` (its numbers "
                             "stand).",

@@ -120,6 +120,28 @@ def cheapest_per_level(table, backend: str, key: str, scheme: str | None = None)
     return out
 
 
+def verdict(cheapest: list[dict], label: str) -> str:
+    """Return, per error level, which backend reaches it for less stepping time (and with which scheme)."""
+    lines = []
+    for level in LEVELS:
+        tag = f"{level:.0%}"
+        rows = [r for r in cheapest if r["error ≤"] == tag and r["N"] != "not reached"]
+        if not rows:
+            lines.append(f"- {label} ≤ {tag}: neither backend reaches it.")
+            continue
+        rows.sort(key=lambda r: r["stepping_s"])
+        best = rows[0]
+        what = f"{best['backend']} ({best['scheme']}, N = {best['N']}, {best['stepping_s']:.1f} s)"
+        if len(rows) == 1:
+            lines.append(f"- {label} ≤ {tag}: only the {what} reaches it.")
+        else:
+            other = rows[1]
+            lines.append(f"- {label} ≤ {tag}: the {what} is cheaper than the {other['backend']} "
+                         f"({other['scheme']}, N = {other['N']}, {other['stepping_s']:.1f} s), "
+                         f"{other['stepping_s'] / best['stepping_s']:.1f}×.")
+    return "\n".join(lines)
+
+
 def pareto(points):
     """Points (cost, error, row) not dominated in both."""
     front, best = [], math.inf
@@ -173,7 +195,8 @@ def main() -> None:
                      else finest)
                  for b in backends}
     refs = {b: Variant(args.scene,
-                       tuple(fixed) + (f'backend.name="{b}"', f"grid.n={finest_of[b]}", "time.cfl=0.1"),
+                       tuple(fixed) + (f'backend.name="{b}"', f"grid.n={finest_of[b]}", 'time.scheme="etd3"',
+                                       "time.cfl=0.1"),
                        {"backend.name": b, "grid.n": finest_of[b], "time.cfl": 0.1}) for b in backends}
     rows = study.run(variants + list(refs.values()))
     ref_rows = {b: rows[len(variants) + k] for k, b in enumerate(backends)}
@@ -245,6 +268,9 @@ def main() -> None:
         + "  Peak memory: the peak resident set of the same variant run for its first "
         f"{MEMORY_PROBE_OUTPUTS} outputs (surface measurements included) in a fresh process, "
         "interpreter and libraries included.",
+        "## Verdict (computed from the tables below)\n\n" + verdict(cheapest, "error")
+        + "\n" + verdict(cheapest_shape, "shape error") + "\n\nBoth backends' Pareto fronts are on one "
+        "figure (`pareto.png`, one marker per time scheme).",
         "## Cheapest setting per error level\n\n"
         + markdown_table(cheapest, ["backend", "error ≤", "scheme", "N", "eps/h", "cfl", "stepping_s",
                                     "wall_s", "error"],
