@@ -24,8 +24,10 @@ it the backend's own bound ``max_stable_dt`` at the start.
 ``--bounds``: the paper's scene to its end at the coupled step bound, counting the bound
 that sets each step (the level set's split into its advective and its bending part).
 
-``--scheme etdrk4`` (any mode): the coupled ETDRK4 step (``time.scheme``; CFL 0.8 in the
-cost and bounds runs; the phase field with its ETD2 scheme).
+``--scheme etd3`` / ``etdrk4`` (any mode): every run in the Jacobi step at CFL 0.2, or in
+the coupled ETDRK4 step at CFL 0.8 (the phase field with its ETD2 scheme); without it
+each backend runs as the scene has it (the paper's scene runs the level set in the
+coupled ETDRK4 step, ``[time.levelset]``).
 
 Usage::
 
@@ -96,8 +98,8 @@ def _scheme_overrides(backend: str) -> list[str]:
     out = [f'time.scheme="{scheme}"']
     if scheme == "etdrk4" and backend == "phasefield":
         out.append('phasefield.scheme="etd2"')
-    if scheme == "etdrk4":
-        out.append("time.cfl=0.8")  # the coupled ETDRK4 step at its own CFL, not the scene's 0.2
+    # each scheme at its own CFL (a common override replaces the scene's per-backend values)
+    out.append("time.cfl=0.8" if scheme == "etdrk4" else "time.cfl=0.2")
     return out
 
 
