@@ -102,6 +102,9 @@ DEFAULT_CFL = 0.2
 MEMORY_FIELDS = {
     "backend.levelset": 54.0,       # ρ̂, ρ, the curvature terms, the localized energy's arrays
     "coupled.levelset": 37.0,       # the velocities of the transport history, the force
+    # the coupled ETDRK4 step's stage levels and rates (measured: the paper's scene at 64³,
+    # peak 545.2 MiB staged against 511.2 MiB in the Jacobi step, 17 fields of 2 MiB)
+    "coupled.levelset.staged": 17.0,
 }
 
 
@@ -218,6 +221,8 @@ def memory(config: LevelSetConfig, ctx: BackendContext) -> dict[str, float]:
     parts = {"backend.levelset": MEMORY_FIELDS["backend.levelset"]}
     if ctx.dynamic:
         parts["coupled.levelset"] = MEMORY_FIELDS["coupled.levelset"]
+        if ctx.time_scheme == "etdrk4" and ctx.coupling == "jacobi":
+            parts["coupled.levelset.staged"] = MEMORY_FIELDS["coupled.levelset.staged"]
     return parts
 
 

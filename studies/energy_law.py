@@ -68,6 +68,12 @@ def main() -> None:
                                             'membrane.area.constraint="off"',
                                             'membrane.volume.constraint="off"']))
         relax += [{**r, "backend.name": "levelset, upkeep off"} for r in off]
+        # the coupled ETDRK4 step (docs/levelset.md, section 5): its upkeep booked as exact
+        # jumps plus the stages' quadrature of the constraints' work
+        staged = study.run(variant_grid("ellipsoid_relaxation",
+                                        {"backend.name": ["levelset"], "time.dt": dts},
+                                        fixed=[*relax_fixed, 'time.scheme="etdrk4"']))
+        relax += [{**r, "backend.name": "levelset, staged ETDRK4"} for r in staged]
 
     # 1. time series on the paper's scene
     fig, axes = figure(2, len(backends), size=(5.2, 3.4))
