@@ -140,11 +140,14 @@ def main() -> None:
         "## Ledger residual against Δt (relaxation in a viscous fluid)\n\n" + markdown_table(
             order_rows, ["backend", "dt", "max abs residual", "rate", "status"],
             {"max abs residual": ".3e", "rate": ".2f"}),
-        "The residual of each step is O(Δt²) for the coupled ETD step with the trapezoidal ledger; "
-        "the start-up steps (exponential Euler, then ETD2) are excluded from the order.  The level "
-        "set's upkeep — reinitialization every 5 steps and the projection that holds its 'multipliers' "
-        "constraints — is booked exactly but at the corrected level; 'levelset, upkeep off' is the same "
-        "relaxation with no reinitialization and no constraints: the order of the coupled step alone.",
+        "Orders expected: the phase field's default SAV step is first order; the level set's Jacobi "
+        "step (ETD3 fluid, AB3 transport) with the trapezoidal ledger second order, its start-up steps "
+        "(exponential Euler, then ETD2) excluded; the coupled ETDRK4 step, whose ledger is the stages' "
+        "own quadrature, fourth.  The level set's upkeep: in the Jacobi step a reinitialization is "
+        "booked exactly and the projection that holds its 'multipliers' constraints as its work by the "
+        "trapezoidal rule (docs/levelset.md, section 3); in the staged step both are exact jumps plus "
+        "the constraints' work integrated by the stages (section 5).  'levelset, upkeep off' is the "
+        "Jacobi relaxation with no reinitialization and no constraints: the order of the step alone.",
         "Figures: `energy_paper_scene.png`, `residual_order.png`; data: `energy_law.csv`, "
         "`residual_order.csv`.",
     ]
