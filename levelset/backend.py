@@ -279,7 +279,7 @@ class _Pending:
     filter_key: tuple | None = None  # a stage's coupling filter: its level's, not the state's own
     staged: bool = False  # a level of the coupled ETDRK4 step (staged constant; the constraints' rows)
     energy_before_projection: float | None = None  # E(ρ*) before the projection (staged: exact booking)
-    constraint_work: float = 0.0  # the tension's work on the fluid over the staged step
+    constraint_work: float = 0.0  # the constraints' work over the staged step (tension on u, source on E)
 
 
 @dataclass(frozen=True)
@@ -643,7 +643,7 @@ class LevelSetBackend:
         reinitialized = False
         if pending is not None and pending.staged:
             # the stages integrate the unprojected path: each upkeep is a jump, booked exactly,
-            # and the tension's work on the fluid (the stages' quadrature) with the projection
+            # and the constraints' work (the stages' quadrature) with the projection
             before = pending.energy_before_projection
             after_reinit = energy_iface if before is None else before
             projection_change = pending.constraint_work + (0.0 if before is None else energy_iface - before)
@@ -985,7 +985,8 @@ class LevelSetBackend:
 
         Every stage of a step shares ``level``'s coupling filter, so that the force and
         the transport of each stage see the same ``m`` (the exchange stays exact at every
-        stage).  FFTs: the complete level's 24 (35 with the area's tension).
+        stage).  FFTs: the complete level's 24 (37 with both constraints held and the
+        tension: its 11, the source's rows 2).
         """
         return self._complete(t, rho_hat, level.area_target, level.volume_target,
                               pending=_Pending(filter_key=level.coupling_filter, staged=True),
