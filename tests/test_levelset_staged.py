@@ -65,37 +65,36 @@ def _run(transform, mode, dt):
     return c, s, max(abs(r.ledger_residual) for r in rows) / scale
 
 
-def test_staged_level_set_is_fourth_order(transform_factory):
-    T = transform_factory((N, N, N))
-    c, ref, _ = _run(T, "off", 0.0025)
+def _refinement(transform, mode):
+    """Run Δt = 0.02, 0.01, 0.005 against Δt = 0.0025; return the last run's state and the rates.
+
+    The rates are those of the rms errors of (ρ, u) and of the ledger residual.
+    """
+    c, ref, _ = _run(transform, mode, 0.0025)
     assert c._staged
     errors, residuals = [], []
     for dt in (0.02, 0.01, 0.005):
-        _, s, residual = _run(T, "off", dt)
+        _, s, residual = _run(transform, mode, dt)
         errors.append((np.sqrt(np.mean((s.interface.rho - ref.interface.rho) ** 2)),
                        np.sqrt(np.mean((s.fluid.u - ref.fluid.u) ** 2))))
         residuals.append(residual)
     rates = np.log2(np.array(errors[:-1]) / np.array(errors[1:]))
-    assert np.all(rates > 3.5), (errors, rates)
     ledger_rates = np.log2(np.array(residuals[:-1]) / np.array(residuals[1:]))
+    return s, errors, rates, residuals, ledger_rates
+
+
+def test_staged_level_set_is_fourth_order(transform_factory):
+    _, errors, rates, residuals, ledger_rates = _refinement(transform_factory((N, N, N)), "off")
+    assert np.all(rates > 3.5), (errors, rates)
     assert np.all(ledger_rates > 3.5), (residuals, ledger_rates)
 
 
 def test_staged_step_with_held_constraints_is_fourth_order(transform_factory):
     """Both constraints held, the tension in the force: ρ, u and the ledger converge at fourth order."""
-    T = transform_factory((N, N, N))
-    _, ref, _ = _run(T, "multipliers", 0.0025)
-    errors, residuals = [], []
-    for dt in (0.02, 0.01, 0.005):
-        _, s, residual = _run(T, "multipliers", dt)
-        errors.append((np.sqrt(np.mean((s.interface.rho - ref.interface.rho) ** 2)),
-                       np.sqrt(np.mean((s.fluid.u - ref.fluid.u) ** 2))))
-        residuals.append(residual)
+    s, errors, rates, residuals, ledger_rates = _refinement(transform_factory((N, N, N)), "multipliers")
     assert s.interface.tension != 0.0  # the tension is in the force
     assert s.interface.projection_energy_change != 0.0  # and the upkeep booked work
-    rates = np.log2(np.array(errors[:-1]) / np.array(errors[1:]))
     assert np.all(rates > 3.5), (errors, rates)
-    ledger_rates = np.log2(np.array(residuals[:-1]) / np.array(residuals[1:]))
     assert np.all(ledger_rates > 3.5), (residuals, ledger_rates)
     assert residuals[-1] < 1e-6
     # the area and the volume are held to the projection's tolerance
