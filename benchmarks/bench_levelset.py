@@ -167,10 +167,7 @@ def _free():
     out = []
     if os.environ.get("BENCH_LEVELSET_FREE"):
         out += ['membrane.area.constraint="off"', 'membrane.volume.constraint="off"']
-    scheme = os.environ.get("BENCH_LEVELSET_SCHEME")
-    if scheme:
-        out.append(f'time.scheme="{scheme}"')
-    return out
+    return out + _scheme_overrides("levelset")
 
 
 def _backend_bound(a, s) -> float:

@@ -1071,8 +1071,7 @@ class LevelSetBackend:
         history.
         """
         steps = level.steps + 1
-        pending = _Pending(mu_hat=level.potential_hat, dt=float(dt), staged=True,
-                           constraint_work=float(constraint_work))
+        pending = _Pending(dt=float(dt), staged=True, constraint_work=float(constraint_work))
         rho_hat, _ = self._upkeep(level, rho_hat, (), (), steps, velocity is not None, pending)
         return self._complete(t, rho_hat, level.area_target, level.volume_target, pending=pending,
                               steps=steps)

@@ -127,12 +127,9 @@ def _compiled_foot_points(interp: LocalInterpolator, y: np.ndarray, x: np.ndarra
     """:func:`_newton_foot_points` in one compiled pass (:mod:`levelset._reinit_kernels`); returns ``x``."""
     from . import _reinit_kernels
 
-    p1 = interp.order + 1
-    coef = np.ascontiguousarray(interp._deriv_coef[2].reshape(p1, 3, p1).transpose(1, 0, 2))
     out = np.array(x, dtype=float, order="C")
-    _reinit_kernels.foot_points(interp._flat, interp._strides, np.asarray(interp.shape, dtype=np.int64),
-                                interp.origin, interp.spacing, coef, np.ascontiguousarray(y, dtype=float),
-                                out, REFINE_ITERATIONS)
+    _reinit_kernels.foot_points(*interp.stencil_tables(), np.ascontiguousarray(y, dtype=float), out,
+                                REFINE_ITERATIONS)
     return out
 
 

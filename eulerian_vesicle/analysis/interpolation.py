@@ -112,6 +112,19 @@ class LocalInterpolator:
             r[:, None, None] * self._strides[0] + r[None, :, None] * self._strides[1] + r[None, None, :]
         ).ravel()
 
+    def stencil_tables(self) -> tuple[np.ndarray, ...]:
+        """Return what a compiled evaluation of this interpolant needs, as contiguous arrays.
+
+        ``(padded, strides, shape, origin, spacing, coef)``: the periodically padded field
+        (flat), its strides, the node counts, and ``coef[d, k, m]`` the monomial
+        coefficients (power ``k``) of ``d^d ℓ_m/dv^d``, ``d = 0, 1, 2``, in the local
+        variable ``v`` of :meth:`_evaluate_chunk` (index units: scale by ``h^{-d}``).
+        """
+        p1 = self.order + 1
+        coef = np.ascontiguousarray(self._deriv_coef[2].reshape(p1, 3, p1).transpose(1, 0, 2))
+        return (self._flat, self._strides, np.asarray(self.shape, dtype=np.int64), self.origin,
+                self.spacing, coef)
+
     @property
     def lengths(self) -> np.ndarray:
         """Period per axis ``N_a h_a``."""
