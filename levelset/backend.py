@@ -475,7 +475,7 @@ class LevelSetBackend:
         self._inverse_k2: np.ndarray | None = None  # 1/|k|² (0 at k = 0), made on first use
         self.cfl = float(cfl)
         self.scheme = scheme
-        self.integrator = ExponentialIntegrator(np.zeros(grid.spectral_shape), scheme=scheme)
+        self.integrator = ExponentialIntegrator(np.zeros(grid.local_spectral_shape), scheme=scheme)
         self._sigma = filter_symbol(grid, self.params)
         # per-axis wavenumbers and filter factors for the compiled passes
         self._k1 = kernels_axes(grid.k)
@@ -554,6 +554,9 @@ class LevelSetBackend:
             self._spacing_band, lo, inv_step, slope,
         )
         cv = self.grid.cell_volume
+        d = self.grid.decomposition
+        area, vol = d.sum(np.array([area, vol]))  # one collective each for the sums and the maxima
+        dist, smax = d.max(np.array([dist, smax]))
         return area * cv, vol * cv, float(dist), float(max(smax, 0.0))
 
     def _force_fields(self, phys: np.ndarray, ca: float, cv: float):
@@ -564,7 +567,7 @@ class LevelSetBackend:
             phys[0], phys[1:4], phys[4:10], self.params.gradient_regularization, half, power, norm,
             self.params.localization is not None, float(ca), float(cv), out[0:3], out[3:9], out[9],
         )
-        return out, energy * self.grid.cell_volume
+        return out, self.grid.decomposition.sum(energy) * self.grid.cell_volume
 
     def _penalty_coefficients(self, area, volume, a0, v0):
         """``(M_A (A − A0), M_V (V − V0))`` of the penalized constraints (0 for the others)."""
@@ -881,15 +884,15 @@ class LevelSetBackend:
         quantities do not depend on the flow.
         """
         d = np.asarray(distance, dtype=float)
-        if d.shape != self.grid.shape:
-            raise ValueError(f"distance has shape {d.shape}, expected {self.grid.shape}")
+        if d.shape != self.grid.local_shape:
+            raise ValueError(f"distance has shape {d.shape}, expected {self.grid.local_shape}")
         return self.from_indicator(erf_profile(d, self.profile_width), t0)
 
     def from_indicator(self, rho: np.ndarray, t0: float = 0.0) -> LevelSetState:
         """Make a state from a given indicator ``ρ`` (positive inside), taken as it is."""
         rho = np.array(rho, dtype=float)
-        if rho.shape != self.grid.shape:
-            raise ValueError(f"indicator has shape {rho.shape}, expected {self.grid.shape}")
+        if rho.shape != self.grid.local_shape:
+            raise ValueError(f"indicator has shape {rho.shape}, expected {self.grid.local_shape}")
         return self._complete(
             float(t0), self.transform.forward(rho), self.physics.area.target, self.physics.volume.target
         )
@@ -1028,8 +1031,7 @@ class LevelSetBackend:
         if state.tension != 0.0 and state.tension_potential is not None:
             adv = self._buffer("advection", "real")
             kernels.dot3(np.ascontiguousarray(velocity), state.grad_rho, adv)
-            power += float(state.tension * np.vdot(adv.ravel(), state.tension_potential.ravel())
-                           * g.cell_volume)
+            power += float(state.tension * spectral.inner(g, adv, state.tension_potential))
         return n_hat, float(power)
 
     def _constraint_rows(self, phys: np.ndarray, mu_a_hat: np.ndarray | None,
@@ -1179,7 +1181,8 @@ class LevelSetBackend:
             return math.inf
         g = self.grid
         gain = STAGED_GAIN if staged else 1.0
-        bound = advective_bound(velocity, g.spacing, gain * self.cfl, form=COURANT_FORM)
+        bound = advective_bound(velocity, g.spacing, gain * self.cfl, form=COURANT_FORM,
+                                 decomposition=g.decomposition)
         # a capillary wave of the penalty's tension and of the multiplier's
         sigma = self._tension(state) + abs(state.tension)
         alpha, kp, _ = self.stabilization(state, staged)

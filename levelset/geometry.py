@@ -268,7 +268,7 @@ def filter_symbol(grid: Grid, parameters: LevelSetParameters) -> np.ndarray | No
     if parameters.filter == "none":
         return None
     alpha, p = float(parameters.filter_strength), int(parameters.filter_order)
-    sigma = np.ones(grid.spectral_shape)
+    sigma = np.ones(grid.local_spectral_shape)
     for a in range(grid.ndim):
         modes = np.abs(grid.k_full[a]) * grid.lengths[a] / (2 * np.pi)
         sigma = sigma * np.exp(-alpha * (modes / (grid.shape[a] / 2)) ** p)
@@ -343,7 +343,7 @@ def hessian(grid: Grid, transform: Transform, f_hat: np.ndarray) -> np.ndarray:
     discrete adjoint ``Σ_ab ∂_a∂_b X_ab`` used by :mod:`levelset.energy`.
     """
     d = grid.ndim
-    out = np.empty((d, d) + tuple(grid.shape))
+    out = np.empty((d, d) + tuple(grid.local_shape))
     for a in range(d):
         for b in range(a, d):
             out[a, b] = transform.backward(-grid.k[a] * grid.k[b] * f_hat)

@@ -285,7 +285,9 @@ class PhaseFieldBackend:
             # The volume penalty's slope M_V (V − V0) is linear in the mean mode alone
             # (V = |Ω| φ̂_0 / N): its part −γ M_V |Ω| of the k = 0 symbol is integrated
             # exactly, so it sets no step bound (only the constant −γ M_V V0 is explicit).
-            symbol[spectral.mean_mode_index(grid)] -= self.mobility * physics.volume.stiffness * grid.volume
+            if grid.holds_mean_mode:
+                mean = spectral.mean_mode_index(grid)
+                symbol[mean] -= self.mobility * physics.volume.stiffness * grid.volume
         self._symbol = symbol
         self.integrator = ExponentialIntegrator(symbol, scheme="etd2" if scheme == "sav" else scheme)
         # Adams–Bashforth-3 weights of the SAV scheme's transport: ETD3 of a zero symbol
@@ -331,8 +333,8 @@ class PhaseFieldBackend:
             return 0.5 * spectral.spectral_inner(g, phi_hat, self._sav_symbol * phi_hat)
         from . import _spectral_kernels as k
 
-        return 0.5 * float(np.sum(k.quadratic(phi_hat, self._sav_symbol, self._nyquist_plane))) * (
-            g.volume / g.size**2)
+        local = float(np.sum(k.quadratic(phi_hat, self._sav_symbol, self._nyquist_plane)))
+        return 0.5 * g.decomposition.sum(local) * (g.volume / g.size**2)
 
     def _grad(self, state: PhaseFieldState) -> np.ndarray:
         """``∇φ`` of ``state``, computed on first use and kept (a derived cache)."""
@@ -360,7 +362,7 @@ class PhaseFieldBackend:
             bulk = np.ndim(vp_) == 0
             acc = k.flow_rates(sp_ if bulk else vp_, sp_, grad_phi, velocity,
                                velocity_prev if with_prev else velocity, with_prev, bulk)
-            rv, ra, rv_prev, ra_prev = acc.sum(axis=0) * dv
+            rv, ra, rv_prev, ra_prev = self.grid.decomposition.sum(acc.sum(axis=0)) * dv
             if bulk:
                 rv, rv_prev = float(vp_) * rv, float(vp_) * rv_prev
             if with_prev:
@@ -369,12 +371,15 @@ class PhaseFieldBackend:
         s_grad = terms.area_variation * grad_phi  # S'∇φ
         vp_ = terms.volume_variation
         v_grad = grad_phi if np.ndim(vp_) == 0 else vp_ * grad_phi  # V'∇φ (V' = 1: ∇φ)
-        rate_v = spectral.dot(v_grad, velocity) * dv
-        rate_a = spectral.dot(s_grad, velocity) * dv
+        prev = velocity_prev if velocity_prev is not None and ratio != 0.0 else velocity
+        sums = self.grid.decomposition.sum(np.array([
+            spectral.dot(v_grad, velocity), spectral.dot(s_grad, velocity),
+            spectral.dot(v_grad, prev), spectral.dot(s_grad, prev)])) * dv  # one collective
+        rate_v, rate_a = sums[0], sums[1]
         if velocity_prev is not None and ratio != 0.0:
-            rate_v = (1.0 + ratio) * rate_v - ratio * spectral.dot(v_grad, velocity_prev) * dv
-            rate_a = (1.0 + ratio) * rate_a - ratio * spectral.dot(s_grad, velocity_prev) * dv
-        return rate_v, rate_a
+            rate_v = (1.0 + ratio) * rate_v - ratio * sums[2]
+            rate_a = (1.0 + ratio) * rate_a - ratio * sums[3]
+        return float(rate_v), float(rate_a)
 
     def _multipliers(
         self, terms: FunctionalTerms, rates: tuple[float, float], area_target: float, volume_target: float
@@ -410,7 +415,8 @@ class PhaseFieldBackend:
         if self._compiled(sp_) and (bulk or vp_.flags.c_contiguous):
             from . import _spectral_kernels as k
 
-            vv, vs, ss = k.gram(sp_ if bulk else vp_, sp_, bulk).sum(axis=0) * g.cell_volume
+            local = k.gram(sp_ if bulk else vp_, sp_, bulk).sum(axis=0)
+            vv, vs, ss = g.decomposition.sum(local) * g.cell_volume
             if bulk:
                 return float(vp_) ** 2 * g.volume, float(vp_) * vs, ss
             return vv, vs, ss
@@ -497,8 +503,8 @@ class PhaseFieldBackend:
         ``velocity`` as in :meth:`initialize`.
         """
         phi = np.array(phi, dtype=float)
-        if phi.shape != self.grid.shape:
-            raise ValueError(f"phase field has shape {phi.shape}, expected {self.grid.shape}")
+        if phi.shape != self.grid.local_shape:
+            raise ValueError(f"phase field has shape {phi.shape}, expected {self.grid.local_shape}")
         phi_hat = self.transform.forward(phi)
         terms = functional_terms(self.grid, self.transform, phi, self.params, phi_hat)
         a0 = self.physics.area.target_or(terms.area)
@@ -585,7 +591,7 @@ class PhaseFieldBackend:
                 if restart == 0:  # already on the constraint: nothing changes
                     return phi, phi_hat, functional_terms(g, tr, phi, p, phi_hat), 0.0
                 break
-            own = {"volume": np.broadcast_to(vp_, g.shape), "area": sp_}
+            own = {"volume": np.broadcast_to(vp_, g.local_shape), "area": sp_}
             directions = {name: (np.ascontiguousarray(own[name]), tr.forward(own[name])) for name in holds}
             # an unheld constraint's coefficient stays 0: any held direction fills its slot
             a_v, av_hat = directions.get("volume", directions[holds[-1]])
@@ -617,9 +623,10 @@ class PhaseFieldBackend:
         g, eps, c1 = self.grid, self.params.interface_width, _functional.AREA_NORMALIZATION
         a_v, a_s = (np.ascontiguousarray(a, dtype=float) for a in nodal)
         k = ks.stiffness_sums(phi_hat, *spectral_dirs, g.k2, self._nyquist_plane).sum(axis=0)
+        k = g.decomposition.sum(k)
         k *= g.volume / g.size**2
         interface = self.params.volume_functional != "bulk"
-        acc = np.empty((g.shape[0], kf.PROJECTION_SUMS))
+        acc = np.empty((g.local_shape[0], kf.PROJECTION_SUMS))
         c = np.zeros(2)
         cols = [{"volume": 0, "area": 1}[name] for name in holds]
         size = max(abs(r) / scales[name] for r, name in zip(residual, holds))
@@ -627,7 +634,7 @@ class PhaseFieldBackend:
         def evaluate(trial):
             """Return the held residual at ``trial`` (None: on target) and its scaled size; fill ``acc``."""
             kf.projection_sums(phi, a_v, a_s, trial[0], trial[1], interface, acc)
-            well2, vol = acc[:, :2].sum(axis=0) * g.cell_volume
+            well2, vol = g.decomposition.sum(acc[:, :2].sum(axis=0)) * g.cell_volume
             grad_energy = (k[0] + 2.0 * (trial[0] * k[1] + trial[1] * k[2]) + trial[0] ** 2 * k[3]
                            + 2.0 * trial[0] * trial[1] * k[4] + trial[1] ** 2 * k[5])
             area = (0.5 * eps * grad_energy + well2 / (4.0 * eps)) / c1
@@ -637,7 +644,7 @@ class PhaseFieldBackend:
 
         kf.projection_sums(phi, a_v, a_s, 0.0, 0.0, interface, acc)
         for _ in range(PROJECTION_MAX_ITERATIONS):
-            _, _, cub_v, cub_s, slope_v, slope_s = acc.sum(axis=0) * g.cell_volume
+            _, _, cub_v, cub_s, slope_v, slope_s = g.decomposition.sum(acc.sum(axis=0)) * g.cell_volume
             # ∂S/∂c_j = (1/c₁)[ε⟨−Δφ_c, a_j⟩ + ⟨φ_c³ − φ_c, a_j⟩/ε],  ∂V/∂c_j = ⟨g'(φ_c), a_j⟩
             jac = {"volume": (slope_v, slope_s),
                    "area": ((eps * (k[1] + c[0] * k[3] + c[1] * k[4]) + cub_v / eps) / c1,
@@ -823,7 +830,7 @@ class PhaseFieldBackend:
         ):
             if spec.mode == "off":
                 continue
-            d = np.full(g.shape, float(direction)) if np.ndim(direction) == 0 else direction
+            d = np.full(g.local_shape, float(direction)) if np.ndim(direction) == 0 else direction
             constraint_hats.append(tr.forward(d))
             penalty = spec.penalized
             compliances.append(1.0 / spec.stiffness if penalty else 0.0)
@@ -957,14 +964,16 @@ class PhaseFieldBackend:
         """
         grad = self._grad(state)
         weight = np.einsum("a...,a...->...", grad, grad)
-        wsum = float(weight.sum())
         xi, gp = state.xi, state.terms.bending_variation
-        mean = float(np.einsum("i,i->", xi.reshape(-1), weight.reshape(-1))) / wsum
+        total = self.grid.decomposition.sum
+        wsum, xw = total(np.array([float(weight.sum()), float(np.einsum("i,i->", xi.reshape(-1),
+                                                                           weight.reshape(-1)))]))
+        mean = xw / wsum
         dev = xi - mean
         w = weight.reshape(-1)
-        spread = math.sqrt(float(np.einsum("i,i,i->", dev.reshape(-1), dev.reshape(-1), w)) / wsum)
-        scale = math.sqrt(float(np.einsum("i,i,i->", gp.reshape(-1), gp.reshape(-1), w)) / wsum)
-        return spread, scale
+        dev2, gp2 = total(np.array([float(np.einsum("i,i,i->", dev.reshape(-1), dev.reshape(-1), w)),
+                                    float(np.einsum("i,i,i->", gp.reshape(-1), gp.reshape(-1), w))]))
+        return math.sqrt(dev2 / wsum), math.sqrt(gp2 / wsum)
 
     # -- step bounds ---------------------------------------------------------------
     def tension_coupling(self, state: PhaseFieldState) -> float:
@@ -979,13 +988,15 @@ class PhaseFieldBackend:
             w_hat = self.transform.forward(sp_ * grad)
             spectral.leray_project(g, w_hat, out=w_hat)
             w = g.rfft_weights
-            return float(np.sum(w * (w_hat.real**2 + w_hat.imag**2))) * g.volume / g.size**2
+            local = float(np.sum(w * (w_hat.real**2 + w_hat.imag**2)))
+            return g.decomposition.sum(local) * g.volume / g.size**2
         from . import _spectral_kernels as k
 
         product = self.transform.empty_real((3,))
         k.force(sp_, grad, product)  # S'∇φ
         w_hat = self.transform.forward(product)
-        return float(np.sum(k.projected_norm(w_hat, *self._k1d, self._nyquist_plane))) * g.volume / g.size**2
+        local = float(np.sum(k.projected_norm(w_hat, *self._k1d, self._nyquist_plane)))
+        return g.decomposition.sum(local) * g.volume / g.size**2
 
     def _tension_coupling_cached(self, state: PhaseFieldState) -> float:
         """``‖P(S'∇φ)‖²`` as the level carries it (:meth:`_aged_tension`), or computed."""
@@ -1026,7 +1037,7 @@ class PhaseFieldBackend:
         g = self.grid
         bound = float("inf")
         if velocity is not None:
-            bound = advective_bound(velocity, g.spacing, self.cfl)
+            bound = advective_bound(velocity, g.spacing, self.cfl, decomposition=g.decomposition)
         stiffness = 0.0
         sp_ = state.terms.area_variation
         int_ss = spectral.inner(g, sp_, sp_)

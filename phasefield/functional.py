@@ -424,7 +424,7 @@ def volume_functional(grid: Grid, phi: np.ndarray, kind: str = "interface") -> f
 def volume_variation(grid: Grid, phi: np.ndarray | None = None, kind: str = "interface") -> np.ndarray:
     """``V'(φ) = g'(φ)`` on the nodes: ``3(1 − φ²)/2``, or ``1`` for ``kind = "bulk"``."""
     if kind == "bulk":
-        return np.ones(grid.shape)
+        return np.ones(grid.local_shape)
     if phi is None:
         raise ValueError("the interface volume functional's variation needs phi")
     return 1.5 * (1.0 - phi * phi)
@@ -507,7 +507,7 @@ def values_from_laplacian(grid: Grid, phi: np.ndarray, lap_phi: np.ndarray, para
     acc = np.empty((phi.shape[0], k.TERM_SUMS))
     kappa = float(params.spontaneous_curvature)
     k.terms_pass(phi, lap_phi, eps, kappa, AREA_NORMALIZATION, interface, w, sp_, vp_, acc)
-    phi_lap, well2, w2, g_sum = acc.sum(axis=0) * grid.cell_volume
+    phi_lap, well2, w2, g_sum = grid.decomposition.sum(acc.sum(axis=0)) * grid.cell_volume
     return (eps / (2.0 * BENDING_NORMALIZATION) * w2,
             (0.5 * eps * (-phi_lap) + well2 / (4.0 * eps)) / AREA_NORMALIZATION,
             g_sum, w, sp_, vp_ if interface else 1.0)

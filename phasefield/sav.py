@@ -224,7 +224,7 @@ def _solve_compiled(grid, phi_hat, transport_hat, b_hat, constraint_hats, symbol
     nyquist = grid.shape[-1] % 2 == 0
     acc = np.empty((phi_hat.shape[0], k.SUM_SLOTS))
     k.sums(phi_hat, t_rhs, t_ex, *slots, m, has_rhs, has_ex, symbol, float(gamma_dt), nyquist, acc)
-    tot = acc.sum(axis=0) * (grid.volume / grid.size**2)
+    tot = grid.decomposition.sum(acc.sum(axis=0)) * (grid.volume / grid.size**2)
     n = m + (1 if has_ex else 0)
 
     def a(row, col):
@@ -251,7 +251,7 @@ def _solve_compiled(grid, phi_hat, transport_hat, b_hat, constraint_hats, symbol
     acc2 = np.empty((phi_hat.shape[0], 3))
     k.update(phi_hat, t_rhs, t_ex, *slots, m, has_rhs, has_ex, symbol, float(gamma_dt),
              np.ascontiguousarray(x, float), nyquist, out, acc2)
-    mu2, dls, power = acc2.sum(axis=0) * (grid.volume / grid.size**2)
+    mu2, dls, power = grid.decomposition.sum(acc2.sum(axis=0)) * (grid.volume / grid.size**2)
     numerical, penalty = _scalars(grid, x, r, compliances, offsets, m)
     numerical += 0.5 * dls
     q_new = float(x[-1]) if has_ex else 1.0

@@ -175,7 +175,7 @@ class Coupling:
         if self.zone is None or not self._fluid_is_dynamic:
             return 0.0
         mem = (0.0 if membrane is None
-               else spectral.dot(membrane, state.fluid.u) * self.fluid.grid.cell_volume)
+               else spectral.inner(self.fluid.grid, membrane, state.fluid.u))
         return report.force_power - mem
 
     def _advance_fluid(self, state: SimState, force: np.ndarray | None,
@@ -259,8 +259,7 @@ class Coupling:
         n_u, report = self.fluid.stage_rate(fluid_state, applied)
         zone_power = 0.0
         if self.zone is not None:
-            zone_power = (report.force_power
-                          - spectral.dot(membrane, fluid_state.u) * self.fluid.grid.cell_volume)
+            zone_power = report.force_power - spectral.inner(self.fluid.grid, membrane, fluid_state.u)
         n_iface, constraint_power = b.stage_rate(iface, fluid_state.u)
         rates = np.array([report.viscous_dissipation, b.dissipation(iface), report.force_power, zone_power,
                           constraint_power])

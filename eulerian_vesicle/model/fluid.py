@@ -288,8 +288,9 @@ class NavierStokes:
             u_hat[...] = 0.0
         else:
             u0 = np.asarray(u0, dtype=float)
-            if u0.shape != (g.ndim, *g.shape):
-                raise ValueError(f"initial velocity has shape {u0.shape}, expected {(g.ndim, *g.shape)}")
+            if u0.shape != (g.ndim, *g.local_shape):
+                raise ValueError(f"initial velocity has shape {u0.shape}, "
+                                 f"expected {(g.ndim, *g.local_shape)}")
             u_hat = self.transform.forward(u0)
             spectral.leray_project(g, u_hat, out=u_hat)
             u_hat *= g.dealias_mask
@@ -320,7 +321,8 @@ class NavierStokes:
         f = np.asarray(force, dtype=float) if has_force else u
         if has_force and f.shape != u.shape:
             raise ValueError(f"body force has shape {f.shape}, expected {u.shape}")
-        uu, ww, fu = kernels.rotational_rhs(u, omega, f, has_force, self.advection, self._rhs)
+        sums = kernels.rotational_rhs(u, omega, f, has_force, self.advection, self._rhs)
+        uu, ww, fu = self.grid.decomposition.sum(np.array(sums))  # one collective for the three
         dv = self.grid.cell_volume
         return FluidReport(0.5 * uu * dv, self.viscosity * ww * dv, fu * dv)
 
@@ -561,7 +563,7 @@ class NavierStokes:
         """
         if not self.advection:
             return float("inf")
-        return advective_bound(state.u, self.grid.spacing, cfl)
+        return advective_bound(state.u, self.grid.spacing, cfl, decomposition=self.grid.decomposition)
 
 
 def dealias_box(grid: Grid) -> tuple[np.ndarray, np.ndarray, int]:
@@ -634,14 +636,14 @@ class PrescribedFlow:
             return self._cache
         u = np.asarray(self.velocity_fn(t), dtype=float)
         g = self.grid
-        if u.shape != (g.ndim, *g.shape):
-            raise ValueError(f"prescribed velocity has shape {u.shape}, expected {(g.ndim, *g.shape)}")
+        if u.shape != (g.ndim, *g.local_shape):
+            raise ValueError(f"prescribed velocity has shape {u.shape}, expected {(g.ndim, *g.local_shape)}")
         u_hat = self.transform.forward(u)
         grad_sq = 0.0
         for ka in g.k:
             amp = (np.abs(1j * ka * u_hat) ** 2).sum(axis=0)
             grad_sq += float(np.sum(g.rfft_weights * amp))
-        diss = self.viscosity * grad_sq * g.volume / g.size**2
+        diss = self.viscosity * g.decomposition.sum(grad_sq) * g.volume / g.size**2
         self._cache = (u, diss)
         return self._cache
 
@@ -658,9 +660,9 @@ class PrescribedFlow:
         """Return the given field's ``½∫|u|²``, ``ν∫|∇u|²`` and the power ``∫f·u`` of ``force``."""
         u, diss = self._field(state.t)
         dv = self.grid.cell_volume
-        ekin = 0.5 * spectral.dot(u, u) * dv
-        power = 0.0 if force is None else spectral.dot(force, u) * dv
-        return FluidReport(ekin, diss, power)
+        uu, fu = self.grid.decomposition.sum(np.array(
+            [spectral.dot(u, u), 0.0 if force is None else spectral.dot(force, u)]))  # one collective
+        return FluidReport(0.5 * uu * dv, diss, fu * dv)
 
     def step(self, state: FluidState, force: np.ndarray | None,
              dt: float) -> tuple[FluidState, FluidReport]:
@@ -671,7 +673,7 @@ class PrescribedFlow:
 
     def max_stable_dt(self, state: FluidState, cfl: float) -> float:
         """Return the advective bound ``cfl · h / max|u_a|`` of the given field."""
-        return advective_bound(state.u, self.grid.spacing, cfl)
+        return advective_bound(state.u, self.grid.spacing, cfl, decomposition=self.grid.decomposition)
 
 
 class NoFlow:

@@ -49,12 +49,12 @@ PHASE_CLIP = 1e-6
 
 
 def velocity_field(kind: str, params: Mapping[str, Any], grid: Grid) -> np.ndarray:
-    """Return the velocity ``(3, *grid.shape)`` of a scene's ``[flow]`` table."""
+    """Return the velocity ``(3, *grid.local_shape)`` of a scene's ``[flow]`` table (this process's part)."""
     x, y, z = grid.coords
-    zeros = np.zeros(grid.shape)
+    zeros = np.zeros(grid.local_shape)
     kx, ky, kz = (2 * math.pi / length for length in grid.lengths)
     if kind == "zero":
-        return np.zeros((3, *grid.shape))
+        return np.zeros((3, *grid.local_shape))
     if kind == "jet":
         w = params["amplitude"] * np.exp(-params["sharpness"] * (x**2 + y**2)) + 0 * z
         return np.stack([zeros, zeros, w])
@@ -198,7 +198,8 @@ def initial_distance(kind: str, params: Mapping[str, Any], grid: Grid) -> np.nda
     c = params.get("center", (0.0, 0.0, 0.0))
 
     def periodic(fn: Callable, *args: float, center=c) -> np.ndarray:
-        return np.broadcast_to(shapes.periodic_image(x, y, z, L, fn, *args, center=center), grid.shape).copy()
+        image = shapes.periodic_image(x, y, z, L, fn, *args, center=center)
+        return np.broadcast_to(image, grid.local_shape).copy()
 
     if kind == "sphere":
         return periodic(shapes.sphere, params["radius"])
@@ -221,7 +222,7 @@ def initial_distance(kind: str, params: Mapping[str, Any], grid: Grid) -> np.nda
         axis = AXIS_INDEX[params.get("axis", "z")]
         return periodic(lambda px, py, pz: shape.signed_distance(px, py, pz, axis=axis))
     if kind == "file":
-        field = read_field_file(params["path"], grid.shape)
+        field = read_field_file(params["path"], grid.shape)[grid.decomposition.real_slices(grid.shape)]
         holds = params.get("field", "distance")
         if holds == "distance":
             return field

@@ -11,9 +11,12 @@ unnormalized, ``numpy.fft.rfftn`` convention) and ``backward`` (its exact invers
 * :class:`ScipyTransform`: ``scipy.fft`` with ``workers`` threads — the documented
   fallback when pyfftw cannot be installed (chosen explicitly, never silently).
 
-A distributed transform (mpi4py-fft's pencil decomposition) would be a third class
-with the same four methods; nothing else changes.  This module is the only one that
-imports pyfftw.
+* :class:`DistributedTransform`: mpi4py-fft's slab decomposition over MPI, for a run
+  launched with ``mpirun``; its arrays are this process's slabs (physical arrays split
+  along the first axis, spectral ones along the second) and its grid says which
+  (:mod:`.decomposition`).
+
+This module is the only one that imports pyfftw or mpi4py-fft.
 """
 
 from __future__ import annotations
@@ -31,6 +34,7 @@ __all__ = [
     "FFTWTransform",
     "ScipyTransform",
     "make_transform",
+    "DistributedTransform",
     "default_threads",
     "TRANSFORMS",
 ]
@@ -371,6 +375,100 @@ class ScipyTransform:
 
     def empty_spectral(self, batch: tuple[int, ...] = ()) -> np.ndarray:
         """Return an uninitialized complex array of shape ``batch + spectral_shape``."""
+        return np.empty(tuple(batch) + self.spectral_shape, dtype=complex)
+
+
+class DistributedTransform:
+    """Real FFTs of a grid split over MPI processes: mpi4py-fft's slab decomposition.
+
+    Parameters
+    ----------
+    global_shape : tuple of int
+        The whole grid ``(N_x, N_y, N_z)``.
+    comm : mpi4py communicator
+        The processes sharing the grid (``MPI.COMM_WORLD`` for ``mpirun``).
+    threads : int
+        FFTW threads per process (default 1: one process per core).
+    planner_effort : str
+        One of :data:`PLANNER_EFFORTS`.
+
+    Notes
+    -----
+    A physical array is held as the slab ``[x0:x1, :, :]`` of the global one and a
+    spectral array as ``[:, y0:y1, :]`` (the half spectrum's last axis is never split):
+    the forward transform is the serial r2c along ``z`` and c2c along ``y`` on the slab,
+    one all-to-all exchange, and the c2c along ``x`` (mpi4py-fft's ``PFFT`` with
+    ``grid=(-1,)``); the backward is the reverse.  :attr:`decomposition` gives the
+    slabs' index ranges to the :class:`~.grid.Grid`.  The results are those of the
+    serial ``rfftn`` to round-off (the order of the 1D transforms is the same;
+    ``tests/test_parallel.py``).  Vector fields are transformed component by
+    component.
+    """
+
+    def __init__(self, global_shape: tuple[int, ...], comm, threads: int = 1,
+                 planner_effort: str = "FFTW_MEASURE") -> None:
+        try:
+            from mpi4py_fft import PFFT
+        except ImportError as exc:  # pragma: no cover - depends on the environment
+            raise ImportError(
+                "a run under MPI needs the parallel extra: pip install \".[mpi]\" "
+                "(README, 'Running on many cores')"
+            ) from exc
+        from .decomposition import slab_decomposition
+
+        if planner_effort not in PLANNER_EFFORTS:
+            raise ValueError(
+                f"planner_effort={planner_effort!r} is not one of {', '.join(PLANNER_EFFORTS)}"
+            )
+        self.global_shape = tuple(int(n) for n in global_shape)
+        if comm.Get_size() > self.global_shape[0] or comm.Get_size() > self.global_shape[1]:
+            raise ValueError(f"{comm.Get_size()} processes cannot share a grid of {self.global_shape} "
+                             "(the slabs need at least one plane of each of the first two axes each)")
+        self.threads = int(threads)
+        self.planner_effort = planner_effort
+        self._fft = PFFT(comm, self.global_shape, axes=tuple(range(len(self.global_shape))),
+                         dtype=np.float64, grid=(-1,), backend="fftw", planner_effort=planner_effort,
+                         threads=self.threads)
+        self.decomposition = slab_decomposition(comm, self._fft.local_slice(False),
+                                                self._fft.local_slice(True))
+        self.real_shape = tuple(self._fft.forward.input_array.shape)
+        self.spectral_shape = tuple(self._fft.forward.output_array.shape)
+        self._n = float(np.prod(self.global_shape))
+
+    def forward(self, a: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """Compute this process's part of ``rfftn(a)`` (unnormalized; one all-to-all per component)."""
+        batch = a.shape[: a.ndim - len(self.real_shape)]
+        if tuple(a.shape[len(batch):]) != self.real_shape:
+            raise ValueError(f"forward input has shape {a.shape}, expected (..., {self.real_shape})")
+        if out is None:
+            out = self.empty_spectral(batch)
+        for idx in np.ndindex(*batch):
+            self._fft.forward(a[idx], out[idx], normalize=False)
+        return out
+
+    def backward(self, a_hat: np.ndarray, out: np.ndarray | None = None, overwrite_input: bool = False,
+                 normalized: bool = True) -> np.ndarray:
+        """Compute this process's part of ``irfftn(â)`` (see :meth:`Transform.backward`).
+
+        mpi4py-fft copies ``a_hat`` into its own buffer, so the input is never destroyed.
+        """
+        batch = a_hat.shape[: a_hat.ndim - len(self.spectral_shape)]
+        if tuple(a_hat.shape[len(batch):]) != self.spectral_shape:
+            raise ValueError(f"backward input has shape {a_hat.shape}, expected (..., {self.spectral_shape})")
+        if out is None:
+            out = self.empty_real(batch)
+        for idx in np.ndindex(*batch):
+            self._fft.backward(a_hat[idx], out[idx], normalize=False)
+        if normalized:
+            out *= 1.0 / self._n
+        return out
+
+    def empty_real(self, batch: tuple[int, ...] = ()) -> np.ndarray:
+        """Return an uninitialized real array of shape ``batch + real_shape`` (this process's slab)."""
+        return np.empty(tuple(batch) + self.real_shape)
+
+    def empty_spectral(self, batch: tuple[int, ...] = ()) -> np.ndarray:
+        """Return an uninitialized complex array of shape ``batch + spectral_shape`` (this process's slab)."""
         return np.empty(tuple(batch) + self.spectral_shape, dtype=complex)
 
 

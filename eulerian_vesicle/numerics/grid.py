@@ -9,10 +9,12 @@ last axis holds the non-negative wavenumbers ``0 … N/2`` only.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
+
+from .decomposition import SERIAL, Decomposition
 
 __all__ = ["Grid"]
 
@@ -32,6 +34,11 @@ class Grid:
         Nodes per axis, ``(N_x, N_y, N_z)`` or ``(N_x, N_y)``; any ``N >= 4``.
     lengths : tuple of float
         Box length per axis (same length as ``shape``); the package's default is ``2π``.
+    decomposition : Decomposition
+        The part of the global arrays this process holds (:mod:`.decomposition`); the
+        default :data:`SERIAL` holds all of it.  ``shape`` and ``spectral_shape`` are
+        always the global ones; the coordinates, wavenumbers and masks are this
+        process's part (``local_shape``, ``local_spectral_shape``).
 
     Notes
     -----
@@ -44,6 +51,7 @@ class Grid:
 
     shape: tuple[int, ...]
     lengths: tuple[float, ...]
+    decomposition: Decomposition = field(default=SERIAL, compare=False, repr=False)
 
     def __post_init__(self) -> None:
         shape = tuple(int(n) for n in self.shape)
@@ -97,10 +105,26 @@ class Grid:
         """Quadrature weight of one node, ``Π h`` (the trapezoid rule, spectrally accurate)."""
         return math.prod(self.spacing)
 
+    @property
+    def local_shape(self) -> tuple[int, ...]:
+        """Shape of this process's part of a physical array (``shape`` in a serial run)."""
+        return tuple(s.stop - s.start for s in self.decomposition.real_slices(self.shape))
+
+    @property
+    def local_spectral_shape(self) -> tuple[int, ...]:
+        """Shape of this process's part of a spectral array (``spectral_shape`` in a serial run)."""
+        return tuple(s.stop - s.start for s in self.decomposition.spectral_slices(self.spectral_shape))
+
+    @cached_property
+    def global_axes(self) -> tuple[np.ndarray, ...]:
+        """1D node coordinates per axis, over the whole box."""
+        return tuple(o + h * np.arange(n) for o, h, n in zip(self.origin, self.spacing, self.shape))
+
     @cached_property
     def axes(self) -> tuple[np.ndarray, ...]:
-        """1D node coordinates per axis."""
-        return tuple(o + h * np.arange(n) for o, h, n in zip(self.origin, self.spacing, self.shape))
+        """1D node coordinates per axis of this process's part (all of them in a serial run)."""
+        cut = self.decomposition.real_slices(self.shape)
+        return tuple(a[c] for a, c in zip(self.global_axes, cut))
 
     @cached_property
     def coords(self) -> tuple[np.ndarray, ...]:
@@ -114,10 +138,13 @@ class Grid:
         return self.shape[:-1] + (self.shape[-1] // 2 + 1,)
 
     def _mode_numbers(self, axis: int) -> np.ndarray:
+        """Integer mode numbers along ``axis`` held by this process."""
         n = self.shape[axis]
         if axis == self.ndim - 1:
-            return np.arange(n // 2 + 1, dtype=float)
-        return np.fft.fftfreq(n, 1.0 / n)
+            m = np.arange(n // 2 + 1, dtype=float)
+        else:
+            m = np.fft.fftfreq(n, 1.0 / n)
+        return m[self.decomposition.spectral_slices(self.spectral_shape)[axis]]
 
     def _broadcast(self, axis: int, values: np.ndarray) -> np.ndarray:
         shape = [1] * self.ndim
@@ -147,7 +174,7 @@ class Grid:
     @cached_property
     def k2(self) -> np.ndarray:
         """``|k|^2`` with the Nyquist modes (the exact symbol of ``-Δ``), spectral shape."""
-        total = np.zeros(self.spectral_shape)
+        total = np.zeros(self.local_spectral_shape)
         for ka in self.k_full:
             total = total + ka**2
         return total
@@ -159,7 +186,7 @@ class Grid:
         This is the symbol that makes the Leray projector idempotent and ``div ∘ P``
         exactly zero.
         """
-        total = np.zeros(self.spectral_shape)
+        total = np.zeros(self.local_spectral_shape)
         for ka in self.k:
             total = total + ka**2
         return total
@@ -173,7 +200,7 @@ class Grid:
     @cached_property
     def dealias_mask(self) -> np.ndarray:
         """Boolean 2/3-rule mask: keeps ``|n_a| < (2/3)(N_a/2)`` on every axis."""
-        mask = np.ones(self.spectral_shape, dtype=bool)
+        mask = np.ones(self.local_spectral_shape, dtype=bool)
         for a in range(self.ndim):
             n = self.shape[a]
             keep = np.abs(self._mode_numbers(a)) < DEALIAS_FRACTION * (n / 2)
@@ -188,7 +215,12 @@ class Grid:
         w[0] = 1.0
         if n % 2 == 0:
             w[-1] = 1.0
-        return self._broadcast(self.ndim - 1, w)
+        return self._broadcast(self.ndim - 1, w[self.decomposition.spectral_slices(self.spectral_shape)[-1]])
+
+    @property
+    def holds_mean_mode(self) -> bool:
+        """Whether this process holds the ``k = 0`` coefficient (always, in a serial run)."""
+        return all(s.start == 0 for s in self.decomposition.spectral_slices(self.spectral_shape))
 
     def max_resolved_wavenumber(self) -> float:
         """Largest ``|k_a|`` kept by the dealias mask, over axes (``≈ N/3`` for ``L = 2π``)."""

@@ -5,6 +5,11 @@ Every function takes Fourier coefficients (arrays ending in ``_hat``, real-FFT l
 Vector fields carry their components on a leading axis of length ``grid.ndim``.
 
 Symbols: ``∂_a ↔ i k_a`` (Nyquist zeroed, see :class:`Grid`), ``Δ ↔ -|k|^2``.
+
+On a distributed grid every array is this process's part (:mod:`.decomposition`);
+the operators are local, and the integrals and inner products are global: each is
+one collective sum (:meth:`~.decomposition.Decomposition.sum`), so every process
+must call them together.
 """
 
 from __future__ import annotations
@@ -77,9 +82,11 @@ def laplacian(grid: Grid, f_hat: np.ndarray) -> np.ndarray:
 def inverse_laplacian(grid: Grid, f_hat: np.ndarray) -> np.ndarray:
     """Return the zero-mean solution ``g`` of ``Δg = f − ⟨f⟩`` (the mean mode is set to 0)."""
     k2 = grid.k2.copy()
-    k2[mean_mode_index(grid)] = 1.0
+    if grid.holds_mean_mode:
+        k2[mean_mode_index(grid)] = 1.0
     out = -f_hat / k2
-    out[(..., *mean_mode_index(grid))] = 0.0
+    if grid.holds_mean_mode:
+        out[(..., *mean_mode_index(grid))] = 0.0
     return out
 
 
@@ -116,7 +123,7 @@ def integral(grid: Grid, f: np.ndarray) -> float | np.ndarray:
     Leading axes are kept: a vector field gives one integral per component.
     """
     axes = tuple(range(-grid.ndim, 0))
-    return np.sum(f, axis=axes) * grid.cell_volume
+    return grid.decomposition.sum(np.sum(f, axis=axes)) * grid.cell_volume
 
 
 def inner(grid: Grid, f: np.ndarray, g: np.ndarray) -> float:
@@ -126,7 +133,7 @@ def inner(grid: Grid, f: np.ndarray, g: np.ndarray) -> float:
     threaded BLAS that spin-waits is pathological when the FFT threads or other
     processes hold the cores (measured: 30x slower at 32³ on a loaded 2-core machine).
     """
-    return dot(f, g) * grid.cell_volume
+    return grid.decomposition.sum(dot(f, g)) * grid.cell_volume
 
 
 def dot(f: np.ndarray, g: np.ndarray) -> float:
@@ -157,9 +164,10 @@ def spectral_inner(grid: Grid, f_hat: np.ndarray, g_hat: np.ndarray) -> float:
         total = 2.0 * re_dot(f_hat, g_hat) - re_dot(f_hat[..., 0], g_hat[..., 0])
         if grid.shape[-1] % 2 == 0:
             total -= re_dot(f_hat[..., -1], g_hat[..., -1])
-    return float(total) * grid.volume / grid.size**2
+    return grid.decomposition.sum(float(total)) * grid.volume / grid.size**2
 
 
 def spectral_integral(grid: Grid, f_hat: np.ndarray) -> float:
-    """``∫_Ω f dx = |Ω| f̂_0 / N_tot`` (the mean mode)."""
-    return float(f_hat[(..., *mean_mode_index(grid))].real) * grid.volume / grid.size
+    """``∫_Ω f dx = |Ω| f̂_0 / N_tot`` (the mean mode, held by one process)."""
+    mean = float(f_hat[(..., *mean_mode_index(grid))].real) if grid.holds_mean_mode else 0.0
+    return grid.decomposition.sum(mean) * grid.volume / grid.size

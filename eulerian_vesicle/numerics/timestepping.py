@@ -102,22 +102,28 @@ MAX_CFL = {"etd1": 0.0, "etd2": 0.0, "etd3": AB3_IMAGINARY_AXIS_THETA / math.pi,
 COURANT_FORMS = ("axis", "sum")
 
 
-def advective_rate(velocity, spacing, form: str = "axis") -> float:
+def advective_rate(velocity, spacing, form: str = "axis", decomposition=None) -> float:
     """Return the advective rate ``R`` whose product with ``Δt`` is the Courant number (1/time).
 
     ``form = "axis"``: ``R = max_a max_x |u_a| / h_a``; ``"sum"``: ``R = Σ_a max_x |u_a| / h_a``
     (:data:`COURANT_FORMS`).  ``velocity`` is ``(d, *shape)`` (length/time), ``spacing``
-    the ``d`` grid spacings (length).  ``R = 0`` for a fluid at rest.
+    the ``d`` grid spacings (length).  ``R = 0`` for a fluid at rest.  On a distributed
+    grid (``decomposition``, :mod:`.decomposition`) the per-axis maxima are one
+    collective.
     """
     if form not in COURANT_FORMS:
         raise ValueError(f"Courant form {form!r} is not one of {', '.join(COURANT_FORMS)}")
-    rates = [float(np.max(np.abs(velocity[a]))) / h for a, h in enumerate(spacing)]
+    peaks = np.array([float(np.max(np.abs(velocity[a]))) if velocity[a].size else 0.0
+                      for a in range(len(spacing))])
+    if decomposition is not None:
+        peaks = decomposition.max(peaks)
+    rates = [float(p) / h for p, h in zip(peaks, spacing)]
     return max(rates) if form == "axis" else sum(rates)
 
 
-def advective_bound(velocity, spacing, cfl: float, form: str = "axis") -> float:
+def advective_bound(velocity, spacing, cfl: float, form: str = "axis", decomposition=None) -> float:
     """Return the largest step with Courant number ``≤ cfl``: ``cfl / R`` (``inf`` at rest; time)."""
-    rate = advective_rate(velocity, spacing, form)
+    rate = advective_rate(velocity, spacing, form, decomposition)
     return cfl / rate if rate > 0 else math.inf
 
 

@@ -48,6 +48,8 @@ __all__ = [
     "CheckpointError",
     "write_checkpoint",
     "read_checkpoint",
+    "checkpoint_arrays",
+    "save_arrays",
 ]
 
 T = TypeVar("T")
@@ -237,17 +239,27 @@ def split_parts(arrays: Mapping[str, np.ndarray]) -> dict[str, dict[str, np.ndar
     return out
 
 
-def write_checkpoint(path: str | Path, snapshot: Snapshot, codec: SimStateCodec,
-                     header: Mapping[str, Any]) -> Path:
-    """Write ``snapshot`` to ``path`` atomically; ``header`` joins the file's JSON header."""
-    state = snapshot.state
-    arrays = dict(codec.to_arrays(state))
+def checkpoint_arrays(snapshot: Snapshot, codec: SimStateCodec) -> dict[str, np.ndarray]:
+    """Return the named arrays a checkpoint of ``snapshot`` holds (``part/name``)."""
+    arrays = dict(codec.to_arrays(snapshot.state))
     for part, values in (("ledger", snapshot.ledger), ("topology", snapshot.topology),
                          ("loop", RunCounters.to_arrays(snapshot.counters))):
         arrays.update({f"{part}/{k}": v for k, v in values.items()})
-    head = {"format": CHECKPOINT_FORMAT, "step": state.step, "t": state.t, **header}
+    return arrays
+
+
+def save_arrays(path: str | Path, snapshot: Snapshot, header: Mapping[str, Any],
+                arrays: Mapping[str, np.ndarray]) -> Path:
+    """Write the checkpoint of ``snapshot`` whose arrays are ``arrays`` (a parallel run's, gathered)."""
+    head = {"format": CHECKPOINT_FORMAT, "step": snapshot.state.step, "t": snapshot.state.t, **header}
     save_checkpoint(Path(path), head, arrays)
     return Path(path)
+
+
+def write_checkpoint(path: str | Path, snapshot: Snapshot, codec: SimStateCodec,
+                     header: Mapping[str, Any]) -> Path:
+    """Write ``snapshot`` to ``path`` atomically; ``header`` joins the file's JSON header."""
+    return save_arrays(path, snapshot, header, checkpoint_arrays(snapshot, codec))
 
 
 def read_checkpoint(path: str | Path) -> tuple[dict[str, Any], dict[str, dict[str, np.ndarray]]]:

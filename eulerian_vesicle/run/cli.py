@@ -319,13 +319,20 @@ def _run(args: argparse.Namespace, guard) -> int:
     # validated before the numerics are imported: bad input answers fast
     scene = load_scene(args.scene, overrides=overrides, backend=args.backend)
     out = Path(args.out) if args.out else Path("runs") / f"{scene.name}-{scene.backend.name}"
-    from .rundir import prepare_run_dir
+    from ..storage import RunFileError
+    from .collective import agree, world_decomposition
+    from .rundir import RunDirectoryError, prepare_run_dir
 
-    if not args.dry_run:
+    def check_out() -> None:
         prepare_run_dir(out, "overwrite" if args.overwrite else "new", clear=False)
         _check_writable(out)
+
+    if not args.dry_run:  # a parallel run's root checks, and tells every process
+        agree(world_decomposition(), check_out, (RunDirectoryError, RunFileError, OSError))
     modules, pending, notice = _compile_notice(scene)
-    est, avail = _memory_check(scene, args, compiling=bool(pending), refuse=not args.dry_run)
+    est, avail = agree(world_decomposition(),
+                       lambda: _memory_check(scene, args, compiling=bool(pending), refuse=not args.dry_run),
+                       (CliError,)) or (None, None)
     if args.dry_run:
         return _dry_run(scene, est, avail, notice)
     from .simulation import Simulation
@@ -350,10 +357,10 @@ def _resume(args: argparse.Namespace, guard) -> int:
         raise CliError(EXIT_INPUT, f"--resume {d}: holds no checkpoint.npz to resume from (was the run "
                                    "started there?)")
     from ..storage import CheckpointError
-    from .checkpoint import read_checkpoint
     from .clock import TIME_TOLERANCE
+    from .collective import agree, read_checkpoint_on_root, world_decomposition
 
-    header, parts = read_checkpoint(file)
+    header, parts = read_checkpoint_on_root(file, world_decomposition())  # the arrays on the root only
     scene = _resume_scene(args, file, header)
     t = float(header["t"])
     if t >= scene.time.t_end * (1 - TIME_TOLERANCE):
@@ -364,7 +371,7 @@ def _resume(args: argparse.Namespace, guard) -> int:
               f"{t:.6g}) to extend it", file=sys.stderr)
         return EXIT_OK
     modules, pending, notice = _compile_notice(scene)
-    _memory_check(scene, args, compiling=bool(pending))
+    agree(world_decomposition(), lambda: _memory_check(scene, args, compiling=bool(pending)), (CliError,))
     from .simulation import Simulation
 
     if notice:
@@ -532,7 +539,51 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of the ``eulerian-vesicle`` console script; returns the exit code."""
+    """Entry point of the ``eulerian-vesicle`` console script; returns the exit code.
+
+    Under an MPI launcher (``mpirun -n P``, :mod:`.parallel`) every process runs this
+    and rank 0 alone speaks; an error that only some processes meet ends the whole job
+    (``MPI_Abort`` with the error's exit code), since the others would wait for them.
+    """
+    from .parallel import launched_under_mpi
+
+    if not launched_under_mpi():
+        return _main(argv)
+    import io
+    import time
+
+    from .parallel import world
+
+    try:
+        comm = world()
+    except ImportError as exc:
+        _error(str(exc))
+        return EXIT_INPUT
+    root = comm.Get_rank() == 0
+    if not root:  # the root speaks for the job
+        sys.stdout = sys.stderr = io.StringIO()
+    code = _main(argv)
+    # Every process ends here.  One that met an error the others did not (a failure of
+    # its own) would leave them waiting in a collective: if the others do not arrive
+    # within PARALLEL_END_TIMEOUT seconds, the job is aborted with this process's code.
+    done = comm.Ibarrier()
+    started = time.monotonic()
+    while not done.Test():
+        if time.monotonic() - started > PARALLEL_END_TIMEOUT:  # pragma: no cover - a failure of one process
+            if not root:
+                sys.__stderr__.write(f"rank {comm.Get_rank()}: {sys.stderr.getvalue()}")
+            comm.Abort(code or EXIT_INTERNAL)
+        time.sleep(0.01)
+    return code
+
+
+#: Seconds the processes of a parallel job wait for each other at its end before the
+#: one that has arrived aborts the job (it met an error alone; the others are stuck).
+PARALLEL_END_TIMEOUT = 10.0
+
+
+def _main(argv: list[str] | None = None) -> int:
+    """Run one command (:func:`main` without the parallel job's handling)."""
     from .signals import Interrupted, SignalGuard, exit_code, signal_name
 
     args = None

@@ -83,9 +83,9 @@ class Guards:
             if math.isfinite(bound):
                 parts.append(f"the backend's step bound was {bound:.3g}")
         if u is not None:
-            rate = advective_rate(u, self.grid.spacing)
+            rate = advective_rate(u, self.grid.spacing, decomposition=self.grid.decomposition)
             if rate > 0:
-                umax = max(float(np.max(np.abs(c))) for c in u)
+                umax = self.grid.decomposition.max(max(float(np.max(np.abs(c))) for c in u))
                 parts.append(f"the advective CFL number was {rate * dt:.3g} (max|u| = {umax:.3g})")
         if not parts:
             parts.append("Δt too large for the scheme")

@@ -120,6 +120,9 @@ class Observer:
 
     #: The observer's name (for :func:`default_observers`' ``off``).
     name: ClassVar[str] = "observer"
+    #: The fields of a level the observer reads (``"indicator"``, ``"velocity"``): what a
+    #: parallel run gathers to its root for it (:mod:`.gathered`).
+    reads: ClassVar[frozenset] = frozenset()
 
     def __init__(self, every: int = 1) -> None:
         if int(every) != every or every < 0:
@@ -166,6 +169,7 @@ class SurfaceObserver(Observer):
     """The mesh columns: area, volume, ``∫½H²``, ``∫K``, χ, genus, components, thinnest feature."""
 
     name = "surface"
+    reads = frozenset({"indicator"})
 
     def applies(self, assembly: Assembly) -> bool:
         """Return whether there is an interface to measure."""
@@ -244,6 +248,7 @@ class TopologyObserver(Observer):
     """
 
     name = "topology"
+    reads = frozenset({"indicator"})
 
     def __init__(self, every: int = 1) -> None:
         super().__init__(every)
@@ -303,6 +308,7 @@ class PlyObserver(Observer):
     """The measured membrane as ``meshes/mesh_<step>.ply`` (none for an empty surface)."""
 
     name = "ply"
+    reads = frozenset({"indicator"})
 
     def applies(self, assembly: Assembly) -> bool:
         """Return whether there is an interface to mesh."""
@@ -359,6 +365,7 @@ class FieldsObserver(Observer):
     """
 
     name = "fields"
+    reads = frozenset({"indicator", "velocity"})
 
     def __init__(self, every: int = 0) -> None:
         super().__init__(every)

@@ -43,16 +43,19 @@ from .checkpoint import (
     RunCounters,
     SimStateCodec,
     Snapshot,
-    read_checkpoint,
+    checkpoint_arrays,
+    save_arrays,
     snapshot_from_parts,
+    split_parts,
     write_checkpoint,
 )
 from .clock import TIME_TOLERANCE, TimeController
+from .collective import agree, gather_arrays, read_checkpoint_on_root, scatter_arrays, world_decomposition
 from .columns import DIAGNOSTIC_COLUMNS, EVENT_COLUMNS
 from .guards import BlowUp, Guards, StepCollapse
 from .observers import Observer, Output, RunContext, default_observers
 from .provenance import reset_peak_memory, summary
-from .rundir import prepare_run_dir, run_entries_in
+from .rundir import RunDirectoryError, prepare_run_dir, run_entries_in
 from .scene import Scene, SceneWarning, parse_scene
 
 __all__ = ["Simulation", "RunResult", "STATUSES", "RESUMABLE_CHANGES", "ResumeError", "RunDirectoryWarning",
@@ -233,9 +236,7 @@ class Simulation:
         """
         path = Path(path)
         file = path / "checkpoint.npz" if path.is_dir() else path
-        if not file.exists():
-            raise FileNotFoundError(f"{path} holds no checkpoint.npz to resume from")
-        header, parts = read_checkpoint(file)
+        header, parts = read_checkpoint_on_root(file, world_decomposition(), asked=path)
         return cls._from_parts(file, header, parts, run_dir=run_dir, scene=scene, observers=observers,
                                quiet=quiet)
 
@@ -259,6 +260,11 @@ class Simulation:
         sim = cls.__new__(cls)
         sim._overwrite = None
         sim._setup(scene, folder if run_dir is _BESIDE else run_dir, observers, quiet)
+        grid = sim.assembly.grid
+        if grid.decomposition.distributed:  # the root read the file: each process takes its slabs
+            flat = None if parts is None else {f"{p}/{k}": v for p, vs in parts.items()
+                                               for k, v in vs.items()}
+            parts = split_parts(scatter_arrays(flat, grid))
         try:
             snapshot = snapshot_from_parts(parts, sim._codec)
         except (KeyError, ValueError, TypeError, IndexError) as exc:
@@ -289,6 +295,9 @@ class Simulation:
         self.quiet = quiet
         self._peak_memory_is_own = reset_peak_memory()
         self.assembly: Assembly = assemble(scene)
+        #: This process's part of the run (docs/parallel.md): the root (rank 0, and the
+        #: only process of a serial run) writes the run directory.
+        self._parallel = self.assembly.grid.decomposition
         self._use_threads()  # before the first kernel runs: a level's bits must not depend on history
         self.clock = TimeController(scene.time)
         a = self.assembly
@@ -300,7 +309,7 @@ class Simulation:
             raise ValueError("observers write into a run directory: give the simulation a run_dir")
         self.observers: list[Observer] = list(observers)
         self._active = [ob for ob in self.observers if ob.applies(a)]
-        for ob in self._active:
+        for ob in self._active if self._parallel.is_root else ():  # only the root observes
             ob.prepare(a)  # imports and kernels: start-up, not the first output's measurement
         self._scene_toml = tomli_w.dumps(dict(scene.raw))
         self._diag: CsvLog | None = None
@@ -356,7 +365,7 @@ class Simulation:
         self._truncate_outputs()
 
     def _truncate_outputs(self) -> None:
-        if not self._opened or self.run_dir is None:
+        if not self._opened or self.run_dir is None or not self._parallel.is_root:
             return
         last = self.ledger.last_step
         self._diag.truncate_after(-1 if last is None else last)
@@ -457,8 +466,13 @@ class Simulation:
                      self.tracker)
         cols = self._row(out)
         t0 = time.perf_counter()
-        for ob in self._active:
-            if ob.due(out.index):
+        due = [ob for ob in self._active if ob.due(out.index)]
+        if self._parallel.distributed and due:
+            from .gathered import gathered_output
+
+            out = gathered_output(out, due)  # collective: the fields the observers read, on the root
+        if out is not None:
+            for ob in due:
                 cols.update(ob.observe(out))
         spent = time.perf_counter() - t0
         if self._diag is not None:
@@ -505,7 +519,12 @@ class Simulation:
             path = self.run_dir / "checkpoint.npz"
         header = {"grid": list(self.scene.grid.shape), "backend": self.scene.backend.name,
                   "scene": self._scene_toml}
-        out = write_checkpoint(path, self._committed, self._codec, header)
+        if self._parallel.distributed:  # the fields gathered to the root, written in the serial format
+            arrays = gather_arrays(checkpoint_arrays(self._committed, self._codec), self.assembly.grid)
+            agree(self._parallel, lambda: save_arrays(path, self._committed, header, arrays), (OSError,))
+            out = Path(path)
+        else:
+            out = write_checkpoint(path, self._committed, self._codec, header)
         if self.run_dir is not None and Path(path) == self.run_dir / "checkpoint.npz":
             self._checkpointed_step = self.state.step
         return out
@@ -517,6 +536,10 @@ class Simulation:
         self._opened = True
         if self.run_dir is None:
             return
+        agree(self._parallel, self._open_files, (RunFileError, OSError, CheckpointError, RunDirectoryError))
+
+    def _open_files(self) -> None:
+        """Open the run directory's files and the observers' (the root's part of :meth:`_open`)."""
         d = self.run_dir
         if self._resumed:
             prepare_run_dir(d, "resume")  # also removes the temporary files a killed writer left
@@ -623,6 +646,9 @@ class Simulation:
                 if on_step is not None:
                     on_step(self)
                 stopped_by = stop() if stop is not None else None
+                if self._parallel.distributed:  # every process stops at the same step
+                    said = int(self._parallel.max(float(stopped_by or 0)))
+                    stopped_by = said or None
                 if stopped_by is not None:
                     status = "interrupted"
                     self.checkpoint()
@@ -641,6 +667,8 @@ class Simulation:
         finally:
             self.close()
         state, c = self.state, self._counters
+        if not self._parallel.is_root:
+            return RunResult(status, self.run_dir, state.step, state.t, _blowup_only(blowup), stopped_by)
         events_path = self.run_dir / "events.csv"
         content = summary(
             scene=self.scene, status=status, steps=state.step, t=state.t, wall_time=c.wall_time,
@@ -654,6 +682,11 @@ class Simulation:
         )
         atomic_write_text(self.run_dir / "summary.json", json.dumps(content, indent=2, default=float))
         return RunResult(status, self.run_dir, state.step, state.t, content, stopped_by)
+
+
+def _blowup_only(blowup) -> dict:
+    """Return the part of a summary a process other than the root reports (the blow-up's message)."""
+    return {} if blowup is None else {"blow_up": {"message": str(blowup)}}
 
 
 def _signal_name(signum: int) -> str:
