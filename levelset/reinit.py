@@ -133,49 +133,113 @@ def _compiled_foot_points(interp: LocalInterpolator, y: np.ndarray, x: np.ndarra
     return out
 
 
+#: Planes beyond the farthest seed a slab's nodes can need that its halo also holds: the
+#: interpolant's reach (3 cells for the degree-5 stencil) and one cell for the seed
+#: nodes' own distance from ``Σ``, plus one to spare (:func:`_slab_with_halo`).
+HALO_MARGIN_CELLS = 5
+
+
+def _slab_with_halo(grid: Grid, rho: np.ndarray, cap: float):
+    """Return this process's slab of ρ with a halo, its origin, and where its own planes start.
+
+    The halo reaches ``cap`` (the farthest foot point a node of the slab can have)
+    plus :data:`HALO_MARGIN_CELLS`, so that every seed within ``cap`` of the slab's
+    nodes, and every stencil the projection and the Newton steps evaluate, lies inside
+    it.  Where that covers the whole ring of planes, the block is the whole field
+    (rotated to start at the slab), which is periodic as it stands.
+    """
+    d = grid.decomposition
+    n, h = grid.shape[0], grid.spacing[0]
+    x0 = d.real_slices(grid.shape)[0].start
+    m = rho.shape[0]
+    halo = int(np.ceil(cap / h)) + HALO_MARGIN_CELLS
+    if m + 2 * halo >= n:
+        first, count, halo = x0, n, 0
+    else:
+        first, count = x0 - halo, m + 2 * halo
+    block = d.ring_planes(rho, first, count, n)
+    origin = (grid.origin[0] + first * h, *grid.origin[1:])
+    return block, origin, halo, count == n
+
+
+class _BlockNodes:
+    """The node coordinates of a block of planes (:func:`_node_points` reads ``origin`` and ``spacing``)."""
+
+    def __init__(self, origin, spacing) -> None:
+        self.origin, self.spacing = tuple(origin), tuple(spacing)
+
+
 def signed_distance(grid: Grid, rho: np.ndarray, refine_width: float, cap: float = np.inf) -> np.ndarray:
     """Return the signed distance (positive where ``ρ > 0``) to ``{ρ = 0}`` at every node.
 
     Parameters
     ----------
     grid : Grid
-    rho : array, ``grid.shape``
-        The indicator (any profile; only its zero level and sign are used).
+    rho : array, ``grid.local_shape``
+        The indicator (any profile; only its zero level and sign are used); on a
+        distributed grid this process's slab, whose halo :func:`_slab_with_halo` fetches.
     refine_width : float
         Nodes closer than this (a length) get Newton-refined foot points.
     cap : float
-        Distances beyond ``cap`` are returned as ``±cap`` (the k-d tree prunes them).
+        Distances beyond ``cap`` are returned as ``±cap`` (the k-d tree prunes them);
+        finite on a distributed grid (it sets the halo).
 
     Returns
     -------
     array
         ``d`` (a field without a zero level raises).
+
+    Notes
+    -----
+    A Newton foot point is kept only where it is nearer than the seed it started
+    from: the seed lies on ``Σ``, so its distance bounds the true one from above, and
+    a node near a focal point or the medial surface, whose Newton iteration runs off
+    to another part of ``Σ`` or diverges, keeps the seed's distance instead (at 32³ a
+    node 1.2 λ inside an ellipsoid got 69 before; ``tests/test_levelset_reinit.py``).
     """
     rho = np.asarray(rho, float)
-    seeds_mask = _interface_nodes(rho)
-    if not seeds_mask.any():
+    d = grid.decomposition
+    if d.distributed:
+        if not np.isfinite(cap):
+            raise ValueError("a distributed reinitialization needs a finite cap (the halo's reach)")
+        block, origin, halo, whole = _slab_with_halo(grid, rho, cap)
+    else:
+        block, origin, halo, whole = rho, grid.origin, 0, True
+    m = rho.shape[0]
+    near = _interface_nodes(block)
+    if not whole:  # seeds only where the block's rolled neighbours are real ones
+        reach = int(np.ceil(cap / grid.spacing[0])) + 2
+        keep = np.zeros(block.shape[0], dtype=bool)
+        keep[halo - reach: halo + m + reach] = True
+        near &= keep[:, None, None]
+    if not d.max(float(near.any())):
         raise ValueError("the indicator has no zero level on the grid: nothing to reinitialize to")
-    interp = LocalInterpolator(rho, grid.spacing, grid.origin, order=INTERPOLATION_ORDER)
-    seeds, _ = closest_points(interp, _node_points(grid, seeds_mask))
-    lengths = np.asarray(grid.lengths)
-    tree = cKDTree(_wrap(seeds, grid), boxsize=lengths)
-    nodes = _node_points(grid, np.ones(grid.shape, dtype=bool))
-    # the query is the largest part left once the foot points are compiled: threaded like the kernels
-    import numba
+    nodes_of = _BlockNodes(origin, grid.spacing)
+    own = np.zeros(block.shape, dtype=bool)
+    own[halo: halo + m] = True
+    nodes = _node_points(nodes_of, own)
+    dist = np.full(nodes.shape[0], float(cap))
+    if near.any():
+        interp = LocalInterpolator(block, grid.spacing, origin, order=INTERPOLATION_ORDER)
+        seeds, _ = closest_points(interp, _node_points(nodes_of, near))
+        lengths = np.asarray(grid.lengths)
+        tree = cKDTree(_wrap(seeds, grid), boxsize=lengths)
+        # the query is the largest part left once the foot points are compiled: threaded like the kernels
+        import numba
 
-    dist, nearest = tree.query(_wrap(nodes, grid), k=1, distance_upper_bound=cap,
-                               workers=numba.get_num_threads())
-    far = ~np.isfinite(dist)
-    dist[far] = cap
-    refine = dist < refine_width
-    y = nodes[refine]
-    x = seeds[nearest[refine]]
-    # minimum image of the seed relative to its node
-    x = y + (np.mod(x - y + lengths / 2, lengths) - lengths / 2)
-    x = _compiled_foot_points(interp, y, x)
-    dist[refine] = np.sqrt(np.einsum("mi,mi->m", y - x, y - x))
+        dist, nearest = tree.query(_wrap(nodes, grid), k=1, distance_upper_bound=cap,
+                                   workers=numba.get_num_threads())
+        dist[~np.isfinite(dist)] = cap
+        refine = dist < refine_width
+        y = nodes[refine]
+        x = seeds[nearest[refine]]
+        # minimum image of the seed relative to its node
+        x = y + (np.mod(x - y + lengths / 2, lengths) - lengths / 2)
+        x = _compiled_foot_points(interp, y, x)
+        newton = np.sqrt(np.einsum("mi,mi->m", y - x, y - x))
+        dist[refine] = np.minimum(newton, dist[refine])
     sign = np.where(rho.reshape(-1) > 0, 1.0, -1.0)
-    return (sign * dist).reshape(grid.shape)
+    return (sign * dist).reshape(rho.shape)
 
 
 def reinitialize(

@@ -190,6 +190,56 @@ class Decomposition:
                 self.comm.Send(part, dest=r, tag=72)
         return mine
 
+    def ring_planes(self, local: np.ndarray, first: int, count: int, n: int) -> np.ndarray:
+        """Return the planes ``first … first + count − 1`` (mod ``n``) along the first axis.
+
+        ``local`` is this process's slab of an array split along its first axis into
+        ``n`` planes (:attr:`real_spans`); every process asks for its own run of planes
+        (a slab with its halo, say) in the same call.  The owners send them point to
+        point (one ``MPI_Allgather`` of the requests, then non-blocking sends and
+        receives); the result is ``(count, *local.shape[1:])``.
+        """
+        local = np.ascontiguousarray(local)
+        out = np.empty((count,) + local.shape[1:], dtype=local.dtype)
+        if self.comm is None:
+            return local[np.mod(first + np.arange(count), n)]
+        spans = self.all_spans(self.real_spans)[:, 0, :]
+        asks = np.empty((self.size, 2), dtype=np.int64)
+        self.comm.Allgather(np.array([first, count], dtype=np.int64), asks)
+        me = self.rank
+        x0 = spans[me, 0]
+
+        def owned_by(r: int, start: int, length: int) -> np.ndarray:
+            planes = np.mod(start + np.arange(length), n)
+            return np.flatnonzero((planes >= spans[r, 0]) & (planes < spans[r, 1]))
+
+        requests, received = [], []
+        for r in range(self.size):
+            rows = owned_by(r, first, count)
+            if rows.size == 0:
+                continue
+            if r == me:
+                out[rows] = local[np.mod(first + rows, n) - x0]
+            else:
+                buf = np.empty((rows.size,) + local.shape[1:], dtype=local.dtype)
+                requests.append(self.comm.Irecv(buf, source=r, tag=73))
+                received.append((rows, buf))
+        sent = []
+        for r in range(self.size):
+            if r == me:
+                continue
+            rows = owned_by(me, int(asks[r, 0]), int(asks[r, 1]))
+            if rows.size:
+                part = np.ascontiguousarray(local[np.mod(asks[r, 0] + rows, n) - x0])
+                sent.append(part)  # kept alive until the sends complete
+                requests.append(self.comm.Isend(part, dest=r, tag=73))
+        from mpi4py import MPI
+
+        MPI.Request.Waitall(requests)
+        for rows, buf in received:
+            out[rows] = buf
+        return out
+
 
 #: The decomposition of a serial run: everything held here, no communicator.
 SERIAL = Decomposition()
