@@ -31,7 +31,8 @@ _JIT = {"parallel": True, "cache": True, "nogil": True}
 
 
 @nb.njit(cache=True, nogil=True)
-def _evaluate(flat, strides, shape, origin, spacing, coef, p1, x0, x1, x2, out):  # pragma: no cover
+def _evaluate(flat, strides, shape, offset, period, origin, spacing, coef, p1, x0, x1, x2,
+              out):  # pragma: no cover
     """Fill ``out`` with ``(ρ, ρ_x, ρ_y, ρ_z, ρ_xx, ρ_yy, ρ_zz, ρ_xy, ρ_xz, ρ_yz)`` at ``x``.
 
     ``coef`` is ``(3 derivatives, p+1 powers, p+1 nodes)``: the monomial coefficients of
@@ -44,7 +45,9 @@ def _evaluate(flat, strides, shape, origin, spacing, coef, p1, x0, x1, x2, out):
         s = (xs[a] - origin[a]) / spacing[a]
         cell = np.floor(s)
         v = s - cell - 0.5
-        c = int(cell) % shape[a]
+        c = (int(cell) - offset[a]) % period[a]  # LocalInterpolator's held planes
+        if c >= shape[a]:
+            c = shape[a] - 1
         base += c * strides[a]
         inv_h = 1.0 / spacing[a]
         for d in range(3):
@@ -127,7 +130,8 @@ def _solve4(J, r, out):  # pragma: no cover
 
 
 @nb.njit(**_JIT)
-def foot_points(flat, strides, shape, origin, spacing, coef, y, x, iterations):  # pragma: no cover
+def foot_points(flat, strides, shape, offset, period, origin, spacing, coef, y, x,
+                iterations):  # pragma: no cover
     """Refine ``x`` (M, 3) in place to the foot points of ``y`` (M, 3) on ``{ρ = 0}`` (module docstring)."""
     p1 = coef.shape[1]
     for n in nb.prange(y.shape[0]):
@@ -136,11 +140,11 @@ def foot_points(flat, strides, shape, origin, spacing, coef, y, x, iterations): 
         r = np.empty(4)
         step = np.empty(4)
         x0, x1, x2 = x[n, 0], x[n, 1], x[n, 2]
-        _evaluate(flat, strides, shape, origin, spacing, coef, p1, x0, x1, x2, e)
+        _evaluate(flat, strides, shape, offset, period, origin, spacing, coef, p1, x0, x1, x2, e)
         gg = e[1] * e[1] + e[2] * e[2] + e[3] * e[3]
         lam = ((y[n, 0] - x0) * e[1] + (y[n, 1] - x1) * e[2] + (y[n, 2] - x2) * e[3]) / gg
         for _ in range(iterations):
-            _evaluate(flat, strides, shape, origin, spacing, coef, p1, x0, x1, x2, e)
+            _evaluate(flat, strides, shape, offset, period, origin, spacing, coef, p1, x0, x1, x2, e)
             g0, g1, g2 = e[1], e[2], e[3]
             hxx, hyy, hzz, hxy, hxz, hyz = e[4], e[5], e[6], e[7], e[8], e[9]
             J[0, 0] = 1.0 + lam * hxx

@@ -74,8 +74,14 @@ CAP_WIDTHS = 3.0
 REFINE_ITERATIONS = 3
 
 
-def _node_points(grid: Grid, mask: np.ndarray) -> np.ndarray:
-    idx = np.nonzero(mask)
+def _node_points(grid: Grid, mask: np.ndarray, first: int = 0) -> np.ndarray:
+    """Return the coordinates of the nodes ``mask`` selects; the mask's plane 0 is global plane ``first``.
+
+    Coordinates are those of the global node (index mod ``N``), computed as a serial
+    run computes them, so a slab's points are the serial run's bit for bit.
+    """
+    idx = list(np.nonzero(mask))
+    idx[0] = np.mod(idx[0] + first, grid.shape[0])
     return np.stack([o + h * i for o, h, i in zip(grid.origin, grid.spacing, idx)], axis=1)
 
 
@@ -139,14 +145,14 @@ def _compiled_foot_points(interp: LocalInterpolator, y: np.ndarray, x: np.ndarra
 HALO_MARGIN_CELLS = 5
 
 
-def _slab_with_halo(grid: Grid, rho: np.ndarray, cap: float):
-    """Return this process's slab of ρ with a halo, its origin, and where its own planes start.
+def _slab_with_halo(grid: Grid, rho: np.ndarray, cap: float) -> tuple[np.ndarray, int, int]:
+    """Return this process's slab of ρ with a halo, the global index of its first plane, and the halo.
 
     The halo reaches ``cap`` (the farthest foot point a node of the slab can have)
     plus :data:`HALO_MARGIN_CELLS`, so that every seed within ``cap`` of the slab's
     nodes, and every stencil the projection and the Newton steps evaluate, lies inside
-    it.  Where that covers the whole ring of planes, the block is the whole field
-    (rotated to start at the slab), which is periodic as it stands.
+    it.  Where slab and halo would cover the whole ring of planes, the block is the
+    whole field (its first plane is 0; the own planes start at the slab's start).
     """
     d = grid.decomposition
     n, h = grid.shape[0], grid.spacing[0]
@@ -154,19 +160,8 @@ def _slab_with_halo(grid: Grid, rho: np.ndarray, cap: float):
     m = rho.shape[0]
     halo = int(np.ceil(cap / h)) + HALO_MARGIN_CELLS
     if m + 2 * halo >= n:
-        first, count, halo = x0, n, 0
-    else:
-        first, count = x0 - halo, m + 2 * halo
-    block = d.ring_planes(rho, first, count, n)
-    origin = (grid.origin[0] + first * h, *grid.origin[1:])
-    return block, origin, halo, count == n
-
-
-class _BlockNodes:
-    """The node coordinates of a block of planes (:func:`_node_points` reads ``origin`` and ``spacing``)."""
-
-    def __init__(self, origin, spacing) -> None:
-        self.origin, self.spacing = tuple(origin), tuple(spacing)
+        return d.ring_planes(rho, 0, n, n), 0, x0
+    return d.ring_planes(rho, x0 - halo, m + 2 * halo, n), x0 - halo, halo
 
 
 def signed_distance(grid: Grid, rho: np.ndarray, refine_width: float, cap: float = np.inf) -> np.ndarray:
@@ -202,9 +197,10 @@ def signed_distance(grid: Grid, rho: np.ndarray, refine_width: float, cap: float
     if d.distributed:
         if not np.isfinite(cap):
             raise ValueError("a distributed reinitialization needs a finite cap (the halo's reach)")
-        block, origin, halo, whole = _slab_with_halo(grid, rho, cap)
+        block, first, halo = _slab_with_halo(grid, rho, cap)
     else:
-        block, origin, halo, whole = rho, grid.origin, 0, True
+        block, first, halo = rho, 0, 0
+    whole = block.shape[0] == grid.shape[0]
     m = rho.shape[0]
     near = _interface_nodes(block)
     if not whole:  # seeds only where the block's rolled neighbours are real ones
@@ -214,14 +210,14 @@ def signed_distance(grid: Grid, rho: np.ndarray, refine_width: float, cap: float
         near &= keep[:, None, None]
     if not d.max(float(near.any())):
         raise ValueError("the indicator has no zero level on the grid: nothing to reinitialize to")
-    nodes_of = _BlockNodes(origin, grid.spacing)
     own = np.zeros(block.shape, dtype=bool)
     own[halo: halo + m] = True
-    nodes = _node_points(nodes_of, own)
+    nodes = _node_points(grid, own, first)
     dist = np.full(nodes.shape[0], float(cap))
     if near.any():
-        interp = LocalInterpolator(block, grid.spacing, origin, order=INTERPOLATION_ORDER)
-        seeds, _ = closest_points(interp, _node_points(nodes_of, near))
+        planes = None if whole else (first, grid.shape[0])
+        interp = LocalInterpolator(block, grid.spacing, grid.origin, order=INTERPOLATION_ORDER, planes=planes)
+        seeds, _ = closest_points(interp, _node_points(grid, near, first))
         lengths = np.asarray(grid.lengths)
         tree = cKDTree(_wrap(seeds, grid), boxsize=lengths)
         # the query is the largest part left once the foot points are compiled: threaded like the kernels

@@ -69,6 +69,15 @@ class LocalInterpolator:
         Coordinates of node ``(0, 0, 0)``.
     order : int, optional
         Odd polynomial degree per axis (default :data:`DEFAULT_ORDER`).
+    planes : (int, int), optional
+        ``(first, period)``: ``field`` holds only the planes ``first, first + 1, …`` (mod
+        ``period``) along the first axis of a periodic field of ``period`` planes whose
+        node 0 sits at ``origin`` (a process's slab with its halo,
+        :mod:`levelset.reinit`).  Points are then given in the whole field's coordinates
+        and evaluated exactly as the whole field's interpolant would (the same cells and
+        local variables), as long as their stencils lie inside the held planes; a stencil
+        that does not is clamped to the last held planes (a wrong value, never a read
+        outside the array).
 
     Notes
     -----
@@ -77,7 +86,8 @@ class LocalInterpolator:
     ``v = s − j − 1/2 ∈ [−1/2, 1/2)`` so the stencil nodes are ``v = −p/2 … p/2``.
     """
 
-    def __init__(self, field, spacing, origin, order: int = DEFAULT_ORDER):
+    def __init__(self, field, spacing, origin, order: int = DEFAULT_ORDER,
+                 planes: tuple[int, int] | None = None):
         field = np.ascontiguousarray(field, dtype=float)
         if field.ndim != 3:
             raise ValueError(f"LocalInterpolator needs a 3D field, got shape {field.shape}")
@@ -88,6 +98,11 @@ class LocalInterpolator:
         self.spacing = np.broadcast_to(np.asarray(spacing, float), (3,)).copy()
         self.origin = np.asarray(origin, float).reshape(3)
         self.order = int(order)
+        # cell index → held index: (cell − offset) mod period, clamped to the held planes
+        self.offset = np.zeros(3, dtype=np.int64)
+        self.period = np.asarray(self.shape, dtype=np.int64)
+        if planes is not None:
+            self.offset[0], self.period[0] = int(planes[0]) % int(planes[1]), int(planes[1])
         coef = _lagrange_coefficients(self.order)  # C[m, k]
         # Monomial coefficients of ℓ_m, ℓ_m', ℓ_m'' side by side, as matrices acting on
         # the powers (1, v, …, v^p): d/dv maps C[m, k] to k C[m, k] at power k − 1.
@@ -115,15 +130,16 @@ class LocalInterpolator:
     def stencil_tables(self) -> tuple[np.ndarray, ...]:
         """Return what a compiled evaluation of this interpolant needs, as contiguous arrays.
 
-        ``(padded, strides, shape, origin, spacing, coef)``: the periodically padded field
-        (flat), its strides, the node counts, and ``coef[d, k, m]`` the monomial
+        ``(padded, strides, shape, offset, period, origin, spacing, coef)``: the
+        periodically padded field (flat), its strides, the node counts, the held planes'
+        offset and period (``planes``), and ``coef[d, k, m]`` the monomial
         coefficients (power ``k``) of ``d^d ℓ_m/dv^d``, ``d = 0, 1, 2``, in the local
         variable ``v`` of :meth:`_evaluate_chunk` (index units: scale by ``h^{-d}``).
         """
         p1 = self.order + 1
         coef = np.ascontiguousarray(self._deriv_coef[2].reshape(p1, 3, p1).transpose(1, 0, 2))
-        return (self._flat, self._strides, np.asarray(self.shape, dtype=np.int64), self.origin,
-                self.spacing, coef)
+        return (self._flat, self._strides, np.asarray(self.shape, dtype=np.int64), self.offset, self.period,
+                self.origin, self.spacing, coef)
 
     @property
     def lengths(self) -> np.ndarray:
@@ -190,7 +206,8 @@ class LocalInterpolator:
         s = (points - self.origin) / self.spacing  # index coordinates
         cell = np.floor(s)
         v = s - cell - 0.5
-        cell = np.mod(cell.astype(np.int64), self.shape)  # the point's cell, wrapped
+        cell = np.mod(cell.astype(np.int64) - self.offset, self.period)  # the point's cell, wrapped
+        cell = np.minimum(cell, np.asarray(self.shape) - 1)  # inside the held planes
         # Padded index of the stencil's first node is ``cell - half + half = cell``.
         base = cell[:, 0] * self._strides[0] + cell[:, 1] * self._strides[1] + cell[:, 2]
         vals = self._flat[base[:, None] + self._offsets].reshape(m, p1 * p1, p1)
