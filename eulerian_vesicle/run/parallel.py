@@ -22,10 +22,21 @@ DISABLE_VARIABLE = "EULERIAN_VESICLE_MPI"
 
 
 def launched_under_mpi() -> bool:
-    """Return whether an MPI launcher started this process (and it was not disabled)."""
+    """Return whether an MPI launcher started this process (and it was not disabled).
+
+    A launcher's job of one process (``srun`` of a serial task sets ``PMI_SIZE=1`` too)
+    is taken as one only where mpi4py is installed; a job of several always is.
+    """
     if os.environ.get(DISABLE_VARIABLE, "") == "0":
         return False
-    return any(v in os.environ for v in LAUNCHER_VARIABLES)
+    sizes = [os.environ[v] for v in LAUNCHER_VARIABLES if v in os.environ]
+    if not sizes:
+        return False
+    if any(s.strip() not in ("", "1") for s in sizes):
+        return True
+    import importlib.util
+
+    return importlib.util.find_spec("mpi4py") is not None
 
 
 def world():
