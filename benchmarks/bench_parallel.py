@@ -184,6 +184,7 @@ def model(cores_per_node: int, bandwidth: float, serial: dict) -> None:
 
 
 def main() -> None:
+    """Measure the sizes and process counts asked for, or print the model (``--model``)."""
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--sizes", type=int, nargs="+", default=[128])
     ap.add_argument("--procs", type=int, nargs="+", default=[1, 2])

@@ -41,7 +41,8 @@ BIN = Path(sys.executable).parent
 MPIEXEC = shutil.which("mpiexec", path=str(BIN)) or shutil.which("mpiexec")
 CLI = shutil.which("eulerian-vesicle", path=str(BIN)) or shutil.which("eulerian-vesicle")
 if MPIEXEC is None or CLI is None:
-    pytest.skip("no mpiexec (the mpi extra's MPI) or no eulerian-vesicle script", allow_module_level=True)
+    pytest.skip("no mpiexec (the mpi extra's MPI) or no eulerian-vesicle script",
+                allow_module_level=True)
 
 #: Largest difference of a diagnostics column from the serial run's, relative to its scale.
 TOLERANCE = 1e-12
