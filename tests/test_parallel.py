@@ -49,7 +49,8 @@ TOLERANCE = 1e-12
 
 #: Columns that are energies, and rates (energy/time), of the energy law.
 ENERGY_COLUMNS = ("kinetic_energy", "interface_energy", "upkeep_energy_change", "zone_energy_change")
-RATE_COLUMNS = ("viscous_dissipation", "interface_dissipation", "force_power", "zone_power", "ledger_residual")
+RATE_COLUMNS = ("viscous_dissipation", "interface_dissipation", "force_power", "zone_power",
+                "ledger_residual")
 
 WORKER = Path(__file__).with_name("parallel_worker.py")
 CHEAP = ["numerics.planner=FFTW_ESTIMATE", "output.ply=false"]
