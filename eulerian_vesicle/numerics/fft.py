@@ -35,6 +35,7 @@ __all__ = [
     "ScipyTransform",
     "make_transform",
     "DistributedTransform",
+    "make_distributed_transform",
     "default_threads",
     "TRANSFORMS",
 ]
@@ -396,9 +397,12 @@ class DistributedTransform:
     -----
     A physical array is held as the slab ``[x0:x1, :, :]`` of the global one and a
     spectral array as ``[:, y0:y1, :]`` (the half spectrum's last axis is never split):
-    the forward transform is the serial r2c along ``z`` and c2c along ``y`` on the slab,
+    the forward transform is the r2c along ``z`` and the c2c along ``y`` on the slab,
     one all-to-all exchange, and the c2c along ``x`` (mpi4py-fft's ``PFFT`` with
-    ``grid=(-1,)``); the backward is the reverse.  :attr:`decomposition` gives the
+    ``grid=(-1,)``); the backward is the reverse.  mpi4py-fft transforms its own
+    arrays: each call copies the input in and the output out (two passes over the
+    array that a serial plan does not make).  A job of one process does not use it:
+    :func:`make_distributed_transform` gives it the serial plan.  :attr:`decomposition` gives the
     slabs' index ranges to the :class:`~.grid.Grid`.  The results are those of the
     serial ``rfftn`` to round-off (the order of the 1D transforms is the same;
     ``tests/test_parallel.py``).  Vector fields are transformed component by
@@ -426,6 +430,10 @@ class DistributedTransform:
                              "(the slabs need at least one plane of each of the first two axes each)")
         self.threads = int(threads)
         self.planner_effort = planner_effort
+        # Axis by axis (no ``collapse``): collapsing (y, z) into one 2D plan is faster
+        # (27.5 against 37.5 ms a forward-backward pair at 128³ on two processes) but
+        # mpi4py-fft then splits the spectrum along its last axis, which the package
+        # keeps whole (docs/parallel.md).
         self._fft = PFFT(comm, self.global_shape, axes=tuple(range(len(self.global_shape))),
                          dtype=np.float64, grid=(-1,), backend="fftw", planner_effort=planner_effort,
                          threads=self.threads)
@@ -470,6 +478,27 @@ class DistributedTransform:
     def empty_spectral(self, batch: tuple[int, ...] = ()) -> np.ndarray:
         """Return an uninitialized complex array of shape ``batch + spectral_shape`` (this process's slab)."""
         return np.empty(tuple(batch) + self.spectral_shape, dtype=complex)
+
+
+def make_distributed_transform(global_shape: tuple[int, ...], comm, threads: int = 1,
+                               planner_effort: str = "FFTW_MEASURE"):
+    """Return the transform of a run on the processes of ``comm`` (``mpirun``).
+
+    Several processes: :class:`DistributedTransform`.  One process holds the whole
+    grid: the serial :class:`FFTWTransform` (at 128³ a forward-backward pair takes 20 ms
+    with it against 85 ms through mpi4py-fft's axis-by-axis slab transform), with a
+    decomposition that holds everything and carries ``comm``, so that the run's
+    collective paths (the gathers, the root's files) are those of any ``P``.
+    """
+    from .decomposition import Decomposition
+
+    if comm.Get_size() > 1:
+        return DistributedTransform(global_shape, comm, threads=threads, planner_effort=planner_effort)
+    transform = FFTWTransform(global_shape, threads=threads, planner_effort=planner_effort)
+    spans = tuple((0, n) for n in global_shape)
+    spectral = tuple((0, n) for n in _spectral_shape(tuple(global_shape)))
+    transform.decomposition = Decomposition(spans, spectral, comm)
+    return transform
 
 
 #: Registered FFT backends by scene name.

@@ -16,7 +16,7 @@ from ..model.fluid import FluidModel, FluidSolver, make_fluid
 from ..model.initial import initial_distance, velocity_field
 from ..model.ledger import EnergyLedger
 from ..model.outflow import OutflowZone
-from ..numerics.fft import DistributedTransform, Transform, make_transform
+from ..numerics.fft import Transform, make_distributed_transform, make_transform
 from ..numerics.grid import Grid
 from .parallel import world
 from .scene import Scene
@@ -89,8 +89,8 @@ def assemble(scene: Scene) -> Assembly:
         kw = {"planner_effort": num.planner} if num.fft == "pyfftw" else {}
         transform = make_transform(grid.shape, backend=num.fft, threads=num.threads, **kw)
     else:  # mpirun: this process holds a slab (docs/parallel.md)
-        transform = DistributedTransform(scene.grid.shape, comm, threads=num.threads or 1,
-                                         planner_effort=num.planner)
+        transform = make_distributed_transform(scene.grid.shape, comm, threads=num.threads or 1,
+                                               planner_effort=num.planner)
         grid = Grid(scene.grid.shape, scene.grid.lengths, transform.decomposition)
     model = scene.fluid.model
     flow_u = None
