@@ -132,7 +132,7 @@ def _gather_cost(a, state, comm) -> dict:
 
     local = np.ascontiguousarray(a.backend.indicator(state.interface))
     if comm is None:
-        return {"seconds": 0.0, "root_mb": 0.0}
+        return {"seconds": 0.0, "root_mb": 0.0, "array_mb": 0.0}
     before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     times = []
     for _ in range(3):
@@ -159,27 +159,39 @@ def _run_one(n: int, procs: int | None, repeats: int, threads: int) -> dict:
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
+def _fields(kind: str) -> float:
+    """Return the run's memory estimate in ``N³`` float64 fields (``eulerian_vesicle/run/memory.py``)."""
+    from eulerian_vesicle.run.memory import estimate
+    from eulerian_vesicle.run.scene import load_scene
+
+    scene_name, backend = SCENES[kind]
+    return estimate(load_scene(scene_name, backend=backend)).fields
+
+
 def model(cores_per_node: int, bandwidth: float, serial: dict) -> None:
     """Print the modelled step time at 512³–2048³ on K nodes (benchmarks/README.md)."""
     n0 = serial["n"]
     for kind in SCENES:
         m = serial[kind]
+        fields = _fields(kind)
         t_fft = m["s_per_step"] * m["fft_share"] / m["ffts"]  # one serial FFT at n0 on the measuring machine
         rest = m["s_per_step"] * (1 - m["fft_share"])  # the step's passes at n0
         print(f"\n{kind}: {m['ffts']} FFTs a step; measured at {n0}^3 on one process: one FFT {t_fft:.3g} s, "
               f"the passes {rest:.3g} s")
-        print("| N | K nodes | FFT compute [s] | all-to-all [s] | passes [s] | step [s] |")
-        print("|---:|---:|---:|---:|---:|---:|")
+        print(f"memory: {fields:g} fields of 8 N^3 bytes (the run's estimate), spread over the nodes")
+        print("| N | K nodes | memory/node [GB] | FFT compute [s] | all-to-all [s] | passes [s] | step [s] |")
+        print("|---:|---:|---:|---:|---:|---:|---:|")
         for n in (512, 1024, 2048):
             work = (n / n0) ** 3 * math.log2(n**3) / math.log2(n0**3)
-            for k in (1, 8, 64, 512):
+            for k in (1, 2, 4, 8, 16, 32):
                 cores = k * cores_per_node
                 if cores > n:  # a slab needs a plane per process
                     continue
                 compute = m["ffts"] * t_fft * work / cores
                 exchange = m["ffts"] * (16.0 * n**3 / 2) * (1 - 1 / k) / (k * bandwidth)
                 passes = rest * (n / n0) ** 3 / cores
-                print(f"| {n} | {k} | {compute:.3g} | {exchange:.3g} | {passes:.3g} | "
+                memory = fields * 8.0 * n**3 / k / 1e9
+                print(f"| {n} | {k} | {memory:.3g} | {compute:.3g} | {exchange:.3g} | {passes:.3g} | "
                       f"{compute + exchange + passes:.3g} |")
 
 
@@ -210,8 +222,8 @@ def main() -> None:
         return
     print(machine_line(args.threads, "FFTW_MEASURE"))
     print("| N | run | fluid s/step | FFTs | FFT share | reductions | coupled s/step | FFTs | FFT share | "
-          "reductions | gather s | gather root MB |")
-    print("|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+          "reductions | gather s | gathered MB | root peak growth MB |")
+    print("|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for n in args.sizes:
         runs = [("serial, %d threads" % args.threads, None, args.threads)]
         runs += [(f"P = {p}", p, 1) for p in args.procs]
@@ -220,7 +232,8 @@ def main() -> None:
             f, c, g = r["fluid"], r["coupled"], r.get("gather", {})
             print(f"| {n} | {label} | {f['s_per_step']:.4g} | {f['ffts']} | {f['fft_share']:.2f} | "
                   f"{f['reductions']} | {c['s_per_step']:.4g} | {c['ffts']} | {c['fft_share']:.2f} | "
-                  f"{c['reductions']} | {g.get('seconds', 0):.3g} | {g.get('root_mb', 0):.0f} |", flush=True)
+                  f"{c['reductions']} | {g.get('seconds', 0):.3g} | {g.get('array_mb', 0):.0f} | "
+                  f"{g.get('root_mb', 0):.0f} |", flush=True)
 
 
 if __name__ == "__main__":

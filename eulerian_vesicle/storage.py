@@ -254,13 +254,79 @@ def save_checkpoint(path: Path, header: Mapping[str, Any], arrays: Mapping[str, 
     The arrays are streamed into the temporary file (no copy of the whole checkpoint
     in memory); a reader sees the old file or the complete new one.
     """
-    payload = {f"a/{k}": np.asarray(v) for k, v in arrays.items()}
-    payload["header"] = np.array(json.dumps(header))
-    atomic_write(Path(path), lambda fh: np.savez(fh, **payload))
+    save_checkpoint_items(path, header, arrays.items())
+
+
+def save_checkpoint_items(path: Path, header: Mapping[str, Any],
+                          items: Iterable[tuple[str, np.ndarray]]) -> None:
+    """Write a checkpoint from ``(name, array)`` pairs taken one at a time, atomically.
+
+    The file is the ``.npz`` of ``np.savez`` (uncompressed ZIP, one ``a/<name>.npy``
+    member per array and the JSON header as ``header.npy``), written member by member:
+    only the array being written need exist (a parallel run gathers its fields to the
+    root one at a time, ``eulerian_vesicle/run/collective.py``).
+    """
+    def write(fh) -> None:
+        with zipfile.ZipFile(fh, mode="w", compression=zipfile.ZIP_STORED, allowZip64=True) as zf:
+            for name, value in items:
+                with zf.open(f"a/{name}.npy", "w", force_zip64=True) as member:
+                    np.lib.format.write_array(member, np.asanyarray(value), allow_pickle=False)
+            with zf.open("header.npy", "w", force_zip64=True) as member:
+                np.lib.format.write_array(member, np.array(json.dumps(header)), allow_pickle=False)
+
+    atomic_write(Path(path), write)
 
 
 #: What a damaged ``.npz`` raises while it is read.
 _NPZ_ERRORS = (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error, UnicodeDecodeError)
+
+
+def checkpoint_members(path: Path) -> tuple[dict[str, Any], list[str]]:
+    """Return a checkpoint's header and the names of its arrays, reading no array.
+
+    Raises as :func:`load_checkpoint`; a damaged array is found only when it is read
+    (:func:`read_checkpoint_arrays`).
+    """
+    path = Path(path)
+    if path.is_dir():
+        raise CheckpointError(f"{path} is a directory, not a checkpoint file")
+    try:
+        with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as data:
+            if not isinstance(data, np.lib.npyio.NpzFile):
+                raise CheckpointError(f"{path} is a bare .npy array, not a checkpoint (.npz)")
+            if "header" not in data.files:
+                raise CheckpointError(f"{path} is an .npz archive without a checkpoint header: "
+                                      "not a checkpoint")
+            header = json.loads(str(data["header"]))
+            names = [k[2:] for k in data.files if k.startswith("a/")]
+    except FileNotFoundError:
+        raise
+    except CheckpointError:
+        raise
+    except _NPZ_ERRORS as exc:
+        raise CheckpointError(f"{path} cannot be read as a checkpoint (truncated or damaged: {exc}); "
+                              "no run can resume from it") from None
+    if not isinstance(header, dict):
+        raise CheckpointError(f"{path}: its header is not a checkpoint header")
+    return header, names
+
+
+def read_checkpoint_arrays(path: Path, names: Iterable[str]) -> Iterable[tuple[str, np.ndarray]]:
+    """Yield ``(name, array)`` of a checkpoint's arrays one at a time (each checked as it is read).
+
+    Raises
+    ------
+    CheckpointError
+        A member is damaged (its CRC fails, it is truncated or pickled).
+    """
+    path = Path(path)
+    try:
+        with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as data:
+            for name in names:
+                yield name, np.array(data[f"a/{name}"])
+    except _NPZ_ERRORS as exc:
+        raise CheckpointError(f"{path} cannot be read as a checkpoint (truncated or damaged: {exc}); "
+                              "no run can resume from it") from None
 
 
 def load_checkpoint(path: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:

@@ -175,7 +175,7 @@ def test_parallel_run_equals_the_serial_run(tmp_path, index):
         assert_same_diagnostics(tmp_path / "serial", out)
         assert sorted(os.listdir(out)) == sorted(os.listdir(tmp_path / "serial"))
         summary = json.loads((out / "summary.json").read_text())
-        assert summary["status"] == "completed"
+        assert summary["status"] == "completed" and summary["processes"] == p
 
 
 def test_resume_across_serial_and_parallel(tmp_path):

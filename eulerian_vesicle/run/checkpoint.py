@@ -36,7 +36,14 @@ from ..model.coupling import SimState
 from ..model.fluid import FluidSolver, FluidState
 from ..numerics.fft import Transform
 from ..numerics.timestepping import history_from_arrays, history_to_arrays
-from ..storage import CheckpointError, array_to_names, load_checkpoint, names_to_array, save_checkpoint
+from ..storage import (
+    CheckpointError,
+    array_to_names,
+    checkpoint_members,
+    load_checkpoint,
+    names_to_array,
+    save_checkpoint,
+)
 
 __all__ = [
     "ArrayCodec",
@@ -48,8 +55,9 @@ __all__ = [
     "CheckpointError",
     "write_checkpoint",
     "read_checkpoint",
+    "read_checkpoint_header",
     "checkpoint_arrays",
-    "save_arrays",
+    "checkpoint_header",
 ]
 
 T = TypeVar("T")
@@ -248,18 +256,16 @@ def checkpoint_arrays(snapshot: Snapshot, codec: SimStateCodec) -> dict[str, np.
     return arrays
 
 
-def save_arrays(path: str | Path, snapshot: Snapshot, header: Mapping[str, Any],
-                arrays: Mapping[str, np.ndarray]) -> Path:
-    """Write the checkpoint of ``snapshot`` whose arrays are ``arrays`` (a parallel run's, gathered)."""
-    head = {"format": CHECKPOINT_FORMAT, "step": snapshot.state.step, "t": snapshot.state.t, **header}
-    save_checkpoint(Path(path), head, arrays)
-    return Path(path)
+def checkpoint_header(snapshot: Snapshot, header: Mapping[str, Any]) -> dict[str, Any]:
+    """Return the JSON header of ``snapshot``'s checkpoint: the format, its clock and ``header``."""
+    return {"format": CHECKPOINT_FORMAT, "step": snapshot.state.step, "t": snapshot.state.t, **header}
 
 
 def write_checkpoint(path: str | Path, snapshot: Snapshot, codec: SimStateCodec,
                      header: Mapping[str, Any]) -> Path:
     """Write ``snapshot`` to ``path`` atomically; ``header`` joins the file's JSON header."""
-    return save_arrays(path, snapshot, header, checkpoint_arrays(snapshot, codec))
+    save_checkpoint(Path(path), checkpoint_header(snapshot, header), checkpoint_arrays(snapshot, codec))
+    return Path(path)
 
 
 def read_checkpoint(path: str | Path) -> tuple[dict[str, Any], dict[str, dict[str, np.ndarray]]]:
@@ -271,9 +277,26 @@ def read_checkpoint(path: str | Path) -> tuple[dict[str, Any], dict[str, dict[st
         The file is not a checkpoint of :data:`CHECKPOINT_FORMAT`.
     """
     header, arrays = load_checkpoint(Path(path))
+    _check_contents(path, header, arrays)
+    return header, split_parts(arrays)
+
+
+def read_checkpoint_header(path: str | Path) -> tuple[dict[str, Any], list[str]]:
+    """Return a checkpoint's header and its arrays' names, checked as :func:`read_checkpoint` checks them.
+
+    No array is read (a parallel run's root reads them one at a time,
+    :func:`eulerian_vesicle.storage.read_checkpoint_arrays`).
+    """
+    header, names = checkpoint_members(Path(path))
+    _check_contents(path, header, dict.fromkeys(names))
+    return header, names
+
+
+def _check_contents(path, header: Mapping[str, Any], arrays: Mapping[str, Any]) -> None:
+    """Refuse a checkpoint of another format, or one whose header or parts are missing."""
     if header.get("format") != CHECKPOINT_FORMAT:
         raise CheckpointError(f"{path} is not a checkpoint of this version ({CHECKPOINT_FORMAT!r}; it has "
-                         f"{header.get('format', 'no format')!r}): rerun the scene")
+                              f"{header.get('format', 'no format')!r}): rerun the scene")
     missing = [k for k in ("step", "t", "grid", "backend", "scene") if k not in header]
     if missing:
         raise CheckpointError(f"{path}: its header lacks {', '.join(missing)}: the file is damaged")
@@ -282,7 +305,6 @@ def read_checkpoint(path: str | Path) -> tuple[dict[str, Any], dict[str, dict[st
     if missing:
         raise CheckpointError(f"{path} holds no {', '.join(missing)} arrays: the file is incomplete; "
                               "no run can resume from it")
-    return header, parts
 
 
 def snapshot_from_parts(parts: Mapping[str, Mapping[str, np.ndarray]], codec: SimStateCodec) -> Snapshot:

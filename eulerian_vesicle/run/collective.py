@@ -5,8 +5,8 @@ every field (:mod:`eulerian_vesicle.numerics.decomposition`), and writes one run
 directory, the same as a serial run's, from rank 0:
 
 * **checkpoints** are gathered: each field of the level's arrays is assembled on the
-  root and written in the serial format, so that a serial run resumes a parallel one
-  and back (:func:`gather_arrays`, :func:`scatter_arrays`);
+  root in turn and written in the serial format, so that a serial run resumes a
+  parallel one and back (:func:`save_gathered_checkpoint`, :func:`scatter_checkpoint`);
 * **outputs**: the fields an output's observers read (the indicator for the surface
   ruler, the velocity for the VTK files) are gathered to the root, which measures and
   writes; the others go on to the next step (:func:`gather_field`);
@@ -30,7 +30,7 @@ import numpy as np
 
 from ..numerics.grid import Grid
 
-__all__ = ["field_kind", "gather_arrays", "scatter_arrays", "gather_field", "agree",
+__all__ = ["field_kind", "gather_field", "save_gathered_checkpoint", "scatter_checkpoint", "agree",
            "read_checkpoint_on_root", "world_decomposition"]
 
 T = TypeVar("T")
@@ -71,54 +71,84 @@ def gather_field(local: np.ndarray, grid: Grid, kind: str = "real") -> np.ndarra
     return d.gather_array(local, _spans(grid, kind), shape)
 
 
-def gather_arrays(arrays: Mapping[str, np.ndarray], grid: Grid) -> dict[str, np.ndarray] | None:
-    """Return a level's named arrays with every field assembled, on the root; ``None`` elsewhere.
+def save_gathered_checkpoint(path, header: Mapping[str, object], arrays: Mapping[str, np.ndarray],
+                             grid: Grid) -> None:
+    """Write a level's checkpoint from every process's arrays: each field gathered to the root in turn.
 
-    Non-field arrays are the root's own (they are equal on every process).
+    Collective.  The root writes the serial format member by member
+    (:func:`~eulerian_vesicle.storage.save_checkpoint_items`), so that it holds one
+    gathered field at a time; non-field arrays are the root's own.  A write that fails
+    on the root (a full disk) raises the same ``OSError`` on every process, after the
+    remaining fields have been gathered (the others are sending them).
     """
+    from ..storage import save_checkpoint_items
+
     d = grid.decomposition
-    if not d.distributed:
-        return dict(arrays)
-    out: dict[str, np.ndarray] = {}
-    for name in sorted(arrays):  # one order on every process: the gathers pair up
-        value = np.asarray(arrays[name])
-        kind = field_kind(value.shape, grid, local=True)
-        if kind is None:
-            out[name] = value
-        else:
-            out[name] = gather_field(value, grid, kind)
-    return out if d.is_root else None
+    names = sorted(arrays)  # one order on every process: the gathers pair up
 
+    def gathered():
+        for name in names:
+            value = np.asarray(arrays[name])
+            kind = field_kind(value.shape, grid, local=True)
+            yield name, (value if kind is None else gather_field(value, grid, kind))
 
-def scatter_arrays(arrays: Mapping[str, np.ndarray] | None, grid: Grid) -> dict[str, np.ndarray]:
-    """Return this process's part of the global named arrays the root holds (others pass ``None``).
+    def write() -> None:
+        items = gathered()
+        try:
+            save_checkpoint_items(path, header, items)
+        except OSError:
+            for _ in items:  # the others are still sending their slabs
+                pass
+            raise
 
-    The root sends a manifest first (names, dtypes, shapes: JSON, no pickle), then each
-    field's slabs point to point and each other array to all.
-    """
-    d = grid.decomposition
-    if not d.distributed:
-        return dict(arrays)
-    manifest = None
     if d.is_root:
-        manifest = json.dumps([[name, np.asarray(arrays[name]).dtype.str, list(np.shape(arrays[name]))]
-                               for name in sorted(arrays)])
-    entries = json.loads(d.broadcast_text(manifest))
+        agree(d, write, (OSError,))
+    else:
+        for _ in gathered():
+            pass
+        agree(d, lambda: None, (OSError,))
+
+
+def scatter_checkpoint(file, names: list[str] | None, grid: Grid) -> dict[str, np.ndarray]:
+    """Return this process's part of a checkpoint's arrays, read by the root one at a time.
+
+    Collective; ``names`` is the root's list of the file's arrays (``None`` elsewhere).
+    Before each array the root tells its name, dtype and shape (JSON, no pickle), or
+    that the file is damaged there (every process then raises the same
+    :class:`~eulerian_vesicle.storage.CheckpointError`); then a field's slabs go to
+    their processes and any other array to all.
+    """
+    from ..storage import CheckpointError, read_checkpoint_arrays
+
+    d = grid.decomposition
+    reader = read_checkpoint_arrays(file, names) if d.is_root else None
     out: dict[str, np.ndarray] = {}
-    for name, dtype, shape in entries:
-        shape = tuple(shape)
+    while True:
+        told, full = None, None
+        if d.is_root:
+            try:
+                name, full = next(reader)
+                told = json.dumps({"name": name, "dtype": full.dtype.str, "shape": list(full.shape)})
+            except StopIteration:
+                told = json.dumps({"done": True})
+            except CheckpointError as exc:
+                told = json.dumps({"error": str(exc)})
+        said = json.loads(d.broadcast_text(told))
+        if "done" in said:
+            return out
+        if "error" in said:
+            raise CheckpointError(said["error"])
+        shape, dtype = tuple(said["shape"]), np.dtype(said["dtype"])
         kind = field_kind(shape, grid, local=False)
-        full = np.asarray(arrays[name]) if d.is_root else None
         if kind is None:
-            kind_of = np.dtype(dtype)
-            buf = np.array(full, dtype=kind_of) if d.is_root else np.empty(shape, dtype=kind_of)
+            buf = np.array(full, dtype=dtype) if d.is_root else np.empty(shape, dtype=dtype)
             if buf.size:  # as bytes: any fixed dtype (numbers, the stored names' codes) travels
                 d.comm.Bcast(buf.reshape(-1).view(np.uint8), root=0)
-            out[name] = buf
+            out[said["name"]] = buf
         else:
             lead = shape[: len(shape) - grid.ndim]
-            out[name] = d.scatter_array(full, _spans(grid, kind), lead, dtype=np.dtype(dtype))
-    return out
+            out[said["name"]] = d.scatter_array(full, _spans(grid, kind), lead, dtype=dtype)
+        del full
 
 
 def agree(grid_or_decomposition, action: Callable[[], T],
@@ -165,20 +195,22 @@ def world_decomposition():
 
 
 def read_checkpoint_on_root(file, decomposition, asked=None):
-    """Read a checkpoint on the root; return ``(header, parts)`` there and ``(header, None)`` elsewhere.
+    """Read a checkpoint's header on the root and tell every process.
 
-    ``asked`` is the path the user gave (for the message).  The header (JSON) is told to
-    every process; the arrays stay on the root until
-    :func:`scatter_arrays` deals them out.  An unreadable file raises the same
+    Serially: ``(header, parts)`` with the arrays (:func:`~.checkpoint.read_checkpoint`).
+    In parallel: ``(header, names)`` on the root and ``(header, None)`` elsewhere; the
+    arrays are read later, one at a time, by :func:`scatter_checkpoint`.  ``asked`` is
+    the path the user gave (for the message).  An unreadable file raises the same
     :class:`~eulerian_vesicle.storage.CheckpointError` on every process.
     """
     from ..storage import CheckpointError
-    from .checkpoint import read_checkpoint
+    from .checkpoint import read_checkpoint, read_checkpoint_header
 
     def read():
         if not file.exists():
             raise FileNotFoundError(f"{asked or file} holds no checkpoint.npz to resume from")
-        return read_checkpoint(file)
+        # a parallel run reads only the header and the names here (scatter_checkpoint reads the rest)
+        return read_checkpoint_header(file) if decomposition.distributed else read_checkpoint(file)
 
     got = agree(decomposition, read, (CheckpointError, FileNotFoundError))
     if not decomposition.distributed:

@@ -102,7 +102,8 @@ def summary(*, scene, status: str, steps: int, t: float, wall_time: float, obser
             peak_memory_is_own: bool, fft_threads: int, max_abs_ledger_residual: float,
             final: Mapping[str, str], events: Sequence[Mapping[str, str]], blowup=None,
             rows: Sequence[Mapping[str, str]] = (), signal: str | None = None,
-            memory_estimate_bytes: int | None = None, startup_time: float | None = None) -> dict[str, Any]:
+            memory_estimate_bytes: int | None = None, startup_time: float | None = None,
+            processes: int = 1) -> dict[str, Any]:
     """Return the content of ``summary.json`` (``docs/run_directory.md`` lists its keys).
 
     Every number is a JSON number (CSV cells are converted by :func:`csv_number`); a
@@ -127,6 +128,9 @@ def summary(*, scene, status: str, steps: int, t: float, wall_time: float, obser
         # "run": the peak since this run started; "process": since the process did
         "peak_memory_scope": "run" if peak_memory_is_own else "process",
         "fft": {"backend": scene.numerics.fft, "threads": fft_threads},
+        # MPI processes sharing the grid (1: a serial run; docs/parallel.md); the memory
+        # figures are rank 0's
+        "processes": int(processes),
         # over every step (the first, cold-started one included) and over the CSV's rows
         # (the residual of the step that reached each output), which is what the CSV shows
         "max_abs_ledger_residual": _finite_or_none(max_abs_ledger_residual),

@@ -44,13 +44,19 @@ from .checkpoint import (
     SimStateCodec,
     Snapshot,
     checkpoint_arrays,
-    save_arrays,
+    checkpoint_header,
     snapshot_from_parts,
     split_parts,
     write_checkpoint,
 )
 from .clock import TIME_TOLERANCE, TimeController
-from .collective import agree, gather_arrays, read_checkpoint_on_root, scatter_arrays, world_decomposition
+from .collective import (
+    agree,
+    read_checkpoint_on_root,
+    save_gathered_checkpoint,
+    scatter_checkpoint,
+    world_decomposition,
+)
 from .columns import DIAGNOSTIC_COLUMNS, EVENT_COLUMNS
 from .guards import BlowUp, Guards, StepCollapse
 from .observers import Observer, Output, RunContext, default_observers
@@ -261,10 +267,8 @@ class Simulation:
         sim._overwrite = None
         sim._setup(scene, folder if run_dir is _BESIDE else run_dir, observers, quiet)
         grid = sim.assembly.grid
-        if grid.decomposition.distributed:  # the root read the file: each process takes its slabs
-            flat = None if parts is None else {f"{p}/{k}": v for p, vs in parts.items()
-                                               for k, v in vs.items()}
-            parts = split_parts(scatter_arrays(flat, grid))
+        if grid.decomposition.distributed:  # the root reads, each takes its slabs
+            parts = split_parts(scatter_checkpoint(file, parts, grid))
         try:
             snapshot = snapshot_from_parts(parts, sim._codec)
         except (KeyError, ValueError, TypeError, IndexError) as exc:
@@ -519,9 +523,9 @@ class Simulation:
             path = self.run_dir / "checkpoint.npz"
         header = {"grid": list(self.scene.grid.shape), "backend": self.scene.backend.name,
                   "scene": self._scene_toml}
-        if self._parallel.distributed:  # the fields gathered to the root, written in the serial format
-            arrays = gather_arrays(checkpoint_arrays(self._committed, self._codec), self.assembly.grid)
-            agree(self._parallel, lambda: save_arrays(path, self._committed, header, arrays), (OSError,))
+        if self._parallel.distributed:  # the fields gathered to the root one by one, the serial format
+            save_gathered_checkpoint(path, checkpoint_header(self._committed, header),
+                                     checkpoint_arrays(self._committed, self._codec), self.assembly.grid)
             out = Path(path)
         else:
             out = write_checkpoint(path, self._committed, self._codec, header)
@@ -679,6 +683,7 @@ class Simulation:
             rows=self._diag.rows if self._diag is not None else (),
             signal=None if stopped_by is None else _signal_name(stopped_by),
             memory_estimate_bytes=_memory_estimate(self.scene), startup_time=self.startup_time,
+            processes=self._parallel.size,
         )
         atomic_write_text(self.run_dir / "summary.json", json.dumps(content, indent=2, default=float))
         return RunResult(status, self.run_dir, state.step, state.t, content, stopped_by)
