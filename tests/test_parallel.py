@@ -10,7 +10,7 @@ on a 2-core machine.
   covers the ring, 7e-16 at 64³ on two processes, where the nearest of two equidistant
   seeds may differ).
 * Every shipped scene on both backends (every fluid model, the outflow zone, both
-  couplings) run serially and with ``P = 2``, and a subset with ``P = 1, 4``: every
+  couplings) run serially and with ``P = 1, 2, 4``: every
   column of ``diagnostics.csv`` agrees to :data:`TOLERANCE` relative to its scale
   (:func:`assert_same_diagnostics`).  The energy law's columns are differences of
   energies (a ledger residual is ``ΔE/Δt`` minus rates; an upkeep change ``E⁺ − E``), so
@@ -149,8 +149,6 @@ SCENES = [
                                            "time.coupling=energy-stable"]),
 ]
 
-#: The runs also made with ``P = 1`` and ``P = 4``: each fluid model, the zone, both backends.
-ALL_SIZES = {0, 3, 4, 10, 15, 16}
 
 
 def _args(scene, backend, overrides, out):
@@ -168,7 +166,7 @@ def test_parallel_run_equals_the_serial_run(tmp_path, index):
     scene, backend, overrides = SCENES[index]
     done = _serial(*_args(scene, backend, overrides, tmp_path / "serial"))
     assert done.returncode == 0, done.stderr[-2000:]
-    for p in (1, 2, 4) if index in ALL_SIZES else (2,):
+    for p in (1, 2, 4):
         out = tmp_path / f"p{p}"
         done = _mpirun(p, CLI, *_args(scene, backend, overrides, out))
         assert done.returncode == 0, done.stderr[-2000:]
