@@ -3,6 +3,7 @@
 The outflow zone is the paper's Dirichlet boundary on a periodic box.
 """
 
+import csv
 import importlib.util
 import math
 
@@ -125,3 +126,35 @@ def test_absorb_keeps_the_interior_and_books_the_energy(name, transform_factory)
     if name == "levelset":  # no relaxation of its own without a flow: all change is the zone's
         assert e1 - e0 == pytest.approx(booked, rel=1e-10, abs=1e-10)
     assert booked != 0.0
+
+
+@pytest.mark.parametrize("backend, coupling", [("levelset", None), ("phasefield", "energy-stable")])
+def test_the_last_level_books_the_zone_as_the_steps_do(tmp_path, backend, coupling):
+    """The last row of a run reports the same zone and force power as that level inside a longer run.
+
+    Fixed step, so the step that reached the level is the one that leaves it: the rows
+    must agree to round-off.  Before, the end-of-run record used the plain rate
+    ``λ_u w`` where the staged and the energy-stable steps relax exactly over the step.
+    """
+    from eulerian_vesicle.run.scene import parse_scene
+    from eulerian_vesicle.run.simulation import Simulation
+
+    doc = load_scene("disc_in_jet_outflow", backend=backend).raw
+    doc = {k: (dict(v) if isinstance(v, dict) else v) for k, v in doc.items()}
+    doc["grid"]["n"] = 24
+    time = {k: v for k, v in doc["time"].items() if k not in ("cfl", "dt_max", "dt_min", backend)}
+    time.update(dt=5e-4, output_interval=1e-3)
+    if coupling:
+        time["coupling"] = coupling
+        time.pop("scheme", None)
+    doc["time"] = time
+    doc["output"] = dict(doc.get("output", {}), mesh_every=0)
+    rows = {}
+    for t_end in (2e-3, 4e-3):
+        doc["time"]["t_end"] = t_end
+        Simulation(parse_scene(doc), tmp_path / f"{t_end}", quiet=True).run()
+        with open(tmp_path / f"{t_end}" / "diagnostics.csv", newline="") as fh:
+            rows[t_end] = {round(float(r["t"]), 9): r for r in csv.DictReader(fh)}
+    short, long = rows[2e-3][0.002], rows[4e-3][0.002]
+    for key in ("force_power", "zone_power", "kinetic_energy"):
+        assert float(short[key]) == pytest.approx(float(long[key]), rel=1e-9, abs=1e-9), key

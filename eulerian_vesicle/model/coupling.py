@@ -380,9 +380,17 @@ class Coupling:
         return new, record
 
     def record(self, state: SimState) -> LevelRecord:
-        """Return the record of ``state``'s level without stepping (for the last level)."""
+        """Return the record of ``state``'s level without stepping (for the last level).
+
+        The zone's force is the one the scheme applies at a level: in the staged and the
+        energy-stable steps it relaxes exactly over the step (``(1 − e^{−λ_u w Δt})/Δt``),
+        here over the step that reached the level, which the last level has instead of
+        a next one (with the plain rate ``λ_u w`` the last row of a staged run with a
+        zone reported 8 times the force power of the same level inside a longer run).
+        """
         membrane = self._interface_force(state)
-        report = self.fluid.report(state.fluid, self._applied_force(state, membrane))
+        relax_over = state.fluid.dt_prev if (self._staged or self._exchanges) else None
+        report = self.fluid.report(state.fluid, self._applied_force(state, membrane, relax_over))
         return self._record(state, report, self._zone_power(state, membrane, report))
 
     def step_bounds(self, state: SimState, cfl: float) -> dict[str, float]:
