@@ -7,6 +7,8 @@ and writes, from rank 0, the largest deviation it measured (JSON).
   global field (a random field on an uneven 12×10×8 grid, and 24³).
 * ``reductions``: ``spectral.integral``, ``inner``, ``spectral_inner`` and
   ``spectral_integral`` of slabs against numpy on the global arrays.
+* ``fail-alone DIR``: a run in which rank 1 alone raises at its third step (the
+  command line must end the whole job).
 * ``distance``: the reinitialization's signed distance of a slab (with its halo)
   against the serial one on the whole grid, with halos that cover the ring and ones
   that do not.
@@ -91,13 +93,34 @@ def check_distance() -> dict:
     return worst
 
 
+def fail_alone(out_dir: str) -> int:
+    """Run a scene with rank 1 failing at its third step (a bug of one process): the job must end."""
+    from eulerian_vesicle.model.coupling import Coupling
+    from eulerian_vesicle.run import cli
+
+    cli.PARALLEL_END_TIMEOUT = 2.0
+    step = Coupling.step
+
+    def failing(self, state, dt, t_new=None):
+        if MPI.COMM_WORLD.Get_rank() == 1 and state.step == 2:
+            raise RuntimeError("a failure of rank 1 alone")
+        return step(self, state, dt, t_new)
+
+    Coupling.step = failing
+    return cli.main(["run", "taylor_green", "--set", "grid.n=16", "--set", "time.t_end=0.2",
+                     "--out", out_dir, "--quiet"])
+
+
 CHECKS = {"transform": check_transform, "reductions": check_reductions, "distance": check_distance}
 
 
 if __name__ == "__main__":
+    if sys.argv[1] == "fail-alone":
+        sys.exit(fail_alone(sys.argv[2]))
     result = CHECKS[sys.argv[1]]()
     comm = MPI.COMM_WORLD
     result = {k: comm.allreduce(float(v), op=MPI.MAX) for k, v in result.items()}
     if comm.Get_rank() == 0:
         with open(sys.argv[2], "w") as fh:
             json.dump(result, fh)
+

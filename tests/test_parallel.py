@@ -201,3 +201,14 @@ def test_a_bad_scene_gives_one_error(tmp_path):
     assert done.returncode == serial.returncode != 0
     assert done.stderr.count("error:") == 1, done.stderr
     assert "Traceback" not in done.stderr
+
+
+def test_a_failure_of_one_process_ends_the_job(tmp_path):
+    """Rank 1 raises alone while rank 0 waits in a collective: the job is aborted, not left hanging."""
+    import time
+
+    started = time.monotonic()
+    done = _mpirun(2, sys.executable, str(WORKER), "fail-alone", str(tmp_path / "run"), timeout=120)
+    assert done.returncode != 0
+    assert time.monotonic() - started < 60
+    assert "rank 1:" in done.stderr and "a failure of rank 1 alone" in done.stderr
