@@ -10,6 +10,7 @@ describes every file of a run directory and every column, with units.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import json
@@ -281,11 +282,13 @@ def save_checkpoint_items(path: Path, header: Mapping[str, Any],
 _NPZ_ERRORS = (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error, UnicodeDecodeError)
 
 
-def checkpoint_members(path: Path) -> tuple[dict[str, Any], list[str]]:
-    """Return a checkpoint's header and the names of its arrays, reading no array.
+@contextlib.contextmanager
+def _checkpoint_file(path: Path):
+    """Open a checkpoint: yield its JSON header and the open ``.npz`` (no pickle).
 
-    Raises as :func:`load_checkpoint`; a damaged array is found only when it is read
-    (:func:`read_checkpoint_arrays`).
+    Every failure to read it, also one met while the caller reads its arrays inside
+    the ``with`` (a member whose CRC fails), becomes a :class:`CheckpointError` that
+    names the file; a missing file stays a ``FileNotFoundError``.
     """
     path = Path(path)
     if path.is_dir():
@@ -298,17 +301,24 @@ def checkpoint_members(path: Path) -> tuple[dict[str, Any], list[str]]:
                 raise CheckpointError(f"{path} is an .npz archive without a checkpoint header: "
                                       "not a checkpoint")
             header = json.loads(str(data["header"]))
-            names = [k[2:] for k in data.files if k.startswith("a/")]
-    except FileNotFoundError:
-        raise
-    except CheckpointError:
+            if not isinstance(header, dict):
+                raise CheckpointError(f"{path}: its header is not a checkpoint header")
+            yield header, data
+    except (FileNotFoundError, CheckpointError):
         raise
     except _NPZ_ERRORS as exc:
         raise CheckpointError(f"{path} cannot be read as a checkpoint (truncated or damaged: {exc}); "
                               "no run can resume from it") from None
-    if not isinstance(header, dict):
-        raise CheckpointError(f"{path}: its header is not a checkpoint header")
-    return header, names
+
+
+def checkpoint_members(path: Path) -> tuple[dict[str, Any], list[str]]:
+    """Return a checkpoint's header and the names of its arrays, reading no array.
+
+    Raises as :func:`load_checkpoint`; a damaged array is found only when it is read
+    (:func:`read_checkpoint_arrays`).
+    """
+    with _checkpoint_file(path) as (header, data):
+        return header, [k[2:] for k in data.files if k.startswith("a/")]
 
 
 def read_checkpoint_arrays(path: Path, names: Iterable[str]) -> Iterable[tuple[str, np.ndarray]]:
@@ -319,14 +329,9 @@ def read_checkpoint_arrays(path: Path, names: Iterable[str]) -> Iterable[tuple[s
     CheckpointError
         A member is damaged (its CRC fails, it is truncated or pickled).
     """
-    path = Path(path)
-    try:
-        with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as data:
-            for name in names:
-                yield name, np.array(data[f"a/{name}"])
-    except _NPZ_ERRORS as exc:
-        raise CheckpointError(f"{path} cannot be read as a checkpoint (truncated or damaged: {exc}); "
-                              "no run can resume from it") from None
+    with _checkpoint_file(path) as (_, data):
+        for name in names:
+            yield name, np.array(data[f"a/{name}"])
 
 
 def load_checkpoint(path: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
@@ -342,25 +347,5 @@ def load_checkpoint(path: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     FileNotFoundError
         There is no file at ``path``.
     """
-    path = Path(path)
-    if path.is_dir():
-        raise CheckpointError(f"{path} is a directory, not a checkpoint file")
-    try:
-        with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as data:
-            if not isinstance(data, np.lib.npyio.NpzFile):
-                raise CheckpointError(f"{path} is a bare .npy array, not a checkpoint (.npz)")
-            if "header" not in data.files:
-                raise CheckpointError(f"{path} is an .npz archive without a checkpoint header: "
-                                      "not a checkpoint")
-            header = json.loads(str(data["header"]))
-            arrays = {k[2:]: np.array(data[k]) for k in data.files if k.startswith("a/")}
-    except FileNotFoundError:
-        raise
-    except CheckpointError:
-        raise
-    except _NPZ_ERRORS as exc:
-        raise CheckpointError(f"{path} cannot be read as a checkpoint (truncated or damaged: {exc}); "
-                              "no run can resume from it") from None
-    if not isinstance(header, dict):
-        raise CheckpointError(f"{path}: its header is not a checkpoint header")
-    return header, arrays
+    with _checkpoint_file(path) as (header, data):
+        return header, {k[2:]: np.array(data[k]) for k in data.files if k.startswith("a/")}
