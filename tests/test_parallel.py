@@ -212,3 +212,14 @@ def test_a_failure_of_one_process_ends_the_job(tmp_path):
     assert done.returncode != 0
     assert time.monotonic() - started < 60
     assert "rank 1:" in done.stderr and "a failure of rank 1 alone" in done.stderr
+
+
+def test_more_processes_than_planes_is_refused(tmp_path):
+    """Nine processes cannot share an 8³ grid as slabs: one input error naming the limit, no traceback."""
+    done = _mpirun(9, CLI, "run", "taylor_green", "--set", "grid.n=8", "--out", str(tmp_path / "x"),
+                   timeout=300)
+    from eulerian_vesicle.run.cli import EXIT_INPUT
+
+    assert done.returncode == EXIT_INPUT, done.stderr
+    assert done.stderr.count("error:") == 1 and "at most 8 processes" in done.stderr, done.stderr
+    assert "Traceback" not in done.stderr

@@ -21,7 +21,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Decomposition", "SERIAL", "slab_decomposition"]
+__all__ = ["Decomposition", "DecompositionError", "SERIAL", "slab_decomposition"]
+
+
+class DecompositionError(ValueError):
+    """A grid that the processes of a run cannot share (more processes than planes)."""
 
 
 Span = tuple[int, int]

@@ -418,7 +418,7 @@ class DistributedTransform:
                 "a run under MPI needs the parallel extra: pip install \".[mpi]\" "
                 "(README, 'Running on many cores')"
             ) from exc
-        from .decomposition import slab_decomposition
+        from .decomposition import DecompositionError, slab_decomposition
 
         if planner_effort not in PLANNER_EFFORTS:
             raise ValueError(
@@ -426,8 +426,11 @@ class DistributedTransform:
             )
         self.global_shape = tuple(int(n) for n in global_shape)
         if comm.Get_size() > self.global_shape[0] or comm.Get_size() > self.global_shape[1]:
-            raise ValueError(f"{comm.Get_size()} processes cannot share a grid of {self.global_shape} "
-                             "(the slabs need at least one plane of each of the first two axes each)")
+            grid = "x".join(map(str, self.global_shape))
+            raise DecompositionError(
+                f"{comm.Get_size()} processes cannot share a grid of {grid}: "
+                "a slab needs at least one plane of each of the first two axes per process; run on at most "
+                f"{min(self.global_shape[:2])} processes (docs/parallel.md)")
         self.threads = int(threads)
         self.planner_effort = planner_effort
         # Axis by axis (no ``collapse``): collapsing (y, z) into one 2D plan is faster

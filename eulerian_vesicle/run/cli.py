@@ -623,6 +623,7 @@ def _main(argv: list[str] | None = None) -> int:
 def _classify(exc: BaseException) -> tuple[int, str]:
     """Return ``(exit code, message)`` of an exception that left a command."""
     from ..model.backend import BackendConfigError
+    from ..numerics.decomposition import DecompositionError
     from ..storage import CheckpointError, RunFileError
     from .rundir import RunDirectoryError
     from .scene import SceneError
@@ -632,7 +633,7 @@ def _classify(exc: BaseException) -> tuple[int, str]:
                             "nothing was written; see eulerian-vesicle run --dry-run for the estimate"
     if isinstance(exc, RunDirectoryError):
         return EXIT_RUN_DIR, str(exc)
-    if isinstance(exc, (SceneError, BackendConfigError, CheckpointError, RunFileError)):
+    if isinstance(exc, (SceneError, BackendConfigError, CheckpointError, RunFileError, DecompositionError)):
         return EXIT_INPUT, str(exc)
     if isinstance(exc, FileNotFoundError):
         return EXIT_INPUT, str(exc)
