@@ -105,16 +105,6 @@ class Decomposition:
         """Return the maximum over processes of ``value`` (a float or a small array): one collective."""
         return self._allreduce(value, "MAX")
 
-    def broadcast_floats(self, values, root: int = 0) -> np.ndarray:
-        """Return the float vector ``values`` as held by ``root`` on every process (one ``MPI_Bcast``).
-
-        The caller knows the length on every process.
-        """
-        buf = np.ascontiguousarray(values, dtype=float).copy()
-        if self.comm is not None:
-            self.comm.Bcast(buf, root=root)
-        return buf
-
     def broadcast_text(self, text: str | None, root: int = 0) -> str:
         """Return ``root``'s string on every process (UTF-8 bytes; two ``MPI_Bcast``).
 

@@ -485,7 +485,7 @@ class DistributedTransform:
 
 def make_distributed_transform(global_shape: tuple[int, ...], comm, threads: int = 1,
                                planner_effort: str = "FFTW_MEASURE"):
-    """Return the transform of a run on the processes of ``comm`` (``mpirun``).
+    """Return the transform of a run on the processes of ``comm`` (``mpirun``) and its decomposition.
 
     Several processes: :class:`DistributedTransform`.  One process holds the whole
     grid: the serial :class:`FFTWTransform` (at 128³ a forward-backward pair takes 20 ms
@@ -496,12 +496,12 @@ def make_distributed_transform(global_shape: tuple[int, ...], comm, threads: int
     from .decomposition import Decomposition
 
     if comm.Get_size() > 1:
-        return DistributedTransform(global_shape, comm, threads=threads, planner_effort=planner_effort)
+        transform = DistributedTransform(global_shape, comm, threads=threads, planner_effort=planner_effort)
+        return transform, transform.decomposition
     transform = FFTWTransform(global_shape, threads=threads, planner_effort=planner_effort)
     spans = tuple((0, n) for n in global_shape)
     spectral = tuple((0, n) for n in _spectral_shape(tuple(global_shape)))
-    transform.decomposition = Decomposition(spans, spectral, comm)
-    return transform
+    return transform, Decomposition(spans, spectral, comm)
 
 
 #: Registered FFT backends by scene name.

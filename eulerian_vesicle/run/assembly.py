@@ -89,9 +89,9 @@ def assemble(scene: Scene) -> Assembly:
         kw = {"planner_effort": num.planner} if num.fft == "pyfftw" else {}
         transform = make_transform(grid.shape, backend=num.fft, threads=num.threads, **kw)
     else:  # mpirun: this process holds a slab (docs/parallel.md)
-        transform = make_distributed_transform(scene.grid.shape, comm, threads=num.threads or 1,
-                                               planner_effort=num.planner)
-        grid = Grid(scene.grid.shape, scene.grid.lengths, transform.decomposition)
+        transform, decomposition = make_distributed_transform(
+            scene.grid.shape, comm, threads=num.threads or 1, planner_effort=num.planner)
+        grid = Grid(scene.grid.shape, scene.grid.lengths, decomposition)
     model = scene.fluid.model
     flow_u = None
     if model is FluidModel.PRESCRIBED:
