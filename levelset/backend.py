@@ -778,7 +778,9 @@ class LevelSetBackend:
                         # through the coupling filter it puts no grid-scale content the
                         # filtered bending force would not damp
                         directions.append(mu_a if smoothing is None else smoothing * mu_a)
-                jac = np.array([[spectral.spectral_inner(g, mv, d) for d in directions] for mv in variations])
+                jac = g.decomposition.sum(np.array(  # the Jacobian in one collective
+                    [[spectral.spectral_inner(g, mv, d, collective=False) for d in directions]
+                     for mv in variations]))
                 proj = _Projection(directions, jac, holds)
             coef = newton_coefficients(proj.jacobian, residual)
             step = sum(c * d for c, d in zip(coef, proj.directions))
@@ -1020,7 +1022,8 @@ class LevelSetBackend:
             if rows is None:
                 phys, _ = self._derivatives(state.rho_hat, unfiltered_gradient=False)
                 rows = self._constraint_rows(phys, state.area_variation_hat, m)
-            rates = np.array([spectral.spectral_inner(g, v, n_hat) for v in rows.variations])
+            rates = g.decomposition.sum(np.array(
+                [spectral.spectral_inner(g, v, n_hat, collective=False) for v in rows.variations]))
             coef = newton_coefficients(rows.jacobian, rates)
             source = sum(c * d for c, d in zip(coef, rows.directions))
             n_hat += source
@@ -1054,7 +1057,8 @@ class LevelSetBackend:
                 d = mu_a_hat if mu_a_hat is not None else self._area_variation_hat(w, dw, a, grad_s)
                 variations.append(d)
             directions.append(d if m is None else m * d)
-        jac = np.array([[spectral.spectral_inner(g, v, d) for d in directions] for v in variations])
+        jac = g.decomposition.sum(np.array(  # the Jacobian in one collective
+            [[spectral.spectral_inner(g, v, d, collective=False) for d in directions] for v in variations]))
         return _ConstraintRows(holds, tuple(variations), tuple(directions), jac)
 
     def finish_stages(self, level: LevelSetState, rho_hat: np.ndarray, t: float,

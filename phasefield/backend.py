@@ -394,10 +394,10 @@ class PhaseFieldBackend:
         unknown = [c for c, spec in (("lambda", vol), ("mu", area)) if spec.mode == "multipliers"]
         if not unknown:
             return lam, mu
-        sp_, vp_ = terms.area_variation, terms.volume_variation
-        int_vv, int_vs, int_vg = self._volume_gram(vp_, sp_, terms.bending_variation)
-        int_ss = spectral.inner(g, sp_, sp_)
-        int_gs = spectral.inner(g, terms.bending_variation, sp_)
+        sp_, vp_, gp_ = terms.area_variation, terms.volume_variation, terms.bending_variation
+        int_vv, int_vs, int_vg, int_ss, int_gs = self._volume_gram(  # one collective for the five
+            vp_, sp_, gp_, (spectral.inner(g, sp_, sp_, collective=False),
+                            spectral.inner(g, gp_, sp_, collective=False)))
         matrix = np.array([[int_vv, int_vs], [int_vs, int_ss]])
         rhs = np.array([-int_vg - rates[0] / self.mobility, -int_gs - rates[1] / self.mobility])
         if unknown == ["lambda", "mu"]:
@@ -420,16 +420,28 @@ class PhaseFieldBackend:
             if bulk:
                 return float(vp_) ** 2 * g.volume, float(vp_) * vs, ss
             return vv, vs, ss
-        int_vv, int_vs, _ = self._volume_gram(vp_, sp_, sp_)
-        return int_vv, int_vs, spectral.inner(g, sp_, sp_)
+        own_ss = spectral.inner(g, sp_, sp_, collective=False)
+        int_vv, int_vs, _, int_ss = self._volume_gram(vp_, sp_, sp_, (own_ss,))
+        return int_vv, int_vs, int_ss
 
-    def _volume_gram(self, vp_, sp_, gp_) -> tuple[float, float, float]:
-        """``(⟨V'V'⟩, ⟨V'S'⟩, ⟨V'G'⟩)`` (``V' = 1`` for the bulk functional: ``|Ω|``, ``∫S'``, ``∫G'``)."""
+    def _volume_gram(self, vp_, sp_, gp_, more: tuple[float, ...] = ()) -> tuple[float, ...]:
+        """``(⟨V'V'⟩, ⟨V'S'⟩, ⟨V'G'⟩, *more)`` summed over the processes in one collective.
+
+        ``V' = 1`` for the bulk functional gives ``|Ω|``, ``∫S'``, ``∫G'``; ``more`` are
+        further per-process parts summed with them (``collective=False`` values).
+        """
         g = self.grid
-        if np.ndim(vp_) == 0:
-            return (float(vp_) ** 2 * g.volume, float(vp_) * float(spectral.integral(g, sp_)),
-                    float(vp_) * float(spectral.integral(g, gp_)))
-        return spectral.inner(g, vp_, vp_), spectral.inner(g, vp_, sp_), spectral.inner(g, vp_, gp_)
+        bulk = np.ndim(vp_) == 0
+        if bulk:
+            local = [0.0, spectral.integral(g, sp_, collective=False),
+                     spectral.integral(g, gp_, collective=False)]
+        else:
+            pairs = ((vp_, vp_), (vp_, sp_), (vp_, gp_))
+            local = [spectral.inner(g, a, b, collective=False) for a, b in pairs]
+        total = [float(v) for v in g.decomposition.sum(np.array([*local, *more], dtype=float))]
+        if bulk:
+            total[:3] = [float(vp_) ** 2 * g.volume, float(vp_) * total[1], float(vp_) * total[2]]
+        return tuple(total)
 
     def _chemical_potential(self, terms: FunctionalTerms, lam: float, mu: float) -> np.ndarray:
         """``ξ = G_ε' + λ V' + μ S_ε'`` on the nodes."""

@@ -521,8 +521,10 @@ class NavierStokes:
         u_a = state.u_hat * inv
         if n_zone is not None:
             u_a += dt * inv * spectral.leray_project(g, n_zone * g.dealias_mask)
-        fixed = dt * sum(spectral.spectral_inner(g, u_a[a], pn[a]) for a in range(3))
-        slope = dt * dt * sum(spectral.spectral_inner(g, pn[a], inv * pn[a]) for a in range(3))
+        fixed, slope = g.decomposition.sum(np.array([  # one collective for both
+            sum(spectral.spectral_inner(g, u_a[a], pn[a], collective=False) for a in range(3)),
+            sum(spectral.spectral_inner(g, pn[a], inv * pn[a], collective=False) for a in range(3))]))
+        fixed, slope = dt * fixed, dt * dt * slope
         return FluidExchange(n_q, n_zone, report, float(fixed), float(slope))
 
     def exchange_finish(self, state: FluidState, prepared: FluidExchange, q: float, dt: float) -> FluidState:
@@ -546,9 +548,11 @@ class NavierStokes:
         """
         g = self.grid
         du = new.u_hat - old.u_hat
-        jump = 0.5 * sum(spectral.spectral_inner(g, du[a], du[a]) for a in range(3))
-        viscous = self.viscosity * dt * sum(spectral.spectral_inner(g, new.u_hat[a], g.k2 * new.u_hat[a])
-                                            for a in range(3))
+        jump, grad2 = g.decomposition.sum(np.array([  # one collective for both
+            sum(spectral.spectral_inner(g, du[a], du[a], collective=False) for a in range(3)),
+            sum(spectral.spectral_inner(g, new.u_hat[a], g.k2 * new.u_hat[a], collective=False)
+                for a in range(3))]))
+        jump, viscous = 0.5 * jump, self.viscosity * dt * grad2
         return float(jump), float(viscous)
 
     def report(self, state: FluidState, force: np.ndarray | None) -> FluidReport:

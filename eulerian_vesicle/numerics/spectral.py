@@ -117,23 +117,28 @@ def dealias(grid: Grid, f_hat: np.ndarray) -> np.ndarray:
     return f_hat * grid.dealias_mask
 
 
-def integral(grid: Grid, f: np.ndarray) -> float | np.ndarray:
+def integral(grid: Grid, f: np.ndarray, collective: bool = True) -> float | np.ndarray:
     """``∫_Ω f dx`` of a physical field by the (spectrally accurate) trapezoid rule.
 
     Leading axes are kept: a vector field gives one integral per component.
+    ``collective=False`` returns this process's part (a caller that needs several
+    integrals sums them in one collective).
     """
     axes = tuple(range(-grid.ndim, 0))
-    return grid.decomposition.sum(np.sum(f, axis=axes)) * grid.cell_volume
+    local = np.sum(f, axis=axes) * grid.cell_volume
+    return grid.decomposition.sum(local) if collective else local
 
 
-def inner(grid: Grid, f: np.ndarray, g: np.ndarray) -> float:
+def inner(grid: Grid, f: np.ndarray, g: np.ndarray, collective: bool = True) -> float:
     """``∫_Ω f·g dx`` of two physical fields (scalar or vector; summed over components).
 
     A single-threaded ``einsum`` rather than BLAS ``dot``: as fast on one core, and a
     threaded BLAS that spin-waits is pathological when the FFT threads or other
     processes hold the cores (measured: 30x slower at 32³ on a loaded 2-core machine).
+    ``collective=False``: this process's part (:func:`integral`).
     """
-    return grid.decomposition.sum(dot(f, g)) * grid.cell_volume
+    local = dot(f, g) * grid.cell_volume
+    return grid.decomposition.sum(local) if collective else local
 
 
 def dot(f: np.ndarray, g: np.ndarray) -> float:
@@ -141,11 +146,12 @@ def dot(f: np.ndarray, g: np.ndarray) -> float:
     return float(np.einsum("i,i->", f.reshape(-1), g.reshape(-1)))
 
 
-def spectral_inner(grid: Grid, f_hat: np.ndarray, g_hat: np.ndarray) -> float:
+def spectral_inner(grid: Grid, f_hat: np.ndarray, g_hat: np.ndarray, collective: bool = True) -> float:
     """``∫_Ω f g dx`` from real-FFT coefficients by Parseval.
 
     ``∫ f g = |Ω| / N_tot² Σ_k conj(f̂_k) ĝ_k``, the half spectrum weighted by
     :attr:`Grid.rfft_weights` (interior modes of the last axis stand for two).
+    ``collective=False``: this process's part (:func:`integral`).
     """
     f_hat, g_hat = np.asarray(f_hat), np.asarray(g_hat)
     if f_hat.shape != g_hat.shape:  # broadcasting operands: the weighted sum itself
@@ -164,7 +170,8 @@ def spectral_inner(grid: Grid, f_hat: np.ndarray, g_hat: np.ndarray) -> float:
         total = 2.0 * re_dot(f_hat, g_hat) - re_dot(f_hat[..., 0], g_hat[..., 0])
         if grid.shape[-1] % 2 == 0:
             total -= re_dot(f_hat[..., -1], g_hat[..., -1])
-    return grid.decomposition.sum(float(total)) * grid.volume / grid.size**2
+    local = float(total) * grid.volume / grid.size**2
+    return grid.decomposition.sum(local) if collective else local
 
 
 def spectral_integral(grid: Grid, f_hat: np.ndarray) -> float:
