@@ -77,7 +77,27 @@ def figure(nrows: int = 1, ncols: int = 1, size=(6.4, 4.2)):
     return fig, axes
 
 
+def _plain_log_ticks(fig) -> None:
+    """Label every logarithmic axis at 1, 2, 5 per decade in plain numbers.
+
+    Matplotlib labels the minor ticks of an axis spanning about a decade in scientific
+    notation (``3×10⁰ 4×10⁰ 6×10⁰``), where neighbours overlap.
+    """
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+
+    plain = FuncFormatter(lambda v, _: f"{v:g}")
+    for ax in fig.get_axes():
+        for axis, scale in ((ax.xaxis, ax.get_xscale()), (ax.yaxis, ax.get_yscale())):
+            if scale != "log":
+                continue
+            axis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
+            axis.set_major_formatter(plain)
+            axis.set_minor_formatter(NullFormatter())
+
+
 def save_figure(fig, path: Path) -> Path:
+    """Write ``fig`` as PNG, atomically (log axes labelled by :func:`_plain_log_ticks`)."""
+    _plain_log_ticks(fig)
     buf = io.BytesIO()
     fig.tight_layout()
     fig.savefig(buf, format="png")
