@@ -139,6 +139,11 @@ def _info(args: argparse.Namespace, guard) -> int:
     print(f"numexpr {numexpr.__version__}, threads {numexpr.get_num_threads()}")
     print(f"FFT threads: {threads} for grids of {SMALL_TRANSFORM_NODES} nodes or more, 1 below "
           "(override with EULERIAN_VESICLE_FFT_THREADS or [numerics] threads)")
+    mpi = [f"{pkg} {version(pkg)}" for pkg in ("mpi4py", "mpi4py-fft", "mpich")]
+    if version("mpi4py-fft") == "not installed":
+        print("parallel runs (mpirun): the mpi extra is not installed (README, 'Running on many cores')")
+    else:
+        print(f"parallel runs (mpirun): {', '.join(mpi)} (docs/parallel.md)")
     path = wisdom_path()
     if path is None:
         print("FFTW plan cache: off (EULERIAN_VESICLE_FFTW_WISDOM is empty)")
