@@ -17,7 +17,7 @@ serial run both return their argument unchanged, with no MPI import.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -48,6 +48,9 @@ class Decomposition:
     real_spans: tuple[Span, ...] | None = None
     spectral_spans: tuple[Span, ...] | None = None
     comm: object | None = None
+    #: Every process's spans, by this process's own (:meth:`all_spans`): fixed for the
+    #: run, gathered once per kind (physical, spectral) on every process alike.
+    _span_tables: dict = field(default_factory=dict, init=False, repr=False)
 
     @property
     def distributed(self) -> bool:
@@ -124,13 +127,23 @@ class Decomposition:
         return buf.tobytes().decode()
 
     def all_spans(self, spans: tuple[Span, ...]) -> np.ndarray:
-        """Return every process's ``spans`` as an ``(size, ndim, 2)`` int array (one ``MPI_Allgather``)."""
-        mine = np.asarray(spans, dtype=np.int64).reshape(1, -1, 2)
+        """Return every process's ``spans`` as an ``(size, ndim, 2)`` int array.
+
+        One ``MPI_Allgather`` the first time a kind of spans is asked for, kept after:
+        every process asks for the same kinds in the same order (a physical and a
+        spectral span never coincide, their last axes differ), so the caches agree.
+        """
+        key = tuple(tuple(int(v) for v in span) for span in spans)
+        table = self._span_tables.get(key)
+        if table is not None:
+            return table
+        mine = np.asarray(key, dtype=np.int64).reshape(1, -1, 2)
         if self.comm is None:
             return mine
-        out = np.empty((self.size,) + mine.shape[1:], dtype=np.int64)
-        self.comm.Allgather(mine, out)
-        return out
+        table = np.empty((self.size,) + mine.shape[1:], dtype=np.int64)
+        self.comm.Allgather(mine, table)
+        self._span_tables[key] = table
+        return table
 
     def gather_array(self, local: np.ndarray, spans: tuple[Span, ...], global_shape: tuple[int, ...],
                      root: int = 0) -> np.ndarray | None:

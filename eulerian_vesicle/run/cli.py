@@ -332,10 +332,11 @@ def _run(args: argparse.Namespace, guard) -> int:
         prepare_run_dir(out, "overwrite" if args.overwrite else "new", clear=False)
         _check_writable(out)
 
+    parallel = world_decomposition()
     if not args.dry_run:  # a parallel run's root checks, and tells every process
-        agree(world_decomposition(), check_out, (RunDirectoryError, RunFileError, OSError))
+        agree(parallel, check_out, (RunDirectoryError, RunFileError, OSError))
     modules, pending, notice = _compile_notice(scene)
-    est, avail = agree(world_decomposition(),
+    est, avail = agree(parallel,
                        lambda: _memory_check(scene, args, compiling=bool(pending), refuse=not args.dry_run),
                        (CliError,)) or (None, None)
     if args.dry_run:
@@ -365,7 +366,8 @@ def _resume(args: argparse.Namespace, guard) -> int:
     from .clock import TIME_TOLERANCE
     from .collective import agree, read_checkpoint_on_root, world_decomposition
 
-    header, parts = read_checkpoint_on_root(file, world_decomposition())  # the arrays on the root only
+    parallel = world_decomposition()
+    header, parts = read_checkpoint_on_root(file, parallel)  # the arrays on the root only
     scene = _resume_scene(args, file, header)
     t = float(header["t"])
     if t >= scene.time.t_end * (1 - TIME_TOLERANCE):
@@ -376,7 +378,7 @@ def _resume(args: argparse.Namespace, guard) -> int:
               f"{t:.6g}) to extend it", file=sys.stderr)
         return EXIT_OK
     modules, pending, notice = _compile_notice(scene)
-    agree(world_decomposition(), lambda: _memory_check(scene, args, compiling=bool(pending)), (CliError,))
+    agree(parallel, lambda: _memory_check(scene, args, compiling=bool(pending)), (CliError,))
     from .simulation import Simulation
 
     if notice:
