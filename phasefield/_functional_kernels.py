@@ -23,7 +23,7 @@ import numba as nb
 
 __all__ = ["terms_pass", "variation_pass", "projection_sums", "shifted", "TERM_SUMS", "PROJECTION_SUMS"]
 
-_JIT = {"parallel": True, "cache": True, "fastmath": False, "nogil": True}
+_JIT = {"parallel": True, "cache": True, "fastmath": {"reassoc", "contract"}, "nogil": True}
 
 #: Per-plane sums of :func:`terms_pass`: ``Σ φΔφ``, ``Σ (φ² − 1)²``, ``Σ W²``, ``Σ g(φ)``.
 TERM_SUMS = 4

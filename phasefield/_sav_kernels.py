@@ -24,58 +24,97 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-__all__ = ["sums", "update", "SUM_SLOTS", "A_SLOT", "B_SLOT", "E1_SLOT", "E2_SLOT", "E3_SLOT"]
+__all__ = ["sums", "update", "SUM_SLOTS", "TRANSPORT_COLUMN", "A_SLOT", "B_SLOT", "E1_SLOT", "E2_SLOT",
+           "E3_SLOT"]
 
-_JIT = {"parallel": True, "cache": True, "fastmath": False, "nogil": True}
+_JIT = {"parallel": True, "cache": True, "fastmath": {"reassoc", "contract"}, "nogil": True}
 
 #: Layout of :func:`sums`' accumulators: ``A[r, c] = Σ w Re(conj(d_r) q_c)`` at
-#: ``A_SLOT + 4r + c`` (``c = m`` is ``q_T``), ``B[r] = Σ w Re(conj(d_r) δ₀)``,
-#: ``E1[c] = Σ w Re(conj(T_x) s q_c)`` (``c = m``: ``q_T``), ``E2[c] = Σ w Re(conj(T_x) d_c)``,
+#: ``A_SLOT + 4r + c`` (``c`` = :data:`TRANSPORT_COLUMN` is ``q_T``), ``B[r] = Σ w Re(conj(d_r) δ₀)``,
+#: ``E1[c] = Σ w Re(conj(T_x) s q_c)`` (``c = 3``: ``q_T``), ``E2[c] = Σ w Re(conj(T_x) d_c)``,
 #: ``E3 = Σ w Re(conj(T_x) s q₀)``.
 A_SLOT, B_SLOT, E1_SLOT, E2_SLOT, E3_SLOT = 0, 12, 15, 19, 22
 SUM_SLOTS = 23
+#: The column of ``q_T`` in ``A`` and ``E1``, whatever the number ``m`` of directions.
+TRANSPORT_COLUMN = 3
+
+
+@nb.njit(inline="always")
+def _re(a, b):  # pragma: no cover - compiled
+    """``Re(conj(a) b)``."""
+    return a.real * b.real + a.imag * b.imag
+
+
+@nb.njit(inline="always")
+def _half_spectrum_weights(nz, nyquist_plane):  # pragma: no cover - compiled
+    """Return the multiplicity ``w`` of each last-axis plane (1 on ``k_last = 0`` and ``N/2``, else 2)."""
+    wz = np.full(nz, 2.0)
+    wz[0] = 1.0
+    if nyquist_plane:
+        wz[nz - 1] = 1.0
+    return wz
 
 
 @nb.njit(**_JIT)
 def sums(phi, t_rhs, t_ex, d0, d1, d2, m, has_rhs, has_ex, s, gdt, nyquist_plane, acc):  # pragma: no cover
-    """Fill ``acc[i, :]`` with plane ``i``'s share of every entry (module docstring)."""
+    """Fill ``acc[i, :]`` with plane ``i``'s share of every entry (module docstring).
+
+    Every entry of all three direction slots is summed (an unused slot holds any array
+    of the shape; the caller reads the first ``m``): scalar accumulators and no branch on
+    ``m`` let the inner loop vectorize.
+    """
     nx, ny, nz = phi.shape
+    wz = _half_spectrum_weights(nz, nyquist_plane)
     for i in nb.prange(nx):
-        row = np.zeros(SUM_SLOTS)
-        dv = np.empty(4, np.complex128)
-        qv = np.empty(4, np.complex128)
-        tx = 0j
+        a00 = a01 = a02 = a03 = a10 = a11 = a12 = a13 = a20 = a21 = a22 = a23 = 0.0
+        b0 = b1 = b2 = 0.0
+        e10 = e11 = e12 = e13 = e20 = e21 = e22 = e3 = 0.0
         for j in range(ny):
             for ell in range(nz):
-                w = 1.0 if (ell == 0 or (nyquist_plane and ell == nz - 1)) else 2.0
+                w = wz[ell]
                 sv = s[i, j, ell]
                 inv = 1.0 / (1.0 + gdt * sv)
                 ph = phi[i, j, ell]
                 q0 = inv * (ph - t_rhs[i, j, ell]) if has_rhs else inv * ph
                 dl0 = q0 - ph
-                dv[0] = d0[i, j, ell]
-                dv[1] = d1[i, j, ell]
-                dv[2] = d2[i, j, ell]
-                for c in range(m):
-                    qv[c] = gdt * inv * dv[c]
-                cols = m
+                v0, v1, v2 = d0[i, j, ell], d1[i, j, ell], d2[i, j, ell]
+                g = gdt * inv
+                q1, q2, q3 = g * v0, g * v1, g * v2
+                a00 += w * _re(v0, q1)
+                a01 += w * _re(v0, q2)
+                a02 += w * _re(v0, q3)
+                a10 += w * _re(v1, q1)
+                a11 += w * _re(v1, q2)
+                a12 += w * _re(v1, q3)
+                a20 += w * _re(v2, q1)
+                a21 += w * _re(v2, q2)
+                a22 += w * _re(v2, q3)
+                b0 += w * _re(v0, dl0)
+                b1 += w * _re(v1, dl0)
+                b2 += w * _re(v2, dl0)
                 if has_ex:
                     tx = t_ex[i, j, ell]
-                    qv[m] = inv * tx
-                    cols = m + 1
-                for r in range(m):
-                    dr = dv[r]
-                    for c in range(cols):
-                        row[A_SLOT + 4 * r + c] += w * (dr.real * qv[c].real + dr.imag * qv[c].imag)
-                    row[B_SLOT + r] += w * (dr.real * dl0.real + dr.imag * dl0.imag)
-                if has_ex:
-                    for c in range(cols):
-                        row[E1_SLOT + c] += w * sv * (tx.real * qv[c].real + tx.imag * qv[c].imag)
-                    for c in range(m):
-                        row[E2_SLOT + c] += w * (tx.real * dv[c].real + tx.imag * dv[c].imag)
-                    row[E3_SLOT] += w * sv * (tx.real * q0.real + tx.imag * q0.imag)
-        for k in range(SUM_SLOTS):
-            acc[i, k] = row[k]
+                    qt = inv * tx
+                    a03 += w * _re(v0, qt)
+                    a13 += w * _re(v1, qt)
+                    a23 += w * _re(v2, qt)
+                    ws = w * sv
+                    e10 += ws * _re(tx, q1)
+                    e11 += ws * _re(tx, q2)
+                    e12 += ws * _re(tx, q3)
+                    e13 += ws * _re(tx, qt)
+                    e20 += w * _re(tx, v0)
+                    e21 += w * _re(tx, v1)
+                    e22 += w * _re(tx, v2)
+                    e3 += ws * _re(tx, q0)
+        row = acc[i]
+        row[A_SLOT + 0], row[A_SLOT + 1], row[A_SLOT + 2], row[A_SLOT + 3] = a00, a01, a02, a03
+        row[A_SLOT + 4], row[A_SLOT + 5], row[A_SLOT + 6], row[A_SLOT + 7] = a10, a11, a12, a13
+        row[A_SLOT + 8], row[A_SLOT + 9], row[A_SLOT + 10], row[A_SLOT + 11] = a20, a21, a22, a23
+        row[B_SLOT], row[B_SLOT + 1], row[B_SLOT + 2] = b0, b1, b2
+        row[E1_SLOT], row[E1_SLOT + 1], row[E1_SLOT + 2], row[E1_SLOT + 3] = e10, e11, e12, e13
+        row[E2_SLOT], row[E2_SLOT + 1], row[E2_SLOT + 2] = e20, e21, e22
+        row[E3_SLOT] = e3
 
 
 @nb.njit(**_JIT)
@@ -85,42 +124,40 @@ def update(phi, t_rhs, t_ex, d0, d1, d2, m, has_rhs, has_ex, s, gdt, x, nyquist_
 
     ``out = φ̂⁺ = q₀ − Σ_c x_c q_c`` (``x_m`` multiplying ``q_T``) and, per plane ``i``,
     ``acc[i] = (Σ w|μ̂|², Σ w s|δ|², Σ w Re(conj(μ̂) T))`` with ``μ̂ = s φ̂⁺ + Σ_{c<m} x_c d_c``,
-    ``δ = φ̂⁺ − φ̂`` and ``T = T_x`` (or ``T_r``; 0 without either).
+    ``δ = φ̂⁺ − φ̂`` and ``T = T_x`` (or ``T_r``; 0 without either).  The coefficients of
+    unused direction slots are 0, so every slot is read without a branch on ``m``.
     """
     nx, ny, nz = phi.shape
+    wz = _half_spectrum_weights(nz, nyquist_plane)
+    x0 = x[0] if m > 0 else 0.0
+    x1 = x[1] if m > 1 else 0.0
+    x2 = x[2] if m > 2 else 0.0
+    xt = x[m] if has_ex else 0.0
     for i in nb.prange(nx):
         a0 = 0.0
         a1 = 0.0
         a2 = 0.0
-        dv = np.empty(4, np.complex128)
-        t = 0j
         for j in range(ny):
             for ell in range(nz):
-                w = 1.0 if (ell == 0 or (nyquist_plane and ell == nz - 1)) else 2.0
+                w = wz[ell]
                 sv = s[i, j, ell]
                 inv = 1.0 / (1.0 + gdt * sv)
                 ph = phi[i, j, ell]
+                v0, v1, v2 = d0[i, j, ell], d1[i, j, ell], d2[i, j, ell]
                 new = inv * (ph - t_rhs[i, j, ell]) if has_rhs else inv * ph
-                dv[0] = d0[i, j, ell]
-                dv[1] = d1[i, j, ell]
-                dv[2] = d2[i, j, ell]
-                for c in range(m):
-                    new -= x[c] * gdt * inv * dv[c]
+                g = gdt * inv
+                new -= x0 * g * v0 + x1 * g * v1 + x2 * g * v2
                 if has_ex:
-                    new -= x[m] * inv * t_ex[i, j, ell]
-                mu = sv * new
-                for c in range(m):
-                    mu += x[c] * dv[c]
+                    new -= xt * inv * t_ex[i, j, ell]
+                mu = sv * new + (x0 * v0 + x1 * v1 + x2 * v2)
                 dl = new - ph
                 out[i, j, ell] = new
-                a0 += w * (mu.real * mu.real + mu.imag * mu.imag)
-                a1 += w * sv * (dl.real * dl.real + dl.imag * dl.imag)
+                a0 += w * _re(mu, mu)
+                a1 += w * sv * _re(dl, dl)
                 if has_ex:
-                    t = t_ex[i, j, ell]
-                    a2 += w * (mu.real * t.real + mu.imag * t.imag)
+                    a2 += w * _re(mu, t_ex[i, j, ell])
                 elif has_rhs:
-                    t = t_rhs[i, j, ell]
-                    a2 += w * (mu.real * t.real + mu.imag * t.imag)
+                    a2 += w * _re(mu, t_rhs[i, j, ell])
         acc[i, 0] = a0
         acc[i, 1] = a1
         acc[i, 2] = a2

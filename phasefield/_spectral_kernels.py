@@ -5,6 +5,8 @@ stack, a mask) by one threaded pass that writes its result once:
 
 * :func:`gradient_hat`: ``i k_a φ̂`` for the three axes into one ``(3, …)`` array
   (``k`` with the Nyquist mode zeroed, :attr:`Grid.k`), ready for one batched backward FFT;
+  it and :func:`laplacian_hat` apply the backward FFT's ``1/N`` as they write (the FFT
+  then runs with ``normalized=False``: no pass of its own for the scaling);
 * :func:`quadratic`: ``Σ w L |φ̂|²`` (the SAV split's ``⟨φ, Lφ⟩`` before Parseval's factor);
 * :func:`finish_b`: ``b̂ ← (b̂ − L φ̂)/R`` in place (``b = E₁'/√(E₁ + C)``, docs/phasefield.md);
 * :func:`projected_norm`: ``Σ w (|ŵ|² − |k·ŵ|²/|k|²)``, the Leray-projected ``‖P w‖²``
@@ -15,7 +17,15 @@ stack, a mask) by one threaded pass that writes its result once:
   ``u_prev`` in one pass over the nodes (no ``S'∇φ`` temporaries);
 * :func:`gram`: the Gram matrix ``⟨V'V'⟩, ⟨V'S'⟩, ⟨S'S'⟩`` of the constraint directions;
 * :func:`stiffness_sums`: the ``|k|²``-weighted Parseval sums of ``φ̂`` and two directions
-  that the constraint projection needs to evaluate ``S_ε`` without an FFT.
+  that the constraint projection needs to evaluate ``S_ε`` without an FFT;
+* :func:`potential`: ``ξ = G_ε' + λ V' + μ S_ε'`` on the nodes;
+* :func:`transport`: ``u·∇φ`` on the nodes;
+* :func:`weighted_sum`: ``Σ_j c_j a_j`` with constant ``c_j``: the Adams–Bashforth
+  extrapolation of the transport over a step.
+
+The sums may be reassociated (``fastmath`` limited to ``reassoc`` and ``contract``, so
+that the inner loops vectorize while NaN and infinities still propagate to the blow-up
+checks); a sum then differs from the sequential one in the last bits.
 
 ``w`` is the half-spectrum multiplicity (1 on the planes ``k_last = 0`` and, for even
 ``N``, ``N/2``; 2 elsewhere); sums are unnormalized: the caller applies ``|Ω|/N²``
@@ -29,21 +39,21 @@ import numba as nb
 import numpy as np
 
 __all__ = ["gradient_hat", "quadratic", "finish_b", "projected_norm", "force", "laplacian_hat", "flow_rates",
-           "gram", "stiffness_sums"]
+           "gram", "stiffness_sums", "potential", "transport", "weighted_sum"]
 
-_JIT = {"parallel": True, "cache": True, "fastmath": False, "nogil": True}
+_JIT = {"parallel": True, "cache": True, "fastmath": {"reassoc", "contract"}, "nogil": True}
 
 
 @nb.njit(**_JIT)
-def gradient_hat(f_hat, kx, ky, kz, out):  # pragma: no cover - compiled
-    """``out[a] = i k_a f̂`` (``kx, ky, kz`` 1D, Nyquist zeroed)."""
+def gradient_hat(f_hat, kx, ky, kz, scale, out):  # pragma: no cover - compiled
+    """``out[a] = i k_a scale f̂`` (``kx, ky, kz`` 1D, Nyquist zeroed; ``scale``: e.g. the FFT's ``1/N``)."""
     nx, ny, nz = f_hat.shape
     for i in nb.prange(nx):
         ax = kx[i]
         for j in range(ny):
             ay = ky[j]
             for ell in range(nz):
-                v = f_hat[i, j, ell]
+                v = scale * f_hat[i, j, ell]
                 iv = complex(-v.imag, v.real)  # i v
                 out[0, i, j, ell] = ax * iv
                 out[1, i, j, ell] = ay * iv
@@ -115,13 +125,13 @@ def force(xi, grad, out):  # pragma: no cover - compiled
 
 
 @nb.njit(**_JIT)
-def laplacian_hat(f_hat, k2, out):  # pragma: no cover - compiled
-    """``out = −|k|² f̂`` (``k2`` the full symbol, Nyquist kept: :attr:`Grid.k2`)."""
+def laplacian_hat(f_hat, k2, scale, out):  # pragma: no cover - compiled
+    """``out = −scale |k|² f̂`` (``k2`` the full symbol, Nyquist kept: :attr:`Grid.k2`; ``scale``: ``1/N``)."""
     nx, ny, nz = f_hat.shape
     for i in nb.prange(nx):
         for j in range(ny):
             for ell in range(nz):
-                out[i, j, ell] = -k2[i, j, ell] * f_hat[i, j, ell]
+                out[i, j, ell] = -scale * k2[i, j, ell] * f_hat[i, j, ell]
 
 
 @nb.njit(**_JIT)
@@ -205,3 +215,43 @@ def stiffness_sums(p, a_v, a_s, k2, nyquist_plane):  # pragma: no cover - compil
         for c in range(6):
             acc[i, c] = r[c]
     return acc
+
+
+@nb.njit(**_JIT)
+def potential(gp, vp, sp, lam, mu, bulk, out):  # pragma: no cover - compiled
+    """``out = G' + λ V' + μ S'`` on the nodes: ``ξ`` of (2.2) (``bulk``: ``V' = 1``, ``vp`` not read)."""
+    nx, ny, nz = gp.shape
+    for i in nb.prange(nx):
+        for j in range(ny):
+            for ell in range(nz):
+                v = 1.0 if bulk else vp[i, j, ell]
+                out[i, j, ell] = gp[i, j, ell] + lam * v + mu * sp[i, j, ell]
+
+
+@nb.njit(**_JIT)
+def transport(u, grad, out):  # pragma: no cover - compiled
+    """``out = u·∇φ`` on the nodes (``u``, ``grad``: ``(3, …)``)."""
+    nx, ny, nz = out.shape
+    for i in nb.prange(nx):
+        for j in range(ny):
+            for ell in range(nz):
+                out[i, j, ell] = (u[0, i, j, ell] * grad[0, i, j, ell] + u[1, i, j, ell] * grad[1, i, j, ell]
+                                  + u[2, i, j, ell] * grad[2, i, j, ell])
+
+
+@nb.njit(**_JIT)
+def weighted_sum(weights, a0, a1, a2, count, out):  # pragma: no cover - compiled
+    """``out = Σ_{j < count} weights[j] a_j`` (constant weights; unused ``a_j`` are not read)."""
+    nx, ny, nz = out.shape
+    c0 = weights[0]
+    c1 = weights[1] if count > 1 else 0.0
+    c2 = weights[2] if count > 2 else 0.0
+    for i in nb.prange(nx):
+        for j in range(ny):
+            for ell in range(nz):
+                v = c0 * a0[i, j, ell]
+                if count > 1:
+                    v += c1 * a1[i, j, ell]
+                if count > 2:
+                    v += c2 * a2[i, j, ell]
+                out[i, j, ell] = v

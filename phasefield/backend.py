@@ -35,6 +35,7 @@ from eulerian_vesicle.model.backend import InterfaceMeasures, MembranePhysics
 from eulerian_vesicle.model.constraints import HELD_ORDER, held_residual, newton_coefficients
 from eulerian_vesicle.model.shapes import tanh_profile
 from eulerian_vesicle.numerics import spectral
+from eulerian_vesicle.numerics.buffers import RecyclingPool
 from eulerian_vesicle.numerics.fft import Transform
 from eulerian_vesicle.numerics.grid import Grid
 from eulerian_vesicle.numerics.timestepping import (
@@ -118,6 +119,11 @@ PENALTY_OSCILLATION_LIMIT = 0.3
 #: :meth:`PhaseFieldBackend.max_stable_dt` refreshes it every this many calls (the
 #: shape changes little in a few steps).
 TENSION_REFRESH_CALLS = 10
+
+#: ``(3, N³)`` real arrays the backend keeps for reuse (:mod:`eulerian_vesicle.numerics.buffers`):
+#: ``∇φ`` of the two levels a step holds, the force it hands the fluid, and as many again
+#: for a driver that keeps earlier levels.
+VECTOR_POOL_LIMIT = 6
 
 
 @dataclass(frozen=True, eq=False)
@@ -292,6 +298,9 @@ class PhaseFieldBackend:
         self.integrator = ExponentialIntegrator(symbol, scheme="etd2" if scheme == "sav" else scheme)
         # Adams–Bashforth-3 weights of the SAV scheme's transport: ETD3 of a zero symbol
         self._transport_weights = ExponentialIntegrator(np.zeros(1), scheme="etd3")
+        # ∇φ of the levels and the force: (3, N³) arrays above glibc's 32 MiB mmap cap at
+        # 128³, so every fresh one costs the kernel's page zeroing (numerics/buffers.py)
+        self._vector_pool = RecyclingPool(lambda: transform.empty_real((3,)), limit=VECTOR_POOL_LIMIT)
 
     @property
     def interface_width(self) -> float:
@@ -313,9 +322,15 @@ class PhaseFieldBackend:
             return self.transform.backward(spectral.gradient(self.grid, phi_hat), overwrite_input=True)
         from . import _spectral_kernels as k
 
-        grad_hat = self.transform.empty_spectral((3,))
-        k.gradient_hat(phi_hat, *self._k1d, grad_hat)
-        return self.transform.backward(grad_hat, overwrite_input=True)
+        grad_hat = self._vector_spectral_work
+        k.gradient_hat(phi_hat, *self._k1d, 1.0 / self.grid.size, grad_hat)  # the FFT's 1/N folded in
+        return self.transform.backward(grad_hat, out=self._vector_pool.take(), overwrite_input=True,
+                                       normalized=False)
+
+    @cached_property
+    def _vector_spectral_work(self) -> np.ndarray:
+        """The work array of ``i k φ̂`` (destroyed by its backward FFT; never part of a state)."""
+        return self.transform.empty_spectral((3,))
 
     @cached_property
     def _k1d(self) -> tuple[np.ndarray, ...]:
@@ -445,8 +460,15 @@ class PhaseFieldBackend:
 
     def _chemical_potential(self, terms: FunctionalTerms, lam: float, mu: float) -> np.ndarray:
         """``ξ = G_ε' + λ V' + μ S_ε'`` on the nodes."""
-        env = {"gp": terms.bending_variation, "sp": terms.area_variation, "vp": terms.volume_variation,
-               "lam": lam, "mu": mu}
+        gp, sp_, vp_ = terms.bending_variation, terms.area_variation, terms.volume_variation
+        bulk = np.ndim(vp_) == 0
+        if self._compiled(gp, sp_) and (bulk and vp_ == 1.0 or not bulk and vp_.flags.c_contiguous):
+            from . import _spectral_kernels as k
+
+            out = np.empty_like(gp)
+            k.potential(gp, sp_ if bulk else vp_, sp_, float(lam), float(mu), bulk, out)
+            return out
+        env = {"gp": gp, "sp": sp_, "vp": vp_, "lam": lam, "mu": mu}
         return ne.evaluate("gp + lam * vp + mu * sp" if mu else "gp + lam * vp", local_dict=env)
 
     def _complete(
@@ -540,7 +562,7 @@ class PhaseFieldBackend:
     def force(self, state: PhaseFieldState) -> np.ndarray:
         """``f = ξ ∇φ`` of (2.2) on the nodes."""
         grad = self._grad(state)
-        out = np.empty_like(grad)
+        out = self._vector_pool.take() if grad.shape[0] == 3 else np.empty_like(grad)
         if self._compiled(state.xi, grad):
             from . import _spectral_kernels as k
 
@@ -548,6 +570,33 @@ class PhaseFieldBackend:
             return out
         for a in range(grad.shape[0]):
             ne.evaluate("xi * ga", local_dict={"xi": state.xi, "ga": grad[a]}, out=out[a])
+        return out
+
+    def _transport(self, velocity: np.ndarray, grad: np.ndarray) -> np.ndarray:
+        """``u·∇φ`` on the nodes (one pass)."""
+        if self._compiled(velocity, grad):
+            from . import _spectral_kernels as k
+
+            out = self.transform.empty_real()
+            k.transport(velocity, grad, out)
+            return out
+        return ne.evaluate("u0 * d0 + u1 * d1 + u2 * d2", local_dict={
+            **{f"u{a}": velocity[a] for a in range(3)}, **{f"d{a}": grad[a] for a in range(3)}})
+
+    def _extrapolated_transport(self, adv_hat: np.ndarray, history: tuple, dt: float) -> np.ndarray:
+        """``Σ_j C_j T̂⁻ʲ``: Adams–Bashforth over the step (the ETD3 weights of a zero symbol)."""
+        weights = self._transport_weights
+        levels = (adv_hat, *(a for a, _ in history[: weights.history_length]))
+        if not self._compiled(*levels):
+            return weights.combine(adv_hat, history, dt)
+        from . import _spectral_kernels as k
+
+        c = weights.coefficients(dt, *(h for _, h in history[: weights.history_length]))
+        # a zero symbol's multipliers are one number each, broadcast (ExponentialIntegrator._spread)
+        count = len(c.C)
+        scalars = np.array([float(cj.flat[0]) for cj in c.C] + [0.0] * (3 - count))
+        out = np.empty_like(adv_hat)
+        k.weighted_sum(scalars, *levels[:count], *(adv_hat,) * (3 - count), count, out)
         return out
 
     def _explicit_hat(self, state: PhaseFieldState, velocity: np.ndarray | None) -> np.ndarray:
@@ -852,15 +901,14 @@ class PhaseFieldBackend:
         transport_hat, history, row = None, (), None
         if velocity is not None:
             grad = self._grad(state)
-            adv_hat = tr.forward(ne.evaluate("u0 * d0 + u1 * d1 + u2 * d2", local_dict={
-                **{f"u{a}": velocity[a] for a in range(3)}, **{f"d{a}": grad[a] for a in range(3)}}))
+            adv_hat = tr.forward(self._transport(velocity, grad))
         if exchange is not None:
             adv_hat *= dt
             row = _sav.ExchangeRow(adv_hat, *exchange)
         elif velocity is not None:
             # Adams–Bashforth 3 extrapolation of the transport over the step (ETD3 weights of
             # a zero symbol)
-            transport_hat = self._transport_weights.combine(adv_hat, state.transport_history, dt)
+            transport_hat = self._extrapolated_transport(adv_hat, state.transport_history, dt)
             history = self._transport_weights.push(state.transport_history, adv_hat, dt)
         sol = _sav.solve_step(g, state.phi_hat, transport_hat, b_hat, tuple(constraint_hats), symbol, r,
                               self.mobility * dt, tuple(compliances), tuple(offsets), row)

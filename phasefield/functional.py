@@ -220,8 +220,8 @@ def laplacian_on_nodes(grid: Grid, transform: Transform, f_hat: np.ndarray) -> n
     from . import _spectral_kernels as k
 
     lap_hat = transform.empty_spectral()
-    k.laplacian_hat(f_hat, grid.k2, lap_hat)
-    return transform.backward(lap_hat, overwrite_input=True)
+    k.laplacian_hat(f_hat, grid.k2, 1.0 / grid.size, lap_hat)  # the backward FFT's 1/N folded in
+    return transform.backward(lap_hat, overwrite_input=True, normalized=False)
 
 
 def curvature_from_laplacian(phi: np.ndarray, lap_phi: np.ndarray,

@@ -227,8 +227,8 @@ def _solve_compiled(grid, phi_hat, transport_hat, b_hat, constraint_hats, symbol
     tot = grid.decomposition.sum(acc.sum(axis=0)) * (grid.volume / grid.size**2)
     n = m + (1 if has_ex else 0)
 
-    def a(row, col):
-        return tot[k.A_SLOT + 4 * row + col]
+    def a(row, col):  # column m is q_T, which the kernel keeps in slot 3
+        return tot[k.A_SLOT + 4 * row + (col if col < m else k.TRANSPORT_COLUMN)]
 
     matrix = np.empty((n, n))
     rhs_vec = np.empty(n)
@@ -244,7 +244,7 @@ def _solve_compiled(grid, phi_hat, transport_hat, b_hat, constraint_hats, symbol
     if has_ex:
         for j in range(m):
             matrix[-1, j] = tot[k.E1_SLOT + j] - tot[k.E2_SLOT + j]
-        matrix[-1, -1] = exchange.scale + tot[k.E1_SLOT + m] + exchange.fluid_slope
+        matrix[-1, -1] = exchange.scale + tot[k.E1_SLOT + k.TRANSPORT_COLUMN] + exchange.fluid_slope
         rhs_vec[-1] = exchange.scale * exchange.q + tot[k.E3_SLOT] - exchange.fluid_fixed
     x = np.linalg.solve(matrix, rhs_vec)
     out = np.empty_like(phi_hat)

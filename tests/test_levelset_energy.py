@@ -105,9 +105,9 @@ def test_force_costs_twenty_ffts(transform_factory):
             self._tally(a, 3)
             return self.inner.forward(a, out)
 
-        def backward(self, a_hat, out=None, overwrite_input=False):
+        def backward(self, a_hat, out=None, overwrite_input=False, normalized=True):
             self._tally(a_hat, 3)
-            return self.inner.backward(a_hat, out, overwrite_input)
+            return self.inner.backward(a_hat, out, overwrite_input, normalized)
 
     grid = Grid.cube(16)
     rho_hat = transform_factory(grid.shape).forward(_trig_indicator(grid))

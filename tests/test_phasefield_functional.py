@@ -50,10 +50,10 @@ class CountingTransform:
         self.forward_calls += 1
         return self.inner.forward(a, out)
 
-    def backward(self, a_hat, out=None, overwrite_input=False):
+    def backward(self, a_hat, out=None, overwrite_input=False, normalized=True):
         """Count, then backward."""
         self.backward_calls += 1
-        return self.inner.backward(a_hat, out, overwrite_input)
+        return self.inner.backward(a_hat, out, overwrite_input, normalized)
 
     def empty_spectral(self, batch=()):
         """Return an aligned spectral array (no FFT)."""

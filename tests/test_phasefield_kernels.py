@@ -38,8 +38,11 @@ def test_spectral_passes_equal_the_numpy_expressions(n):
     nyq = g.shape[-1] % 2 == 0
     # gradient
     out = np.empty((3, *f_hat.shape), complex)
-    k.gradient_hat(f_hat, *_k1d(g), out)
+    k.gradient_hat(f_hat, *_k1d(g), 1.0, out)
     np.testing.assert_allclose(out, spectral.gradient(g, f_hat), rtol=0, atol=1e-13 * np.abs(f_hat).max())
+    k.gradient_hat(f_hat, *_k1d(g), 0.3, out)  # the backward FFT's 1/N, folded in
+    np.testing.assert_allclose(out, 0.3 * spectral.gradient(g, f_hat), rtol=0,
+                               atol=1e-13 * np.abs(f_hat).max())
     # quadratic form and b
     symbol = (g.k2 + 3.0) ** 2
     total = np.sum(k.quadratic(f_hat, symbol, nyq)) * g.volume / g.size**2
@@ -57,8 +60,33 @@ def test_spectral_passes_equal_the_numpy_expressions(n):
     assert got < spectral.spectral_inner(g, w_hat, w_hat)  # a projection shortens
     # the Laplacian
     lap = np.empty_like(f_hat)
-    k.laplacian_hat(f_hat, g.k2, lap)
+    k.laplacian_hat(f_hat, g.k2, 1.0, lap)
     np.testing.assert_allclose(lap, spectral.laplacian(g, f_hat), rtol=1e-15, atol=0)
+    k.laplacian_hat(f_hat, g.k2, 0.3, lap)
+    np.testing.assert_allclose(lap, 0.3 * spectral.laplacian(g, f_hat), rtol=1e-15, atol=0)
+    # the Adams-Bashforth sum of 1, 2 and 3 levels with constant weights
+    levels = [_random_hat(g, T, rng) for _ in range(3)]
+    weights = np.array([1.9, -1.1, 0.25])
+    for count in (1, 2, 3):
+        got = np.empty_like(f_hat)
+        k.weighted_sum(weights, *levels[:count], *levels[:1] * (3 - count), count, got)
+        expected = sum(c * a for c, a in zip(weights[:count], levels[:count]))
+        np.testing.assert_allclose(got, expected, rtol=1e-14, atol=1e-14 * np.abs(expected).max())
+
+
+@pytest.mark.parametrize("bulk", [False, True])
+def test_nodal_passes_equal_the_numpy_expressions(bulk):
+    """``ξ = G' + λV' + μS'`` and ``u·∇φ`` from their passes equal numpy's expressions."""
+    rng = np.random.default_rng(3)
+    shape = (7, 6, 5)
+    gp, vp, sp = (rng.standard_normal(shape) for _ in range(3))
+    u, grad = rng.standard_normal((3, *shape)), rng.standard_normal((3, *shape))
+    xi = np.empty(shape)
+    k.potential(gp, sp if bulk else vp, sp, 0.7, -1.3, bulk, xi)
+    np.testing.assert_allclose(xi, gp + 0.7 * (1.0 if bulk else vp) - 1.3 * sp, rtol=1e-15, atol=1e-15)
+    adv = np.empty(shape)
+    k.transport(u, grad, adv)
+    np.testing.assert_allclose(adv, np.einsum("a...,a...->...", u, grad), rtol=1e-14, atol=1e-14)
 
 
 @pytest.mark.parametrize("bulk", [False, True])

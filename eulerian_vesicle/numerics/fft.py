@@ -310,7 +310,11 @@ class FFTWTransform:
             plan.execute()
         else:
             buf_in, buf_out = self._buffers[("backward", batch)]
-            buf_in[...] = a_hat
+            if normalized:  # 1/N applied in the copy the c2r transform needs anyway: no extra pass
+                np.multiply(a_hat, 1.0 / n, out=buf_in)
+                normalized = False
+            else:
+                buf_in[...] = a_hat
             direct = self._aligned(out) and out.dtype == np.float64
             plan.update_arrays(buf_in, out if direct else buf_out)
             plan.execute()
