@@ -35,8 +35,7 @@ from eulerian_vesicle.model.backend import InterfaceMeasures, MembranePhysics
 from eulerian_vesicle.model.constraints import HELD_ORDER, held_residual, newton_coefficients
 from eulerian_vesicle.model.shapes import tanh_profile
 from eulerian_vesicle.numerics import spectral
-from eulerian_vesicle.numerics.buffers import RecyclingPool
-from eulerian_vesicle.numerics.fft import Transform
+from eulerian_vesicle.numerics.fft import RecyclingTransform, Transform
 from eulerian_vesicle.numerics.grid import Grid
 from eulerian_vesicle.numerics.timestepping import (
     ExponentialIntegrator,
@@ -119,11 +118,6 @@ PENALTY_OSCILLATION_LIMIT = 0.3
 #: :meth:`PhaseFieldBackend.max_stable_dt` refreshes it every this many calls (the
 #: shape changes little in a few steps).
 TENSION_REFRESH_CALLS = 10
-
-#: ``(3, N³)`` real arrays the backend keeps for reuse (:mod:`eulerian_vesicle.numerics.buffers`):
-#: ``∇φ`` of the two levels a step holds, the force it hands the fluid, and as many again
-#: for a driver that keeps earlier levels.
-VECTOR_POOL_LIMIT = 6
 
 
 @dataclass(frozen=True, eq=False)
@@ -273,7 +267,8 @@ class PhaseFieldBackend:
         if not 0.0 <= sav_relaxation <= 1.0:
             raise ValueError(f"sav_relaxation must be in [0, 1], got {sav_relaxation!r}")
         self.grid = grid
-        self.transform = transform
+        # the step makes and drops some twenty grid-sized arrays: recycled, not fresh pages
+        self.transform = RecyclingTransform(transform)
         self.physics = physics
         kappa = physics.spontaneous_curvature / math.sqrt(2.0)
         self.params = PhaseFieldParameters(eps, kappa, volume_functional)
@@ -298,9 +293,6 @@ class PhaseFieldBackend:
         self.integrator = ExponentialIntegrator(symbol, scheme="etd2" if scheme == "sav" else scheme)
         # Adams–Bashforth-3 weights of the SAV scheme's transport: ETD3 of a zero symbol
         self._transport_weights = ExponentialIntegrator(np.zeros(1), scheme="etd3")
-        # ∇φ of the levels and the force: (3, N³) arrays above glibc's 32 MiB mmap cap at
-        # 128³, so every fresh one costs the kernel's page zeroing (numerics/buffers.py)
-        self._vector_pool = RecyclingPool(lambda: transform.empty_real((3,)), limit=VECTOR_POOL_LIMIT)
 
     @property
     def interface_width(self) -> float:
@@ -322,15 +314,9 @@ class PhaseFieldBackend:
             return self.transform.backward(spectral.gradient(self.grid, phi_hat), overwrite_input=True)
         from . import _spectral_kernels as k
 
-        grad_hat = self._vector_spectral_work
+        grad_hat = self.transform.empty_spectral((3,))
         k.gradient_hat(phi_hat, *self._k1d, 1.0 / self.grid.size, grad_hat)  # the FFT's 1/N folded in
-        return self.transform.backward(grad_hat, out=self._vector_pool.take(), overwrite_input=True,
-                                       normalized=False)
-
-    @cached_property
-    def _vector_spectral_work(self) -> np.ndarray:
-        """The work array of ``i k φ̂`` (destroyed by its backward FFT; never part of a state)."""
-        return self.transform.empty_spectral((3,))
+        return self.transform.backward(grad_hat, overwrite_input=True, normalized=False)
 
     @cached_property
     def _k1d(self) -> tuple[np.ndarray, ...]:
@@ -465,7 +451,7 @@ class PhaseFieldBackend:
         if self._compiled(gp, sp_) and (bulk and vp_ == 1.0 or not bulk and vp_.flags.c_contiguous):
             from . import _spectral_kernels as k
 
-            out = np.empty_like(gp)
+            out = self.transform.empty_real()
             k.potential(gp, sp_ if bulk else vp_, sp_, float(lam), float(mu), bulk, out)
             return out
         env = {"gp": gp, "sp": sp_, "vp": vp_, "lam": lam, "mu": mu}
@@ -562,7 +548,7 @@ class PhaseFieldBackend:
     def force(self, state: PhaseFieldState) -> np.ndarray:
         """``f = ξ ∇φ`` of (2.2) on the nodes."""
         grad = self._grad(state)
-        out = self._vector_pool.take() if grad.shape[0] == 3 else np.empty_like(grad)
+        out = self.transform.empty_real((grad.shape[0],))
         if self._compiled(state.xi, grad):
             from . import _spectral_kernels as k
 
@@ -641,7 +627,7 @@ class PhaseFieldBackend:
         energy_before = None
         for restart in range(PROJECTION_RESTARTS + 1):
             lap = _functional.laplacian_on_nodes(g, tr, phi_hat)
-            energy, area, volume, _, sp_, vp_ = _functional.values_from_laplacian(g, phi, lap, p)
+            energy, area, volume, _, sp_, vp_ = _functional.values_from_laplacian(g, phi, lap, p, tr)
             energy += self.physics.penalty_energy(area, volume, area_target, volume_target)
             del lap
             if energy_before is None:
@@ -732,7 +718,7 @@ class PhaseFieldBackend:
             return base + coef[0] * a_v + coef[1] * a_s
         from . import _functional_kernels as kf
 
-        out = np.empty_like(base)
+        out = self.transform.empty_real() if base.dtype == np.float64 else self.transform.empty_spectral()
         kf.shifted(base, a_v, a_s, coef[0], coef[1], out)
         return out
 
@@ -911,7 +897,8 @@ class PhaseFieldBackend:
             transport_hat = self._extrapolated_transport(adv_hat, state.transport_history, dt)
             history = self._transport_weights.push(state.transport_history, adv_hat, dt)
         sol = _sav.solve_step(g, state.phi_hat, transport_hat, b_hat, tuple(constraint_hats), symbol, r,
-                              self.mobility * dt, tuple(compliances), tuple(offsets), row)
+                              self.mobility * dt, tuple(compliances), tuple(offsets), row,
+                              out=tr.empty_spectral())
         phi_hat = sol.phi_hat
         phi = tr.backward(phi_hat)
         quad_step = self._sav_quadratic(phi_hat)

@@ -481,7 +481,8 @@ def _takes_compiled(phi: np.ndarray, lap_phi: np.ndarray, params: PhaseFieldPara
                 and lap_phi.flags.c_contiguous and np.ndim(params.spontaneous_curvature) == 0)
 
 
-def values_from_laplacian(grid: Grid, phi: np.ndarray, lap_phi: np.ndarray, params: PhaseFieldParameters
+def values_from_laplacian(grid: Grid, phi: np.ndarray, lap_phi: np.ndarray, params: PhaseFieldParameters,
+                          transform: Transform | None = None,
                           ) -> tuple[float, float, float, np.ndarray, np.ndarray, np.ndarray | float]:
     """Return ``(G_ε, S_ε, V, W, S_ε', V')`` at ``φ`` from ``φ`` and ``Δ_h φ`` (no FFT).
 
@@ -489,7 +490,8 @@ def values_from_laplacian(grid: Grid, phi: np.ndarray, lap_phi: np.ndarray, para
     ``ΔW``, 2 FFTs).  One compiled pass (:mod:`phasefield._functional_kernels`) for 3D
     contiguous arrays and a constant ``κ``; the numpy pieces above otherwise (they are
     the reference the pass is tested against).  ``V'`` is the float ``1.0`` for the bulk
-    volume functional.
+    volume functional.  With ``transform``, the compiled pass writes into its (aligned,
+    recycled) arrays, which its FFTs then take without a copy.
     """
     eps = params.interface_width
     kind = params.volume_functional
@@ -502,8 +504,11 @@ def values_from_laplacian(grid: Grid, phi: np.ndarray, lap_phi: np.ndarray, para
         return energy, area, volume_functional(grid, phi, kind), w, sp_, vp_
     from . import _functional_kernels as k
 
-    w, sp_ = np.empty_like(phi), np.empty_like(phi)
-    vp_ = np.empty_like(phi) if interface else phi  # not written for the bulk functional
+    def empty():
+        return np.empty_like(phi) if transform is None else transform.empty_real()
+
+    w, sp_ = empty(), empty()
+    vp_ = empty() if interface else phi  # not written for the bulk functional
     acc = np.empty((phi.shape[0], k.TERM_SUMS))
     kappa = float(params.spontaneous_curvature)
     k.terms_pass(phi, lap_phi, eps, kappa, AREA_NORMALIZATION, interface, w, sp_, vp_, acc)
@@ -522,7 +527,7 @@ def _compiled_terms(grid: Grid, transform: Transform, phi: np.ndarray, lap_phi: 
     """
     from . import _functional_kernels as k
 
-    energy, area, volume, w, sp_, vp_ = values_from_laplacian(grid, phi, lap_phi, params)
+    energy, area, volume, w, sp_, vp_ = values_from_laplacian(grid, phi, lap_phi, params, transform)
     lap_w = laplacian_on_nodes(grid, transform, transform.forward(w))
     k.variation_pass(phi, w, lap_w, params.interface_width, float(params.spontaneous_curvature),
                      BENDING_NORMALIZATION)

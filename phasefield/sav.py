@@ -141,6 +141,7 @@ def solve_step(
     compliances: tuple[float, ...] = (),
     offsets: tuple[float, ...] = (),
     exchange: ExchangeRow | None = None,
+    out: np.ndarray | None = None,
 ) -> SAVSolution:
     """Solve the linear SAV step (module docstring) in Fourier space.
 
@@ -171,6 +172,8 @@ def solve_step(
 
             Σ_j x_j (⟨L q_j, T̂⟩ − ⟨d_j, T̂⟩) + Q⁺ (S + ⟨L q_T, T̂⟩ + Δt⟨u_b, N_Q⟩)
                 = S Q + ⟨L q₀, T̂⟩ − Δt⟨u_a, N_Q⟩.
+    out : array, optional
+        Where the compiled path writes ``φ̂⁺`` (e.g. a transform's recycled array).
 
     Returns
     -------
@@ -184,7 +187,7 @@ def solve_step(
               None if exchange is None else exchange.transport_hat)
     if _compiled_path(symbol, arrays):
         return _solve_compiled(grid, phi_hat, transport_hat, b_hat, tuple(constraint_hats), symbol, r,
-                               gamma_dt, tuple(compliances), tuple(offsets), exchange)
+                               gamma_dt, tuple(compliances), tuple(offsets), exchange, out)
     return _solve_reference(grid, phi_hat, transport_hat, b_hat, tuple(constraint_hats), symbol, r, gamma_dt,
                             tuple(compliances), tuple(offsets), exchange)
 
@@ -211,7 +214,7 @@ def _scalars(grid, x, r, compliances, offsets, n_dirs):
 
 
 def _solve_compiled(grid, phi_hat, transport_hat, b_hat, constraint_hats, symbol, r, gamma_dt, compliances,
-                    offsets, exchange):
+                    offsets, exchange, out=None):
     """:func:`solve_step` in two compiled passes (:mod:`phasefield._sav_kernels`)."""
     from . import _sav_kernels as k
 
@@ -247,7 +250,7 @@ def _solve_compiled(grid, phi_hat, transport_hat, b_hat, constraint_hats, symbol
         matrix[-1, -1] = exchange.scale + tot[k.E1_SLOT + k.TRANSPORT_COLUMN] + exchange.fluid_slope
         rhs_vec[-1] = exchange.scale * exchange.q + tot[k.E3_SLOT] - exchange.fluid_fixed
     x = np.linalg.solve(matrix, rhs_vec)
-    out = np.empty_like(phi_hat)
+    out = np.empty_like(phi_hat) if out is None else out
     acc2 = np.empty((phi_hat.shape[0], 3))
     k.update(phi_hat, t_rhs, t_ex, *slots, m, has_rhs, has_ex, symbol, float(gamma_dt),
              np.ascontiguousarray(x, float), nyquist, out, acc2)

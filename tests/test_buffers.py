@@ -77,3 +77,25 @@ def test_fluid_never_overwrites_a_state_someone_keeps():
         state, _ = fluid.step(state, None, 1e-2)
     assert np.array_equal(velocity_view, last)
     assert fluid._spectral_pool.reused > 0  # dropped levels were recycled
+
+
+def test_recycling_transform_reuses_dropped_arrays_and_transforms_exactly():
+    """Outputs equal the plain transform's; memory comes back only once nothing refers to it."""
+    from eulerian_vesicle.numerics.fft import RecyclingTransform
+
+    plain = make_transform((8, 8, 8), threads=1, planner_effort="FFTW_ESTIMATE")
+    T = RecyclingTransform(plain)
+    rng = np.random.default_rng(0)
+    f = rng.standard_normal((3, 8, 8, 8))
+    f_hat = T.forward(f)
+    np.testing.assert_allclose(f_hat, np.fft.rfftn(f, axes=(1, 2, 3)), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(T.backward(f_hat), f, rtol=0, atol=1e-14)
+    address = f_hat.ctypes.data
+    kept = f_hat[1]  # a view keeps the memory
+    del f_hat
+    assert T.forward(f).ctypes.data != address
+    del kept
+    assert T.forward(f).ctypes.data == address  # dropped (the result above too): reused
+    assert T.real_shape == plain.real_shape and T.threads == plain.threads  # the rest is delegated
+    a = T.empty_real()
+    assert a.shape == (8, 8, 8) and T.empty_real().ctypes.data != a.ctypes.data

@@ -29,10 +29,13 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from .buffers import RecyclingPool
+
 __all__ = [
     "Transform",
     "FFTWTransform",
     "ScipyTransform",
+    "RecyclingTransform",
     "make_transform",
     "DistributedTransform",
     "make_distributed_transform",
@@ -49,6 +52,13 @@ PLANNER_EFFORTS = ("FFTW_ESTIMATE", "FFTW_MEASURE", "FFTW_PATIENT", "FFTW_EXHAUS
 #: Below this many grid nodes one FFT thread is faster than several (thread start-up
 #: and synchronization outweigh the work; measured at 32³ on 2 cores).
 SMALL_TRANSFORM_NODES = 48**3
+
+#: Arrays of one kind (real or spectral, one batch shape) a :class:`RecyclingTransform`
+#: keeps for reuse: a coupled phase-field step holds about ten spectra alive at once (the
+#: level's ``φ̂``, the transport's three levels, the constraint rows, work arrays), so 16
+#: covers a driver that keeps the previous level too; beyond it arrays are fresh and
+#: untracked.
+RECYCLED_ARRAYS = 16
 
 
 def wisdom_path() -> Path | None:
@@ -331,6 +341,62 @@ class FFTWTransform:
     def empty_spectral(self, batch: tuple[int, ...] = ()) -> np.ndarray:
         """Return an uninitialized, byte-aligned complex array of shape ``batch + spectral_shape``."""
         return self._pyfftw.empty_aligned(tuple(batch) + self.spectral_shape, dtype="complex128")
+
+
+class RecyclingTransform:
+    """A transform whose new arrays reuse the memory of arrays nobody holds any more.
+
+    Wraps any :class:`Transform`: ``empty_real``, ``empty_spectral`` and the outputs of
+    ``forward``/``backward`` called without ``out`` come from one
+    :class:`~.buffers.RecyclingPool` per kind (real or spectral, each batch shape), which
+    hands an array out again only once no one refers to it or to a view of it.  Why:
+    the kernel zeroes every fresh page on first write (a 17 MB spectrum at 128³: ~3 ms,
+    what a pass over it costs), arrays above glibc's 32 MiB mmap cap are fresh pages
+    every time, and a phase-field step makes and drops about twenty such arrays.  The
+    arrays are the inner transform's (aligned for FFTW); everything else is delegated.
+
+    Another pool must not allocate through this one (its list would count as a
+    reference, and neither would recycle): the fluid's pools take the plain transform.
+    """
+
+    def __init__(self, inner: Transform, limit: int | None = None) -> None:
+        self.inner = inner
+        self._limit = RECYCLED_ARRAYS if limit is None else int(limit)
+        self._pools: dict[tuple[str, tuple[int, ...]], RecyclingPool] = {}
+        self._core = len(inner.real_shape)
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+    def _take(self, kind: str, batch: tuple[int, ...]) -> np.ndarray:
+        pool = self._pools.get((kind, batch))
+        if pool is None:
+            make = self.inner.empty_real if kind == "real" else self.inner.empty_spectral
+            pool = self._pools[(kind, batch)] = RecyclingPool(lambda: make(batch), limit=self._limit)
+        return pool.take()
+
+    def empty_real(self, batch: tuple[int, ...] = ()) -> np.ndarray:
+        """Return an uninitialized real array of shape ``batch + real_shape`` (recycled memory)."""
+        return self._take("real", tuple(batch))
+
+    def empty_spectral(self, batch: tuple[int, ...] = ()) -> np.ndarray:
+        """Return an uninitialized complex array of shape ``batch + spectral_shape`` (recycled memory)."""
+        return self._take("spectral", tuple(batch))
+
+    def forward(self, a: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """:meth:`Transform.forward`, into a recycled array unless ``out`` is given."""
+        if out is None:
+            out = self.empty_spectral(a.shape[: a.ndim - self._core])
+        return self.inner.forward(a, out)
+
+    def backward(self, a_hat: np.ndarray, out: np.ndarray | None = None, overwrite_input: bool = False,
+                 normalized: bool = True) -> np.ndarray:
+        """:meth:`Transform.backward`, into a recycled array unless ``out`` is given."""
+        if out is None:
+            out = self.empty_real(a_hat.shape[: a_hat.ndim - self._core])
+        if normalized:  # (a minimal Transform may not know the keyword)
+            return self.inner.backward(a_hat, out=out, overwrite_input=overwrite_input)
+        return self.inner.backward(a_hat, out=out, overwrite_input=overwrite_input, normalized=False)
 
 
 class ScipyTransform:
