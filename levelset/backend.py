@@ -43,7 +43,7 @@ from scipy.special import erf
 from eulerian_vesicle.model.backend import InterfaceMeasures, MembranePhysics
 from eulerian_vesicle.model.constraints import HELD_ORDER, held_residual, newton_coefficients
 from eulerian_vesicle.numerics import spectral
-from eulerian_vesicle.numerics.fft import Transform
+from eulerian_vesicle.numerics.fft import RecyclingTransform, Transform
 from eulerian_vesicle.numerics.grid import Grid
 from eulerian_vesicle.numerics.timestepping import (
     SCHEMES,
@@ -449,7 +449,8 @@ class LevelSetBackend:
                 )
         h = min(grid.spacing)
         self.grid = grid
-        self.transform = transform
+        # arrays made and dropped every step reuse memory, not fresh pages (RecyclingTransform)
+        self.transform = RecyclingTransform(transform)
         self.physics = physics
         self.energy_kind = energy
         self.window = LocalizationWindow(localization_half_width_cells * h, int(localization_power))
