@@ -30,12 +30,14 @@ TERM_SUMS = 4
 
 
 @nb.njit(**_JIT)
-def terms_pass(phi, lap, eps, kappa, c1, interface_volume, w_out, sp_out, vp_out, acc):  # pragma: no cover
+def terms_pass(phi, lap, eps, kappa, c1, interface_volume, store_w, w_out, sp_out, vp_out,
+               acc):  # pragma: no cover
     """Compute the curvature ``W``, the variations ``S'`` and ``V'`` and the per-plane sums.
 
     ``W = Δφ − (φ² − 1)φ/ε² − 2κ(φ² − 1)/ε``, ``S' = (−εΔφ + (φ² − 1)φ/ε)/c₁``,
     ``V' = 3(1 − φ²)/2`` (or 1, ``interface_volume`` false) and the sums of
     :data:`TERM_SUMS` per plane ``i`` in ``acc[i]`` (``g = (3φ − φ³)/2`` or ``φ``).
+    ``W`` is written only with ``store_w`` (its sum ``Σ W²`` always).
     """
     nx, ny, nz = phi.shape
     inv_e2 = 1.0 / (eps * eps)
@@ -50,7 +52,8 @@ def terms_pass(phi, lap, eps, kappa, c1, interface_volume, w_out, sp_out, vp_out
                 lp = lap[i, j, ell]
                 well = p * p - 1.0
                 w = lp - well * p * inv_e2 - (2.0 / eps) * kappa * well
-                w_out[i, j, ell] = w
+                if store_w:
+                    w_out[i, j, ell] = w
                 sp_out[i, j, ell] = (-eps * lp + well * p / eps) / c1
                 if interface_volume:
                     vp_out[i, j, ell] = -1.5 * well

@@ -2,13 +2,14 @@
 
 The solve needs, from the Fourier coefficients of ``φ``, the transport and up to three
 constraint directions ``d_c``, a few dozen Parseval sums (the entries of its ≤ 4 × 4
-system), and then the new ``φ̂`` with three more sums (the dissipation, the numerical
-dissipation, the transport's power).  Written with numpy each sum and each
+system), and then the new ``φ̂`` with four more sums (the dissipation, the numerical
+dissipation, the transport's power, the new ``½⟨φ, Lφ⟩``).  Written with numpy each sum and each
 intermediate array (``A⁻¹``, ``q₀``, every ``q_c = γΔt A⁻¹ d_c``, ``μ̂``, ``δ``) is a pass
 over the spectrum, about thirty in all, each costing about what an FFT of the same
 size costs; these kernels do it in two passes, threaded over the first axis, with no
 temporaries: :func:`sums` (every entry of the system) and :func:`update` (``φ̂⁺`` and
-the three sums).
+the four sums).  Both can form the first direction ``b̂ = (F[E₁'] − Lφ̂)/R`` from
+``F[E₁']`` as they read it (``b_scale = 1/R``), which saves the pass that would write it.
 
 Notation of both kernels, per mode: ``s`` the symbol ``L(k)``, ``inv = 1/(1 + γΔt s)``,
 ``q₀ = inv (φ̂ − T_r)`` (``T_r`` the Jacobi step's transport, if any),
@@ -56,12 +57,14 @@ def _half_spectrum_weights(nz, nyquist_plane):  # pragma: no cover - compiled
 
 
 @nb.njit(**_JIT)
-def sums(phi, t_rhs, t_ex, d0, d1, d2, m, has_rhs, has_ex, s, gdt, nyquist_plane, acc):  # pragma: no cover
+def sums(phi, t_rhs, t_ex, d0, d1, d2, m, has_rhs, has_ex, s, gdt, b_scale, nyquist_plane,
+         acc):  # pragma: no cover
     """Fill ``acc[i, :]`` with plane ``i``'s share of every entry (module docstring).
 
     Every entry of all three direction slots is summed (an unused slot holds any array
     of the shape; the caller reads the first ``m``): scalar accumulators and no branch on
-    ``m`` let the inner loop vectorize.
+    ``m`` let the inner loop vectorize.  ``b_scale > 0``: ``d0`` holds ``F[E₁']`` and the
+    first direction is ``b̂ = b_scale (d0 − s φ̂)``, formed here (no pass of its own).
     """
     nx, ny, nz = phi.shape
     wz = _half_spectrum_weights(nz, nyquist_plane)
@@ -78,6 +81,8 @@ def sums(phi, t_rhs, t_ex, d0, d1, d2, m, has_rhs, has_ex, s, gdt, nyquist_plane
                 q0 = inv * (ph - t_rhs[i, j, ell]) if has_rhs else inv * ph
                 dl0 = q0 - ph
                 v0, v1, v2 = d0[i, j, ell], d1[i, j, ell], d2[i, j, ell]
+                if b_scale > 0.0:
+                    v0 = b_scale * (v0 - sv * ph)
                 g = gdt * inv
                 q1, q2, q3 = g * v0, g * v1, g * v2
                 a00 += w * _re(v0, q1)
@@ -118,14 +123,15 @@ def sums(phi, t_rhs, t_ex, d0, d1, d2, m, has_rhs, has_ex, s, gdt, nyquist_plane
 
 
 @nb.njit(**_JIT)
-def update(phi, t_rhs, t_ex, d0, d1, d2, m, has_rhs, has_ex, s, gdt, x, nyquist_plane, out,
+def update(phi, t_rhs, t_ex, d0, d1, d2, m, has_rhs, has_ex, s, gdt, b_scale, x, nyquist_plane, out,
            acc):  # pragma: no cover
-    """Write the new coefficients ``φ̂⁺`` to ``out`` and the three sums per plane to ``acc``.
+    """Write the new coefficients ``φ̂⁺`` to ``out`` and the four sums per plane to ``acc``.
 
     ``out = φ̂⁺ = q₀ − Σ_c x_c q_c`` (``x_m`` multiplying ``q_T``) and, per plane ``i``,
-    ``acc[i] = (Σ w|μ̂|², Σ w s|δ|², Σ w Re(conj(μ̂) T))`` with ``μ̂ = s φ̂⁺ + Σ_{c<m} x_c d_c``,
-    ``δ = φ̂⁺ − φ̂`` and ``T = T_x`` (or ``T_r``; 0 without either).  The coefficients of
-    unused direction slots are 0, so every slot is read without a branch on ``m``.
+    ``acc[i] = (Σ w|μ̂|², Σ w s|δ|², Σ w Re(conj(μ̂) T), Σ w s|φ̂⁺|²)`` with
+    ``μ̂ = s φ̂⁺ + Σ_{c<m} x_c d_c``, ``δ = φ̂⁺ − φ̂`` and ``T = T_x`` (or ``T_r``; 0 without
+    either).  The coefficients of unused direction slots are 0, so every slot is read
+    without a branch on ``m``; ``b_scale`` as in :func:`sums`.
     """
     nx, ny, nz = phi.shape
     wz = _half_spectrum_weights(nz, nyquist_plane)
@@ -137,6 +143,7 @@ def update(phi, t_rhs, t_ex, d0, d1, d2, m, has_rhs, has_ex, s, gdt, x, nyquist_
         a0 = 0.0
         a1 = 0.0
         a2 = 0.0
+        a3 = 0.0
         for j in range(ny):
             for ell in range(nz):
                 w = wz[ell]
@@ -144,6 +151,8 @@ def update(phi, t_rhs, t_ex, d0, d1, d2, m, has_rhs, has_ex, s, gdt, x, nyquist_
                 inv = 1.0 / (1.0 + gdt * sv)
                 ph = phi[i, j, ell]
                 v0, v1, v2 = d0[i, j, ell], d1[i, j, ell], d2[i, j, ell]
+                if b_scale > 0.0:
+                    v0 = b_scale * (v0 - sv * ph)
                 new = inv * (ph - t_rhs[i, j, ell]) if has_rhs else inv * ph
                 g = gdt * inv
                 new -= x0 * g * v0 + x1 * g * v1 + x2 * g * v2
@@ -154,6 +163,7 @@ def update(phi, t_rhs, t_ex, d0, d1, d2, m, has_rhs, has_ex, s, gdt, x, nyquist_
                 out[i, j, ell] = new
                 a0 += w * _re(mu, mu)
                 a1 += w * sv * _re(dl, dl)
+                a3 += w * sv * _re(new, new)
                 if has_ex:
                     a2 += w * _re(mu, t_ex[i, j, ell])
                 elif has_rhs:
@@ -161,3 +171,4 @@ def update(phi, t_rhs, t_ex, d0, d1, d2, m, has_rhs, has_ex, s, gdt, x, nyquist_
         acc[i, 0] = a0
         acc[i, 1] = a1
         acc[i, 2] = a2
+        acc[i, 3] = a3

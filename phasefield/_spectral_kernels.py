@@ -8,7 +8,6 @@ stack, a mask) by one threaded pass that writes its result once:
   it and :func:`laplacian_hat` apply the backward FFT's ``1/N`` as they write (the FFT
   then runs with ``normalized=False``: no pass of its own for the scaling);
 * :func:`quadratic`: ``Σ w L |φ̂|²`` (the SAV split's ``⟨φ, Lφ⟩`` before Parseval's factor);
-* :func:`finish_b`: ``b̂ ← (b̂ − L φ̂)/R`` in place (``b = E₁'/√(E₁ + C)``, docs/phasefield.md);
 * :func:`projected_norm`: ``Σ w (|ŵ|² − |k·ŵ|²/|k|²)``, the Leray-projected ``‖P w‖²``
   of a vector field without projecting it (``k`` Nyquist-free, the mean mode kept);
 * :func:`force`: ``f_a = ξ ∂_a φ`` on the nodes (the membrane force of (2.2));
@@ -38,7 +37,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-__all__ = ["gradient_hat", "quadratic", "finish_b", "projected_norm", "force", "laplacian_hat", "flow_rates",
+__all__ = ["gradient_hat", "quadratic", "projected_norm", "force", "laplacian_hat", "flow_rates",
            "gram", "stiffness_sums", "potential", "transport", "weighted_sum"]
 
 _JIT = {"parallel": True, "cache": True, "fastmath": {"reassoc", "contract"}, "nogil": True}
@@ -74,16 +73,6 @@ def quadratic(f_hat, symbol, nyquist_plane):  # pragma: no cover - compiled
                 total += w * symbol[i, j, ell] * (v.real * v.real + v.imag * v.imag)
         acc[i] = total
     return acc
-
-
-@nb.njit(**_JIT)
-def finish_b(b_hat, phi_hat, symbol, scale):  # pragma: no cover - compiled
-    """``b̂ ← scale (b̂ − s φ̂)`` in place."""
-    nx, ny, nz = b_hat.shape
-    for i in nb.prange(nx):
-        for j in range(ny):
-            for ell in range(nz):
-                b_hat[i, j, ell] = scale * (b_hat[i, j, ell] - symbol[i, j, ell] * phi_hat[i, j, ell])
 
 
 @nb.njit(**_JIT)

@@ -627,7 +627,8 @@ class PhaseFieldBackend:
         energy_before = None
         for restart in range(PROJECTION_RESTARTS + 1):
             lap = _functional.laplacian_on_nodes(g, tr, phi_hat)
-            energy, area, volume, _, sp_, vp_ = _functional.values_from_laplacian(g, phi, lap, p, tr)
+            energy, area, volume, _, sp_, vp_ = _functional.values_from_laplacian(g, phi, lap, p, tr,
+                                                                                         curvature=False)
             energy += self.physics.penalty_energy(area, volume, area_target, volume_target)
             del lap
             if energy_before is None:
@@ -860,15 +861,9 @@ class PhaseFieldBackend:
             r = math.sqrt(r * r + new_offset - offset)
             offset = new_offset
         big_r = math.sqrt(bending - quad + offset)
-        # b̂ = (F[G'] − Lφ̂)/R: the quadratic part is subtracted in Fourier space (1 FFT)
-        b_hat = tr.forward(terms.bending_variation)
-        if self._compiled(b_hat, state.phi_hat):
-            from . import _spectral_kernels as k
-
-            k.finish_b(b_hat, state.phi_hat, symbol, 1.0 / big_r)
-        else:
-            b_hat -= symbol * state.phi_hat
-            b_hat *= 1.0 / big_r
+        # b̂ = (F[G'] − Lφ̂)/R: the quadratic part is subtracted in Fourier space (1 FFT),
+        # by the solve's passes as they read F[G'] (b_scale)
+        gp_hat = tr.forward(terms.bending_variation)
         # one row per held constraint: a multiplier (compliance 0) or a penalty (1/M)
         constraint_hats, compliances, offsets, held = [], [], [], []
         for name, spec, value, target, direction in (
@@ -896,12 +891,12 @@ class PhaseFieldBackend:
             # a zero symbol)
             transport_hat = self._extrapolated_transport(adv_hat, state.transport_history, dt)
             history = self._transport_weights.push(state.transport_history, adv_hat, dt)
-        sol = _sav.solve_step(g, state.phi_hat, transport_hat, b_hat, tuple(constraint_hats), symbol, r,
+        sol = _sav.solve_step(g, state.phi_hat, transport_hat, gp_hat, tuple(constraint_hats), symbol, r,
                               self.mobility * dt, tuple(compliances), tuple(offsets), row,
-                              out=tr.empty_spectral())
+                              out=tr.empty_spectral(), b_scale=1.0 / big_r)
         phi_hat = sol.phi_hat
         phi = tr.backward(phi_hat)
-        quad_step = self._sav_quadratic(phi_hat)
+        quad_step = sol.quadratic  # ½⟨φ⁺, Lφ⁺⟩, summed by the solve's last pass
         upkeep = 0.0
         projected = self.constraint_projection and self._holds_with_multipliers
         if projected:

@@ -482,8 +482,8 @@ def _takes_compiled(phi: np.ndarray, lap_phi: np.ndarray, params: PhaseFieldPara
 
 
 def values_from_laplacian(grid: Grid, phi: np.ndarray, lap_phi: np.ndarray, params: PhaseFieldParameters,
-                          transform: Transform | None = None,
-                          ) -> tuple[float, float, float, np.ndarray, np.ndarray, np.ndarray | float]:
+                          transform: Transform | None = None, curvature: bool = True,
+                          ) -> tuple[float, float, float, np.ndarray | None, np.ndarray, np.ndarray | float]:
     """Return ``(G_ε, S_ε, V, W, S_ε', V')`` at ``φ`` from ``φ`` and ``Δ_h φ`` (no FFT).
 
     Everything :func:`functional_terms` gives but the bending variation (which needs
@@ -491,7 +491,8 @@ def values_from_laplacian(grid: Grid, phi: np.ndarray, lap_phi: np.ndarray, para
     contiguous arrays and a constant ``κ``; the numpy pieces above otherwise (they are
     the reference the pass is tested against).  ``V'`` is the float ``1.0`` for the bulk
     volume functional.  With ``transform``, the compiled pass writes into its (aligned,
-    recycled) arrays, which its FFTs then take without a copy.
+    recycled) arrays, which its FFTs then take without a copy.  ``curvature=False``: ``W``
+    is not kept (``None``; the compiled pass then writes one array fewer).
     """
     eps = params.interface_width
     kind = params.volume_functional
@@ -501,21 +502,22 @@ def values_from_laplacian(grid: Grid, phi: np.ndarray, lap_phi: np.ndarray, para
         area, sp_ = area_from_laplacian(grid, phi, lap_phi, params)
         energy = eps / (2.0 * BENDING_NORMALIZATION) * spectral.inner(grid, w, w)
         vp_ = volume_variation(grid, phi, kind) if interface else 1.0
-        return energy, area, volume_functional(grid, phi, kind), w, sp_, vp_
+        return energy, area, volume_functional(grid, phi, kind), w if curvature else None, sp_, vp_
     from . import _functional_kernels as k
 
     def empty():
         return np.empty_like(phi) if transform is None else transform.empty_real()
 
-    w, sp_ = empty(), empty()
+    sp_ = empty()
+    w = empty() if curvature else sp_  # not written without `curvature`
     vp_ = empty() if interface else phi  # not written for the bulk functional
     acc = np.empty((phi.shape[0], k.TERM_SUMS))
     kappa = float(params.spontaneous_curvature)
-    k.terms_pass(phi, lap_phi, eps, kappa, AREA_NORMALIZATION, interface, w, sp_, vp_, acc)
+    k.terms_pass(phi, lap_phi, eps, kappa, AREA_NORMALIZATION, interface, curvature, w, sp_, vp_, acc)
     phi_lap, well2, w2, g_sum = grid.decomposition.sum(acc.sum(axis=0)) * grid.cell_volume
     return (eps / (2.0 * BENDING_NORMALIZATION) * w2,
             (0.5 * eps * (-phi_lap) + well2 / (4.0 * eps)) / AREA_NORMALIZATION,
-            g_sum, w, sp_, vp_ if interface else 1.0)
+            g_sum, w if curvature else None, sp_, vp_ if interface else 1.0)
 
 
 def _compiled_terms(grid: Grid, transform: Transform, phi: np.ndarray, lap_phi: np.ndarray,

@@ -71,15 +71,15 @@ class SAVSolution:
     numerical_dissipation : float
         ``½⟨δ, Lδ⟩ + (r⁺ − r)² + Σ (M_i/2)(s_i⁺ − s_i)²`` (energy): what the scheme
         removes beyond the physics.
-    penalty_energy : float
-        ``Σ (M_i/2) s_i⁺²``: the penalties' energy at the linearized constraint values.
     exchange : float
         ``⟨μ, Σβ_j T^{n−j}⟩`` (energy): the transport's share, balanced by the fluid
         (with an :class:`ExchangeRow`, ``Q⁺⟨μ, T̂⟩``).
     penalty_energy : float
-        ``Σ (M_i/2) s_i⁺²``.
+        ``Σ (M_i/2) s_i⁺²``: the penalties' energy at the linearized constraint values.
     exchange_q : float
         ``Q⁺`` of an :class:`ExchangeRow` (1 without one).
+    quadratic : float
+        ``½⟨φ⁺, Lφ⁺⟩`` (energy), the SAV split's quadratic part at the new level.
     """
 
     phi_hat: np.ndarray
@@ -90,6 +90,7 @@ class SAVSolution:
     exchange: float
     penalty_energy: float = 0.0
     exchange_q: float = 1.0
+    quadratic: float = math.nan
 
 
 @dataclass(frozen=True)
@@ -142,6 +143,7 @@ def solve_step(
     offsets: tuple[float, ...] = (),
     exchange: ExchangeRow | None = None,
     out: np.ndarray | None = None,
+    b_scale: float | None = None,
 ) -> SAVSolution:
     """Solve the linear SAV step (module docstring) in Fourier space.
 
@@ -174,6 +176,10 @@ def solve_step(
                 = S Q + ⟨L q₀, T̂⟩ − Δt⟨u_a, N_Q⟩.
     out : array, optional
         Where the compiled path writes ``φ̂⁺`` (e.g. a transform's recycled array).
+    b_scale : float, optional
+        ``1/R``: then ``b_hat`` holds ``F[E₁'(φ)]`` and the direction is
+        ``b̂ = (F[E₁'] − Lφ̂)/R``, formed by the compiled passes as they read it
+        (``docs/phasefield.md``).
 
     Returns
     -------
@@ -187,7 +193,9 @@ def solve_step(
               None if exchange is None else exchange.transport_hat)
     if _compiled_path(symbol, arrays):
         return _solve_compiled(grid, phi_hat, transport_hat, b_hat, tuple(constraint_hats), symbol, r,
-                               gamma_dt, tuple(compliances), tuple(offsets), exchange, out)
+                               gamma_dt, tuple(compliances), tuple(offsets), exchange, out, b_scale)
+    if b_scale is not None:
+        b_hat = b_scale * (b_hat - symbol * phi_hat)
     return _solve_reference(grid, phi_hat, transport_hat, b_hat, tuple(constraint_hats), symbol, r, gamma_dt,
                             tuple(compliances), tuple(offsets), exchange)
 
@@ -214,7 +222,7 @@ def _scalars(grid, x, r, compliances, offsets, n_dirs):
 
 
 def _solve_compiled(grid, phi_hat, transport_hat, b_hat, constraint_hats, symbol, r, gamma_dt, compliances,
-                    offsets, exchange, out=None):
+                    offsets, exchange, out=None, b_scale=None):
     """:func:`solve_step` in two compiled passes (:mod:`phasefield._sav_kernels`)."""
     from . import _sav_kernels as k
 
@@ -226,7 +234,8 @@ def _solve_compiled(grid, phi_hat, transport_hat, b_hat, constraint_hats, symbol
     t_ex = exchange.transport_hat if has_ex else phi_hat
     nyquist = grid.shape[-1] % 2 == 0
     acc = np.empty((phi_hat.shape[0], k.SUM_SLOTS))
-    k.sums(phi_hat, t_rhs, t_ex, *slots, m, has_rhs, has_ex, symbol, float(gamma_dt), nyquist, acc)
+    scale_b = 0.0 if b_scale is None else float(b_scale)
+    k.sums(phi_hat, t_rhs, t_ex, *slots, m, has_rhs, has_ex, symbol, float(gamma_dt), scale_b, nyquist, acc)
     tot = grid.decomposition.sum(acc.sum(axis=0)) * (grid.volume / grid.size**2)
     n = m + (1 if has_ex else 0)
 
@@ -251,16 +260,16 @@ def _solve_compiled(grid, phi_hat, transport_hat, b_hat, constraint_hats, symbol
         rhs_vec[-1] = exchange.scale * exchange.q + tot[k.E3_SLOT] - exchange.fluid_fixed
     x = np.linalg.solve(matrix, rhs_vec)
     out = np.empty_like(phi_hat) if out is None else out
-    acc2 = np.empty((phi_hat.shape[0], 3))
-    k.update(phi_hat, t_rhs, t_ex, *slots, m, has_rhs, has_ex, symbol, float(gamma_dt),
+    acc2 = np.empty((phi_hat.shape[0], 4))
+    k.update(phi_hat, t_rhs, t_ex, *slots, m, has_rhs, has_ex, symbol, float(gamma_dt), scale_b,
              np.ascontiguousarray(x, float), nyquist, out, acc2)
-    mu2, dls, power = grid.decomposition.sum(acc2.sum(axis=0)) * (grid.volume / grid.size**2)
+    mu2, dls, power, quad = grid.decomposition.sum(acc2.sum(axis=0)) * (grid.volume / grid.size**2)
     numerical, penalty = _scalars(grid, x, r, compliances, offsets, m)
     numerical += 0.5 * dls
     q_new = float(x[-1]) if has_ex else 1.0
     exchange_power = q_new * power if has_ex else power
     return SAVSolution(out, float(x[0]), tuple(float(v) for v in x[1:m]), float(gamma_dt * mu2),
-                       float(numerical), float(exchange_power), float(penalty), q_new)
+                       float(numerical), float(exchange_power), float(penalty), q_new, float(0.5 * quad))
 
 
 def _solve_reference(grid, phi_hat, transport_hat, b_hat, constraint_hats, symbol, r, gamma_dt, compliances,
@@ -327,8 +336,9 @@ def _solve_reference(grid, phi_hat, transport_hat, b_hat, constraint_hats, symbo
     else:
         exchange_power = (0.0 if transport_hat is None
                           else spectral.spectral_inner(grid, mu_hat, transport_hat))
+    quadratic = 0.5 * spectral.spectral_inner(grid, new_hat, symbol * new_hat)
     return SAVSolution(new_hat, float(x[0]), tuple(float(v) for v in x[1:len(dirs)]), float(dissipation),
-                       float(numerical), float(exchange_power), float(penalty), q_new)
+                       float(numerical), float(exchange_power), float(penalty), q_new, float(quadratic))
 
 
 def relaxed_auxiliary(r_solved: float, target_sq: float, allowance: float) -> float:

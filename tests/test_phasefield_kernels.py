@@ -43,14 +43,10 @@ def test_spectral_passes_equal_the_numpy_expressions(n):
     k.gradient_hat(f_hat, *_k1d(g), 0.3, out)  # the backward FFT's 1/N, folded in
     np.testing.assert_allclose(out, 0.3 * spectral.gradient(g, f_hat), rtol=0,
                                atol=1e-13 * np.abs(f_hat).max())
-    # quadratic form and b
+    # quadratic form
     symbol = (g.k2 + 3.0) ** 2
     total = np.sum(k.quadratic(f_hat, symbol, nyq)) * g.volume / g.size**2
     assert total == pytest.approx(spectral.spectral_inner(g, f_hat, symbol * f_hat), rel=1e-13)
-    b_hat = _random_hat(g, T, rng)
-    expected = (b_hat - symbol * f_hat) * 0.7
-    k.finish_b(b_hat, f_hat, symbol, 0.7)
-    np.testing.assert_allclose(b_hat, expected, rtol=1e-14, atol=1e-12)
     # the Leray-projected norm of a vector field, projection not applied
     w_hat = _random_hat(g, T, rng, (3,))
     proj = spectral.leray_project(g, w_hat)

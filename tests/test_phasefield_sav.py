@@ -360,7 +360,16 @@ def test_compiled_solve_equals_the_numpy_solve(directions, transport):
     row = ExchangeRow(field(1e-2), 0.3, 0.05, 0.97, 5.0) if transport == "exchange" else None
     args = (grid, phi, jacobi, b, constraints, symbol, 1.3, 0.05, compliances, offsets, row)
     ref, fast = _solve_reference(*args), _solve_compiled(*args)
-    assert np.abs(fast.phi_hat - ref.phi_hat).max() <= 1e-13 * np.abs(ref.phi_hat).max()
-    for name in ("r", "dissipation", "numerical_dissipation", "exchange", "penalty_energy", "exchange_q"):
-        assert getattr(fast, name) == pytest.approx(getattr(ref, name), rel=1e-12, abs=1e-14), name
-    assert np.allclose(fast.multipliers, ref.multipliers, rtol=1e-10, atol=0)
+    # b formed inside the passes from F[E₁'] = R b + L φ̂ (b_scale = 1/R)
+    big_r = 2.5
+    formed = _solve_compiled(*args[:3], big_r * b + symbol * phi, *args[4:], b_scale=1.0 / big_r)
+    for got in (fast, formed):
+        assert np.abs(got.phi_hat - ref.phi_hat).max() <= 1e-13 * np.abs(ref.phi_hat).max()
+        for name in ("r", "dissipation", "numerical_dissipation", "exchange", "penalty_energy", "exchange_q",
+                     "quadratic"):
+            assert getattr(got, name) == pytest.approx(getattr(ref, name), rel=1e-12, abs=1e-14), name
+        assert np.allclose(got.multipliers, ref.multipliers, rtol=1e-10, atol=0)
+    # the quadratic part against ½∫φ Lφ dx on the nodes (numpy's own inverse FFT)
+    nodes = np.fft.irfftn(ref.phi_hat, s=grid.shape, axes=(0, 1, 2))
+    l_nodes = np.fft.irfftn(symbol * ref.phi_hat, s=grid.shape, axes=(0, 1, 2))
+    assert ref.quadratic == pytest.approx(0.5 * np.sum(nodes * l_nodes) * grid.volume / grid.size, rel=1e-12)
