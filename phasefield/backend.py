@@ -581,7 +581,7 @@ class PhaseFieldBackend:
         # a zero symbol's multipliers are one number each, broadcast (ExponentialIntegrator._spread)
         count = len(c.C)
         scalars = np.array([float(cj.flat[0]) for cj in c.C] + [0.0] * (3 - count))
-        out = np.empty_like(adv_hat)
+        out = self.transform.empty_spectral()
         k.weighted_sum(scalars, *levels[:count], *(adv_hat,) * (3 - count), count, out)
         return out
 
