@@ -33,6 +33,7 @@ Usage::
 
     python benchmarks/bench_levelset.py [--sizes 32 64] [--repeats 3] [--threads N] [--scheme etdrk4]
     python benchmarks/bench_levelset.py --stability [--sizes 32 64] [--free] [--scheme etdrk4]
+        [--bracket NONE_LO NONE_HI SMEREKA_LO SMEREKA_HI]
     python benchmarks/bench_levelset.py --bounds [--sizes 64] [--scheme etdrk4]
 """
 
@@ -57,6 +58,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 STABILITY_STEPS = 300
 STABILITY_MAX_KINETIC = 1.0
 STABILITY_MAX_ENERGY_RISE = 0.1
+#: Bisections after ``--bracket`` (a bracket of width 2 → 2^(1/4) = 1.19: the stable step
+#: to ±10 %, at 4–5 runs a stabilization instead of ~10; for 128³, where a run is minutes).
+BRACKET_BISECTIONS = 2
 
 
 def _assemble(scene_name: str, backend: str, n: int, threads: int, effort: str, overrides=()):
@@ -222,24 +226,34 @@ def stability(n: int, threads: int) -> dict:
         )
         s = a.initial_state()
         bound = _backend_bound(a, s)
-        lo, hi = bound / 4, None
-        while _stable(n, lo, stab, threads) is False:
-            lo /= 2
-        x = lo * 2
-        while hi is None:
-            if _stable(n, x, stab, threads):
-                lo, x = x, x * 2
-                if x > 64 * bound:
+        bracket = json.loads(os.environ.get("BENCH_LEVELSET_BRACKET", "{}")).get(stab)
+        if bracket:  # a bracket from smaller grids: check both ends, then fewer bisections
+            lo, hi = bracket
+            while not _stable(n, lo, stab, threads):
+                lo, hi = lo / 2, lo
+            while _stable(n, hi, stab, threads):
+                lo, hi = hi, hi * 2
+            bisections = BRACKET_BISECTIONS
+        else:
+            lo, hi = bound / 4, None
+            while _stable(n, lo, stab, threads) is False:
+                lo /= 2
+            x = lo * 2
+            while hi is None:
+                if _stable(n, x, stab, threads):
+                    lo, x = x, x * 2
+                    if x > 64 * bound:
+                        hi = x
+                else:
                     hi = x
-            else:
-                hi = x
-        for _ in range(5):
+            bisections = 5
+        for _ in range(bisections):
             mid = math.sqrt(lo * hi)
             if _stable(n, mid, stab, threads):
                 lo = mid
             else:
                 hi = mid
-        out[stab] = {"dt_stable": lo, "backend_bound": bound}
+        out[stab] = {"dt_stable": lo, "dt_unstable": hi, "backend_bound": bound}
     return out
 
 
@@ -280,6 +294,9 @@ def main() -> None:
     p.add_argument("--effort", default="FFTW_MEASURE")
     p.add_argument("--stability", action="store_true")
     p.add_argument("--free", action="store_true", help="--stability with the constraints off")
+    p.add_argument("--bracket", type=float, nargs=4,
+                   metavar=("NONE_LO", "NONE_HI", "SMEREKA_LO", "SMEREKA_HI"),
+                   help="--stability from these brackets of the stable step (extrapolated from smaller N)")
     p.add_argument("--scheme", default=None,
                    help="this time.scheme (e.g. etdrk4: the coupled ETDRK4 step; the phase field with ETD2)")
     p.add_argument("--bounds", action="store_true",
@@ -312,14 +329,18 @@ def main() -> None:
         os.environ["BENCH_LEVELSET_STABILITY"] = "1"
         if args.free:
             os.environ["BENCH_LEVELSET_FREE"] = "1"
+        if args.bracket:
+            b = args.bracket
+            os.environ["BENCH_LEVELSET_BRACKET"] = json.dumps({"none": b[:2], "smereka": b[2:]})
         rows = [measure_in_subprocess(__file__, n, 1, args.threads, args.effort) for n in args.sizes]
-        print(f"{'N':>5} {'stabilization':>13} {'dt_stable':>10} {'max_stable_dt':>13} {'ratio':>6}")
+        print(f"{'N':>5} {'stabilization':>13} {'dt_stable':>10} {'dt_unstable':>11} {'max_stable_dt':>13} "
+              f"{'ratio':>6}")
         for r in rows:
             for stab in ("none", "smereka"):
                 q = r[stab]
                 print(
-                    f"{r['N']:>5} {stab:>13} {q['dt_stable']:>10.3g} {q['backend_bound']:>13.3g} "
-                    f"{q['dt_stable'] / q['backend_bound']:>6.2f}"
+                    f"{r['N']:>5} {stab:>13} {q['dt_stable']:>10.3g} {q['dt_unstable']:>11.3g} "
+                    f"{q['backend_bound']:>13.3g} {q['dt_stable'] / q['backend_bound']:>6.2f}"
                 )
         for stab in ("none", "smereka"):
             for r0, r1 in zip(rows, rows[1:]):

@@ -366,6 +366,8 @@ class RecyclingTransform:
         self._core = len(inner.real_shape)
 
     def __getattr__(self, name):
+        if name == "inner":  # not set yet (e.g. while copying): no recursion
+            raise AttributeError(name)
         return getattr(self.inner, name)
 
     def _take(self, kind: str, batch: tuple[int, ...]) -> np.ndarray:
