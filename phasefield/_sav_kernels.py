@@ -57,7 +57,7 @@ def _half_spectrum_weights(nz, nyquist_plane):  # pragma: no cover - compiled
 
 
 @nb.njit(**_JIT)
-def sums(phi, t_rhs, t_ex, d0, d1, d2, m, has_rhs, has_ex, s, gdt, b_scale, nyquist_plane,
+def sums(phi, t_rhs, t_ex, d0, d1, d2, has_rhs, has_ex, s, gdt, b_scale, nyquist_plane,
          acc):  # pragma: no cover
     """Fill ``acc[i, :]`` with plane ``i``'s share of every entry (module docstring).
 

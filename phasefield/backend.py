@@ -448,7 +448,7 @@ class PhaseFieldBackend:
         """``ξ = G_ε' + λ V' + μ S_ε'`` on the nodes."""
         gp, sp_, vp_ = terms.bending_variation, terms.area_variation, terms.volume_variation
         bulk = np.ndim(vp_) == 0
-        if self._compiled(gp, sp_) and (bulk and vp_ == 1.0 or not bulk and vp_.flags.c_contiguous):
+        if self._compiled(gp, sp_) and ((bulk and vp_ == 1.0) or (not bulk and vp_.flags.c_contiguous)):
             from . import _spectral_kernels as k
 
             out = self.transform.empty_real()
@@ -577,10 +577,9 @@ class PhaseFieldBackend:
             return weights.combine(adv_hat, history, dt)
         from . import _spectral_kernels as k
 
-        c = weights.coefficients(dt, *(h for _, h in history[: weights.history_length]))
-        # a zero symbol's multipliers are one number each, broadcast (ExponentialIntegrator._spread)
-        count = len(c.C)
-        scalars = np.array([float(cj.flat[0]) for cj in c.C] + [0.0] * (3 - count))
+        constants = weights.constant_weights(dt, history)
+        count = len(constants)
+        scalars = np.array([*constants, *(0.0,) * (3 - count)])
         out = self.transform.empty_spectral()
         k.weighted_sum(scalars, *levels[:count], *(adv_hat,) * (3 - count), count, out)
         return out

@@ -235,7 +235,7 @@ def _solve_compiled(grid, phi_hat, transport_hat, b_hat, constraint_hats, symbol
     nyquist = grid.shape[-1] % 2 == 0
     acc = np.empty((phi_hat.shape[0], k.SUM_SLOTS))
     scale_b = 0.0 if b_scale is None else float(b_scale)
-    k.sums(phi_hat, t_rhs, t_ex, *slots, m, has_rhs, has_ex, symbol, float(gamma_dt), scale_b, nyquist, acc)
+    k.sums(phi_hat, t_rhs, t_ex, *slots, has_rhs, has_ex, symbol, float(gamma_dt), scale_b, nyquist, acc)
     tot = grid.decomposition.sum(acc.sum(axis=0)) * (grid.volume / grid.size**2)
     n = m + (1 if has_ex else 0)
 

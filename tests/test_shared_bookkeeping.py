@@ -76,6 +76,12 @@ def test_zero_symbol_combination_is_adams_bashforth():
     assert integ.combine(n0, history[:1], h)[0] == pytest.approx(h * (3 * 1.0 - 10.0) / 2, rel=1e-12)
     # advance is E y + the combination (E = 1 for a zero symbol)
     assert integ.advance(np.array([2.0]), n0, history, h)[0] == pytest.approx(2.0 + got, rel=1e-14)
+    # the same weights as numbers, for a caller's own pass
+    ab3 = (23 * h / 12, -16 * h / 12, 5 * h / 12)
+    assert integ.constant_weights(h, history) == pytest.approx(ab3, rel=1e-12)
+    assert integ.constant_weights(h, history[:1]) == pytest.approx((1.5 * h, -0.5 * h), rel=1e-12)
+    with pytest.raises(ValueError, match="constant symbol"):
+        ExponentialIntegrator(np.array([0.0, -1.0]), scheme="etd3").constant_weights(h, history)
 
 
 def test_history_round_trips_through_a_checkpoint(tmp_path):

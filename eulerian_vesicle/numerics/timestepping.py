@@ -366,6 +366,19 @@ class ExponentialIntegrator:
             return np.broadcast_to(values[0], self.symbol.shape)
         return values[self._inverse]
 
+    def constant_weights(self, dt: float, history: "History") -> tuple[float, ...]:
+        """Return the ``C_j`` of :meth:`combine` as numbers, for a constant symbol (units of time).
+
+        A constant symbol (the Adams–Bashforth weights of a zero one) has one multiplier
+        per level of the history, the same for every mode; a caller can then form
+        ``Σ_j C_j N⁻ʲ`` in one pass of its own.  ``ValueError`` for a symbol that varies
+        or an explicit mask.
+        """
+        if self._levels.size != 1 or self._mask is not None:
+            raise ValueError("constant_weights needs a constant symbol and no explicit mask")
+        c = self.coefficients(dt, *(h for _, h in history[: self.history_length]))
+        return tuple(float(cj.flat[0]) for cj in c.C)
+
     def combine(self, explicit_hat: np.ndarray, history: "History", dt: float) -> np.ndarray:
         """Return the explicit part of a step: ``Σ_j C_j N⁻ʲ`` with ``N⁰ = explicit_hat`` (units of ``y``).
 
