@@ -99,3 +99,44 @@ def test_recycling_transform_reuses_dropped_arrays_and_transforms_exactly():
     assert T.real_shape == plain.real_shape and T.threads == plain.threads  # the rest is delegated
     a = T.empty_real()
     assert a.shape == (8, 8, 8) and T.empty_real().ctypes.data != a.ctypes.data
+
+
+def test_scratch_pool_reuses_a_dropped_buffer_never_a_held_one():
+    from eulerian_vesicle.numerics.buffers import SCRATCH_GROWTH, ScratchPool
+
+    pool = ScratchPool(float, limit=2)
+    a = pool.take((10, 6))
+    a[:] = 1.0
+    assert a.shape == (10, 6) and a.flags.c_contiguous and len(pool) == 1
+    b = pool.take((4, 3))  # a is held: a second buffer
+    assert len(pool) == 2 and not np.shares_memory(a, b)
+    c = pool.take((2,))  # both held, the limit reached: fresh and untracked
+    assert len(pool) == 2 and not np.shares_memory(c, a) and not np.shares_memory(c, b)
+    id_a = id(a.base)  # not a.base itself: holding it would keep the buffer taken
+    del a
+    d = pool.take((8, 6))  # a's buffer is free again and large enough
+    assert id(d.base) == id_a and pool.reused == 1
+    held = d[::2]  # a view keeps the buffer taken
+    del d
+    e = pool.take((8, 6))
+    assert not np.shares_memory(e, held)
+    del e, held, b, c
+    big = pool.take((100,))  # nothing fits: an idle buffer is replaced by a larger one
+    assert len(pool) == 2 and max(x.size for x in pool._buffers) == int(SCRATCH_GROWTH * 100)
+    assert big.shape == (100,)
+
+
+def test_cell_polynomials_of_a_kept_measurement_are_not_overwritten():
+    """A ``CellPolynomials`` that is kept alive keeps its coefficients through later ones."""
+    from eulerian_vesicle.analysis.interpolation import CellPolynomials
+
+    rng = np.random.default_rng(3)
+    f1, f2 = rng.standard_normal((2, 12, 12, 12))
+    cells = np.array([[0, 0, 0], [3, 4, 5], [11, 11, 11]])
+    kept = CellPolynomials(f1, 0.5, np.zeros(3), cells)
+    before = kept.coef.copy()
+    for _ in range(3):
+        CellPolynomials(f2, 0.5, np.zeros(3), cells)
+    np.testing.assert_array_equal(kept.coef, before)
+    fresh = CellPolynomials(f1, 0.5, np.zeros(3), cells)
+    np.testing.assert_array_equal(fresh.coef, before)

@@ -118,6 +118,104 @@ def cropped_protected(field, level, shift, start, size):  # pragma: no cover - c
     return out
 
 
+@nb.njit(**_JIT)
+def vertex_keys(verts, start, shape):  # pragma: no cover - compiled
+    """Edge key, wrapped lower node and axis of each marching-cubes vertex (welding, step 3).
+
+    ``verts`` are sub-box index coordinates (float32, as scikit-image returns them).  A
+    vertex strictly inside a grid edge has two integer coordinates; its key is that
+    edge, ``((i N1 + j) N2 + k) 3 + axis`` with ``(i, j, k)`` its wrapped lower node and
+    ``axis`` the coordinate with the largest fractional part.  A vertex with more than
+    one non-integer coordinate (Lewiner's interior vertex of an ambiguous cube) gets
+    the key ``3 N0 N1 N2 + its index``: no other vertex shares it.
+
+    Returns ``(key, node, axis)``: ``(V,)``, ``(V, 3)``, ``(V,)`` int64.
+    """
+    nv = verts.shape[0]
+    key = np.empty(nv, dtype=np.int64)
+    node = np.empty((nv, 3), dtype=np.int64)
+    axis = np.empty(nv, dtype=np.int64)
+    n0, n1, n2 = shape[0], shape[1], shape[2]
+    beyond = 3 * n0 * n1 * n2
+    for v in range(nv):
+        best = -1.0
+        ax = 0
+        nonint = 0
+        for a in range(3):
+            x = np.float64(verts[v, a])
+            b = math.floor(x)
+            fr = x - b
+            if fr > 0.0:
+                nonint += 1
+            if fr > best:
+                best = fr
+                ax = a
+            node[v, a] = (np.int64(b) + start[a]) % shape[a]
+        axis[v] = ax
+        if nonint > 1:
+            key[v] = beyond + v
+        else:
+            key[v] = ((node[v, 0] * n1 + node[v, 1]) * n2 + node[v, 2]) * 3 + ax
+    return key, node, axis
+
+
+@nb.njit(**_JIT)
+def weld_faces(verts, faces, inverse, axis, sub, start, shape):  # pragma: no cover - compiled
+    """Welded faces, each face's grid cube and the orientation vote (steps 3 and 4).
+
+    ``verts`` (float32 sub-box index coordinates) and ``faces`` are marching cubes'
+    output, ``inverse`` maps each vertex to its welded index, ``axis`` is each vertex's
+    edge axis (:func:`vertex_keys`) and ``sub`` the cropped field minus the level.  A
+    face's cube is the floor of its centroid (marching cubes keeps each triangle inside
+    one cube), wrapped.  The vote counts the faces whose normal points from the inside
+    node of their first vertex's edge to its outside node.
+
+    Returns ``(welded, cells, votes, degenerate)``: the ``(F, 3)`` welded faces, the
+    ``(F, 3)`` wrapped lower nodes of their cubes, the number of outward votes and
+    whether a welded face repeats a vertex.
+    """
+    nf = faces.shape[0]
+    welded = np.empty((nf, 3), dtype=np.int64)
+    cells = np.empty((nf, 3), dtype=np.int64)
+    votes = 0
+    degenerate = False
+    for f in range(nf):
+        a = faces[f, 0]
+        b = faces[f, 1]
+        c = faces[f, 2]
+        p0 = np.float64(verts[a, 0])
+        p1 = np.float64(verts[a, 1])
+        p2 = np.float64(verts[a, 2])
+        u0 = np.float64(verts[b, 0]) - p0
+        u1 = np.float64(verts[b, 1]) - p1
+        u2 = np.float64(verts[b, 2]) - p2
+        w0 = np.float64(verts[c, 0]) - p0
+        w1 = np.float64(verts[c, 1]) - p1
+        w2 = np.float64(verts[c, 2]) - p2
+        for d in range(3):
+            centroid = (np.float64(verts[a, d]) + np.float64(verts[b, d]) + np.float64(verts[c, d])) / 3.0
+            cells[f, d] = (np.int64(math.floor(centroid)) + start[d]) % shape[d]
+        ax = axis[a]
+        if ax == 0:
+            along = u1 * w2 - u2 * w1
+        elif ax == 1:
+            along = u2 * w0 - u0 * w2
+        else:
+            along = u0 * w1 - u1 * w0
+        inside = sub[np.int64(math.floor(p0)), np.int64(math.floor(p1)), np.int64(math.floor(p2))] > 0.0
+        if (along if inside else -along) > 0.0:
+            votes += 1
+        ia = inverse[a]
+        ib = inverse[b]
+        ic = inverse[c]
+        welded[f, 0] = ia
+        welded[f, 1] = ib
+        welded[f, 2] = ic
+        if ia == ib or ib == ic or ia == ic:
+            degenerate = True
+    return welded, cells, votes, degenerate
+
+
 # --- per-cell interpolation polynomials -------------------------------------------------
 
 

@@ -31,11 +31,20 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..numerics.buffers import ScratchPool
+
 __all__ = ["LocalInterpolator", "CellPolynomials", "DEFAULT_ORDER", "CHUNK_POINTS"]
 
 #: Polynomial degree per axis of the local interpolant (odd: the stencil is centred
 #: on the cell).  5 → 6^3 nodes, fourth-order curvature.
 DEFAULT_ORDER = 5
+
+#: The cells' coefficient arrays (``(K, p+1, p+1, p+1)``, 17 MB for the paper's disc at
+#: 64³): recycled between measurements, since fresh pages of that size cost a run 4–5×
+#: the kernel that fills them (22 against 4.4 ms per output in the paper's scene at 64³,
+#: measured).  One buffer is reused while no ``CellPolynomials`` of an earlier call is
+#: alive; a second serves a caller that keeps one.
+_COEFFICIENTS = ScratchPool(float, limit=2)
 
 #: Points per vectorised batch: bounds the gathered stencil array to about
 #: ``CHUNK_POINTS · (p+1)^3 · 8`` bytes (≈ 35 MB at p = 5).
@@ -276,7 +285,7 @@ class CellPolynomials:
         self.order = int(order)
         self.cells = np.ascontiguousarray(np.asarray(cells, dtype=np.int64).reshape(-1, 3) % self.shape)
         p1 = self.order + 1
-        self.coef = np.empty((len(self.cells), p1, p1, p1))
+        self.coef = _COEFFICIENTS.take((len(self.cells), p1, p1, p1))
         cmat = np.ascontiguousarray(_lagrange_coefficients(self.order))
         if self.order == 5:
             _kernels.cell_coefficients6(field, self.cells, cmat, self.coef)

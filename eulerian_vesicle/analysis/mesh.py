@@ -323,44 +323,23 @@ def extract_periodic_mesh(field, spacing, origin, level: float = 0.0) -> Periodi
     if sub.max() <= 0 or sub.min() >= 0:
         return empty
     verts, faces, _, _ = measure.marching_cubes(sub, level=0.0, method="lewiner", allow_degenerate=True)
-    verts = verts.astype(np.float64)
-    faces = faces.astype(np.int64)
     # Step 3: weld.  A vertex lies strictly inside one grid edge (step 1): two of its
     # index coordinates are integers, exactly, in float32; the edge (its lower node and
-    # axis) is its key.  Seam copies share the key.
-    base = np.floor(verts)
-    frac = verts - base
-    frac_axis = np.argmax(frac, axis=1)
-    node = (base.astype(np.int64) + start) % shape
-    key = ((node[:, 0] * shape[1] + node[:, 1]) * shape[2] + node[:, 2]) * 3 + frac_axis
-    # Lewiner's method resolves some ambiguous cubes with a vertex *inside* the cube
-    # (more than one non-integer coordinate): no edge is its key.  Such a vertex belongs
-    # to its cube's faces alone, so it gets a key of its own (beyond every edge key).
-    interior = np.count_nonzero(frac > 0, axis=1) > 1
-    if np.any(interior):
-        key = key.copy()
-        key[interior] = 3 * int(np.prod(shape)) + np.flatnonzero(interior)
+    # axis) is its key, and seam copies share it.  Lewiner's vertices *inside* an
+    # ambiguous cube get keys of their own (``_kernels.vertex_keys``).
+    key, node, axis = _kernels.vertex_keys(verts, start, shape)
     _, first, inverse = np.unique(key, return_index=True, return_inverse=True)
     inverse = np.asarray(inverse).reshape(-1)
-    # The cube of each face: marching cubes keeps every triangle inside one cube, so the
-    # floor of its centroid (unwrapped sub-box coordinates) is that cube's lower node.
-    tri = verts[faces]  # (F, 3, 3), sub-box index coordinates
-    face_cells = (np.floor(tri.mean(axis=1)).astype(np.int64) + start) % shape
-    # Step 4: orientation.  Along the edge of each face's first vertex the outward
-    # direction is from the inside node to the outside one; the winding is globally
-    # consistent, so a majority vote of the faces decides.
-    normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    v0 = faces[:, 0]
-    lower = base[v0].astype(np.int64)
-    inside = sub[lower[:, 0], lower[:, 1], lower[:, 2]] > 0
-    along = normals[np.arange(len(faces)), frac_axis[v0]]
-    votes = int(np.count_nonzero(np.where(inside, along, -along) > 0))
-    faces = inverse[faces]
-    if np.any((faces[:, 0] == faces[:, 1]) | (faces[:, 1] == faces[:, 2]) | (faces[:, 0] == faces[:, 2])):
+    # Each face's cube (the floor of its centroid: marching cubes keeps every triangle
+    # inside one cube).  Step 4: orientation.  Along the edge of each face's first
+    # vertex the outward direction is from the inside node to the outside one; the
+    # winding is globally consistent, so a majority vote of the faces decides.
+    faces, face_cells, votes, degenerate = _kernels.weld_faces(verts, faces, inverse, axis, sub, start, shape)
+    if degenerate:
         raise RuntimeError("periodic marching cubes produced a degenerate face after welding")
     if votes < len(faces) - votes:
         faces = faces[:, ::-1].copy()
-    index_coords = (verts[first] + start) % shape
+    index_coords = (verts[first].astype(np.float64) + start) % shape
     return PeriodicMesh(
         origin + index_coords * spacing,
         faces,

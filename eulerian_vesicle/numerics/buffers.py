@@ -14,6 +14,10 @@ the pool refers to it *or to any view of it*: CPython reference counts of the ar
 and of every array in its ``base`` chain (numpy views point at the memory's owner,
 so a view held anywhere raises the owner's count).  A state the caller still holds
 is therefore never overwritten; states that were dropped give their memory back.
+
+:class:`ScratchPool` does the same for arrays whose size changes from call to call
+(the surface ruler's per-cell coefficients, whose count follows the surface): flat
+buffers handed out as views of the size asked for, under the same rule.
 """
 
 from __future__ import annotations
@@ -23,7 +27,7 @@ from typing import Callable
 
 import numpy as np
 
-__all__ = ["RecyclingPool"]
+__all__ = ["RecyclingPool", "ScratchPool"]
 
 #: References to a pooled array while :meth:`RecyclingPool._free` inspects it: the
 #: pool's list, the loop variable and ``getrefcount``'s own argument.
@@ -77,3 +81,64 @@ class RecyclingPool:
         if len(self._arrays) < self._limit:
             self._arrays.append(a)
         return a
+
+
+#: Growth of a :class:`ScratchPool` buffer when none fits: a new buffer holds this
+#: multiple of the request, so that a slowly growing surface does not allocate anew at
+#: every call.
+SCRATCH_GROWTH = 1.25
+
+
+class ScratchPool:
+    """Flat buffers of one dtype, handed out as arrays of any shape that fits.
+
+    :meth:`take` returns a view of the first buffer that nothing outside the pool refers
+    to (the rule of :class:`RecyclingPool`: the view handed out earlier, or any view of
+    it, keeps its buffer taken) and that is large enough.  When none is, an idle buffer
+    that is too small is replaced by one :data:`SCRATCH_GROWTH` times the request, or a
+    new one is kept while fewer than ``limit`` are; beyond that the array is fresh and
+    untracked.  The pool holds at most ``limit`` buffers between calls: their memory
+    stays with the process, which is the point (fresh pages cost the kernel's zeroing,
+    ``numerics/buffers.py``'s docstring).
+
+    Parameters
+    ----------
+    dtype : numpy dtype
+    limit : int
+        Most buffers kept.
+    """
+
+    def __init__(self, dtype=float, limit: int = 2) -> None:
+        if limit < 0:
+            raise ValueError(f"limit must be >= 0, got {limit}")
+        self._dtype = np.dtype(dtype)
+        self._limit = int(limit)
+        self._buffers: list[np.ndarray] = []
+        self.reused = 0
+        self.allocated = 0
+
+    def __len__(self) -> int:
+        return len(self._buffers)
+
+    def take(self, shape: tuple[int, ...]) -> np.ndarray:
+        """Return a C-contiguous array of ``shape`` that nobody else refers to (contents are garbage)."""
+        shape = tuple(int(n) for n in shape)
+        size = int(np.prod(shape, dtype=np.int64))
+        idle_small = -1
+        for i in range(len(self._buffers)):  # not enumerate: its reused tuple holds a reference
+            buf = self._buffers[i]
+            if sys.getrefcount(buf) > _POOL_REFERENCES:
+                continue
+            if buf.size >= size:
+                self.reused += 1
+                return buf[:size].reshape(shape)
+            idle_small = i
+        self.allocated += 1
+        if idle_small < 0 and len(self._buffers) >= self._limit:
+            return np.empty(shape, dtype=self._dtype)
+        buf = np.empty(max(size, int(SCRATCH_GROWTH * size)), dtype=self._dtype)
+        if idle_small >= 0:
+            self._buffers[idle_small] = buf
+        else:
+            self._buffers.append(buf)
+        return buf[:size].reshape(shape)
