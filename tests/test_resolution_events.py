@@ -30,7 +30,8 @@ def _rows(path):
 @pytest.mark.parametrize("backend", ["phasefield", "levelset"])
 def test_a_closing_gap_writes_an_under_resolved_event_before_the_merger(backend, tmp_path):
     scene = load_scene("two_spheres_merge", backend=backend,
-                       overrides=["grid.n=32", "time.t_end=1.6", "time.output_interval=0.1"])
+                       overrides=["grid.n=32", "time.t_end=1.6", "time.output_interval=0.1",
+                                  "output.mesh_every=1"])
     Simulation(scene, tmp_path / "run", quiet=True).run()
     rows = _rows(tmp_path / "run" / "diagnostics.csv")
     events = _rows(tmp_path / "run" / "events.csv")

@@ -216,6 +216,40 @@ def weld_faces(verts, faces, inverse, axis, sub, start, shape):  # pragma: no co
     return welded, cells, votes, degenerate
 
 
+@nb.njit(parallel=True, **_JIT)
+def digital_euler_counts(field, after, level):  # pragma: no cover - compiled
+    """``V − E + F − C`` of the nodes ``field ≥ level`` as a cubical complex (6-connected).
+
+    Each node of the set is a vertex; two neighbouring nodes of the set an edge, four
+    round a square a face and eight round a cube a cube.  Every cell is counted at its
+    lower node, so a slab of planes ``field`` needs only ``after``, the plane that
+    follows its last (``field[:1]`` for the whole periodic box); the second and third
+    axes are periodic.  Returns the slab's share of the Euler characteristic.
+    """
+    nx, ny, nz = field.shape
+    part = np.zeros(nx, dtype=np.int64)
+    for i in nb.prange(nx):
+        here = field[i]
+        nxt = field[i + 1] if i + 1 < nx else after[0]
+        total = 0
+        for j in range(ny):
+            jp = j + 1 if j + 1 < ny else 0
+            for k in range(nz):
+                if not here[j, k] >= level:
+                    continue
+                kp = k + 1 if k + 1 < nz else 0
+                b = nxt[j, k] >= level
+                c = here[jp, k] >= level
+                d = here[j, kp] >= level
+                bc = b and c and nxt[jp, k] >= level
+                bd = b and d and nxt[j, kp] >= level
+                cd = c and d and here[jp, kp] >= level
+                cube = bc and bd and cd and nxt[jp, kp] >= level
+                total += 1 - (b + c + d) + (bc + bd + cd) - cube
+        part[i] = total
+    return part.sum()
+
+
 # --- per-cell interpolation polynomials -------------------------------------------------
 
 

@@ -21,7 +21,7 @@ from .curvature import QUADRATURE_DEGREE, face_quadrature, project_to_level
 from .interpolation import DEFAULT_ORDER, CellPolynomials
 from .mesh import PeriodicMesh, extract_periodic_mesh
 from .thickness import thinnest_feature
-from .topology import mesh_topology
+from .topology import digital_euler_characteristic, mesh_topology
 
 __all__ = ["SurfaceMeasures", "measure_surface", "warm_up", "MeshComparison", "compare_with_mesh", "STAGES"]
 
@@ -366,6 +366,7 @@ def warm_up(profile: str = "identity") -> float:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         measure_surface(np.ascontiguousarray(field), 1.0 / n, (-0.5, -0.5, -0.5), profile=profile)
+    digital_euler_characteristic(field)  # the run's topology trigger (run/observers.py)
     return time.perf_counter() - start
 
 

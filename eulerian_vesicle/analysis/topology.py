@@ -28,6 +28,7 @@ __all__ = [
     "TopologyState",
     "TopologyEvent",
     "TopologyTracker",
+    "digital_euler_characteristic",
 ]
 
 
@@ -256,3 +257,40 @@ class TopologyTracker:
         for t, step, (chi, genus, comps) in zip(times, steps, invariants):
             tracker.record(float(t), int(step), TopologyState(int(chi), int(genus), int(comps)))
         return tracker
+
+
+def digital_euler_characteristic(field: np.ndarray, level: float = 0.0,
+                                 after: np.ndarray | None = None) -> int:
+    """χ of the nodes ``field ≥ level`` on the periodic grid, as a cubical complex.
+
+    The nodes of the set, the grid edges, squares and cubes whose corners all belong to
+    it form a cubical complex (6-connectivity for the set, 26 for its complement);
+    ``χ = V − E + F − C`` in one compiled pass (:func:`._kernels.digital_euler_counts`).
+    For a set bounded by a closed surface ``Σ``, ``χ(Σ) = 2χ``.  It is not the
+    measured mesh's χ: where the field is ambiguous within a cube (two corners of the
+    set diagonally across a face) the digital set and marching cubes may disagree, and
+    it says nothing of the geometry.  It is a cheap sign that the topology of the field
+    changed (0.1–0.3 ms at 48³–64³, against 15–50 ms for a full measurement), which is
+    what :class:`~eulerian_vesicle.run.observers.TopologyTrigger` uses it for.
+
+    Parameters
+    ----------
+    field : (N0, N1, N2) array
+        Node values, positive inside; periodic along every axis, or a slab of planes of
+        the first axis followed by ``after``.
+    level : float
+    after : (1, N1, N2) array, optional
+        The plane that follows the slab's last along the first axis (default: the
+        first plane, the whole periodic box).
+
+    Returns
+    -------
+    int
+        The Euler characteristic (of the slab's cells, when ``after`` is given: the
+        shares of a decomposed box sum to the whole).
+    """
+    from . import _kernels
+
+    field = np.ascontiguousarray(field, dtype=float)
+    after = field[:1] if after is None else np.ascontiguousarray(after, dtype=float)
+    return int(_kernels.digital_euler_counts(field, after, float(level)))

@@ -52,6 +52,7 @@ __all__ = [
     "ProgressObserver",
     "PressureSource",
     "default_observers",
+    "TopologyTrigger",
     "field_arrays",
 ]
 
@@ -123,6 +124,9 @@ class Observer:
     #: The fields of a level the observer reads (``"indicator"``, ``"velocity"``): what a
     #: parallel run gathers to its root for it (:mod:`.gathered`).
     reads: ClassVar[frozenset] = frozenset()
+    #: Observe also an output outside the cadence at which the field's topology changed
+    #: (:class:`TopologyTrigger`, scene key ``output.measure_on_change``).
+    on_change: ClassVar[bool] = False
 
     def __init__(self, every: int = 1) -> None:
         if int(every) != every or every < 0:
@@ -170,6 +174,7 @@ class SurfaceObserver(Observer):
 
     name = "surface"
     reads = frozenset({"indicator"})
+    on_change = True
 
     def applies(self, assembly: Assembly) -> bool:
         """Return whether there is an interface to measure."""
@@ -249,6 +254,7 @@ class TopologyObserver(Observer):
 
     name = "topology"
     reads = frozenset({"indicator"})
+    on_change = True
 
     def __init__(self, every: int = 1) -> None:
         super().__init__(every)
@@ -309,6 +315,7 @@ class PlyObserver(Observer):
 
     name = "ply"
     reads = frozenset({"indicator"})
+    on_change = True
 
     def applies(self, assembly: Assembly) -> bool:
         """Return whether there is an interface to mesh."""
@@ -435,6 +442,48 @@ class ProgressObserver(Observer):
         if self._bar is not None:
             self._bar.close()
             self._bar = None
+
+
+class TopologyTrigger:
+    """Measures an output outside the mesh cadence when the field's topology changed.
+
+    With ``output.mesh_every = K > 1`` the surface is measured at every K-th output
+    only; a topology event would then be seen up to ``K − 1`` outputs late.  At every
+    output the trigger takes the Euler characteristic of the indicator's digital set
+    (:func:`~eulerian_vesicle.analysis.topology.digital_euler_characteristic`: one
+    compiled pass, 0.1–0.3 ms at 48³–64³, against 15–50 ms for a measurement) and, when
+    it differs from the previous output's, the observers that measure the surface
+    (``on_change``) observe this output too.  The event's ``t`` is then the first output
+    with the new topology, as with ``mesh_every = 1``, wherever the digital set and the
+    mesh change together; a change the digital χ does not see (one that keeps
+    components − genus, or an ambiguous cube the two resolve differently) is still found
+    at the next cadence output.  In a parallel run each process counts its slab with
+    the next plane (:meth:`~eulerian_vesicle.numerics.decomposition.Decomposition.ring_planes`)
+    and one sum joins them.  The previous χ is not checkpointed: a resumed run's first
+    output compares with nothing.
+    """
+
+    def __init__(self) -> None:
+        self._last: int | None = None
+        self.fired = 0
+
+    def changed(self, out: Output) -> bool:
+        """Return whether the digital χ of the output's indicator differs from the previous output's."""
+        from ..analysis.topology import digital_euler_characteristic
+
+        a = out.assembly
+        field = a.backend.indicator(out.state.interface)
+        d = a.grid.decomposition
+        if d.distributed:
+            n0 = a.grid.shape[0]
+            after = d.ring_planes(field, d.real_spans[0][1], 1, n0)
+            chi = int(d.sum(np.array(digital_euler_characteristic(field, 0.0, after=after))))
+        else:
+            chi = digital_euler_characteristic(field)
+        before, self._last = self._last, chi
+        fired = before is not None and chi != before
+        self.fired += fired
+        return fired
 
 
 #: The observers :func:`default_observers` builds, by name.

@@ -30,7 +30,8 @@ Schema (defaults in brackets)::
     [outflow]   axis = x | y | z   width [0.6]   velocity_rate [5000]   interface_rate [2e4]
                 (optional: an outflow zone at the periodic seam, the paper's Dirichlet
                 boundary; see eulerian_vesicle.model.outflow)
-    [output]    mesh_every [1]  checkpoint_every [10]  ply [true]  fields_every [0: off]
+    [output]    mesh_every [1]  measure_on_change [true]  checkpoint_every [10]  ply [true]
+                fields_every [0: off]
     [numerics]  fft = pyfftw | scipy [pyfftw]   threads [auto]   planner [FFTW_MEASURE]
                 runaway_factor [1e3]
 
@@ -324,7 +325,9 @@ class OutputConfig:
     """The ``[output]`` table: cadences in outputs (``time.output_interval``), 0 = off.
 
     ``mesh_every`` measures the surface (the mesh columns, topology events, PLY when
-    ``ply``); ``fields_every`` writes the fields as VTK image data (``fields/*.vti``,
+    ``ply``); ``measure_on_change`` measures it also at an output between those where
+    the field's digital topology changed (:class:`~.observers.TopologyTrigger`);
+    ``fields_every`` writes the fields as VTK image data (``fields/*.vti``,
     ``fields.pvd``); ``checkpoint_every`` writes ``checkpoint.npz``.
     """
 
@@ -332,6 +335,7 @@ class OutputConfig:
     checkpoint_every: int
     ply: bool
     fields_every: int = 0
+    measure_on_change: bool = True
 
 
 @dataclass(frozen=True)
@@ -851,12 +855,14 @@ def parse_scene(doc: Mapping[str, Any], origin: str = "<scene>") -> Scene:
             warn.append(f"outflow.velocity_rate = {outflow.velocity_rate!r} with "
                         f"fluid.model = \"{fluid.model.value}\": only a dynamic fluid is forced; the zone "
                         "only absorbs the interface")
-    ot = top.sub("output", allowed=("mesh_every", "checkpoint_every", "ply", "fields_every"))
+    ot = top.sub("output",
+                 allowed=("mesh_every", "measure_on_change", "checkpoint_every", "ply", "fields_every"))
     output = OutputConfig(
         mesh_every=ot.get("mesh_every", int, 1, check=lambda v: (v >= 0, ">= 0 (0: never)")),
         checkpoint_every=ot.get("checkpoint_every", int, 10, check=lambda v: (v >= 1, ">= 1")),
         ply=ot.get("ply", bool, True),
         fields_every=ot.get("fields_every", int, 0, check=lambda v: (v >= 0, ">= 0 (0: never)")),
+        measure_on_change=ot.get("measure_on_change", bool, True),
     )
     ot.finish()
     nt = top.sub("numerics", allowed=("fft", "threads", "planner", "runaway_factor"))

@@ -59,7 +59,7 @@ from .collective import (
 )
 from .columns import DIAGNOSTIC_COLUMNS, EVENT_COLUMNS
 from .guards import BlowUp, Guards, StepCollapse
-from .observers import Observer, Output, RunContext, default_observers
+from .observers import Observer, Output, RunContext, TopologyTrigger, default_observers
 from .provenance import reset_peak_memory, summary
 from .rundir import RunDirectoryError, prepare_run_dir, run_entries_in
 from .scene import Scene, SceneWarning, parse_scene
@@ -313,6 +313,10 @@ class Simulation:
             raise ValueError("observers write into a run directory: give the simulation a run_dir")
         self.observers: list[Observer] = list(observers)
         self._active = [ob for ob in self.observers if ob.applies(a)]
+        o = scene.output
+        watch = any(ob.on_change and ob.every > 1 for ob in self._active)
+        triggered = o.measure_on_change and watch and a.backend is not None
+        self._trigger = TopologyTrigger() if triggered else None
         for ob in self._active if self._parallel.is_root else ():  # only the root observes
             ob.prepare(a)  # imports and kernels: start-up, not the first output's measurement
         self._scene_toml = tomli_w.dumps(dict(scene.raw))
@@ -470,7 +474,8 @@ class Simulation:
                      self.tracker)
         cols = self._row(out)
         t0 = time.perf_counter()
-        due = [ob for ob in self._active if ob.due(out.index)]
+        changed = self._trigger is not None and self._trigger.changed(out)  # on every process alike
+        due = [ob for ob in self._active if ob.due(out.index) or (changed and ob.on_change and ob.every > 0)]
         if self._parallel.distributed and due:
             from .gathered import gathered_output
 
