@@ -40,8 +40,9 @@ __all__ = ["LocalInterpolator", "CellPolynomials", "DEFAULT_ORDER", "CHUNK_POINT
 DEFAULT_ORDER = 5
 
 #: The cells' coefficient arrays (``(K, p+1, p+1, p+1)``, 17 MB for the paper's disc at
-#: 64³): recycled between measurements, since fresh pages of that size cost a run 4–5×
-#: the kernel that fills them (22 against 4.4 ms per output in the paper's scene at 64³,
+#: 64³): recycled between measurements, since fresh pages of that size, first written by
+#: the parallel kernel, cost a run 5× the kernel itself (22 against 4.4 ms per output in
+#: the paper's scene at 64³; 66 against 2.2 ms for the torus's first measurement at 48³;
 #: measured).  One buffer is reused while no ``CellPolynomials`` of an earlier call is
 #: alive; a second serves a caller that keeps one.
 _COEFFICIENTS = ScratchPool(float, limit=2)

@@ -101,6 +101,12 @@ class ScratchPool:
     stays with the process, which is the point (fresh pages cost the kernel's zeroing,
     ``numerics/buffers.py``'s docstring).
 
+    A new buffer is written once, here, by the calling thread, before any compiled
+    kernel touches it: fresh pages first written by two threads of a parallel kernel at
+    once cost 57–60 ms for 12 MB on the 2-core development VM (the page faults contend),
+    against 0.55 ms from one thread and 0.4 ms to rewrite them (measured with a numba
+    ``prange`` fill).
+
     Parameters
     ----------
     dtype : numpy dtype
@@ -137,6 +143,7 @@ class ScratchPool:
         if idle_small < 0 and len(self._buffers) >= self._limit:
             return np.empty(shape, dtype=self._dtype)
         buf = np.empty(max(size, int(SCRATCH_GROWTH * size)), dtype=self._dtype)
+        buf.fill(0)  # fault the pages in from this one thread: see below
         if idle_small >= 0:
             self._buffers[idle_small] = buf
         else:
