@@ -15,7 +15,8 @@ from pathlib import Path
 #: The comparison studies (``studies/*.py``) and their result folders first, then the
 #: per-backend calibrations (``studies/calibration/*.py``); other folders follow by name.
 ORDER = ["paper_scene", "paper_scene_outflow", "equilibria", "energy_law", "curvature", "topology",
-         "speed_accuracy_schemes", "speed_accuracy_relaxation", "speed_accuracy", "stability",
+         "speed_accuracy_schemes", "speed_accuracy_relaxation", "speed_accuracy",
+         "speed_accuracy_stabilization", "stability",
          "stability_energy_stable", "coupled_step",
          "time_schemes",
          "volume_leak", "phasefield_step_cost", "phasefield_epsilon_bias", "phasefield_stability",

@@ -18,7 +18,15 @@ default scheme at CFL 0.1):
 against wall time and peak memory.  Outputs the Pareto front of each backend (error
 vs wall time) in one figure and the cheapest setting that reaches 1 %, 5 % and 10 %.
 
-Run: ``python studies/speed_accuracy.py --out studies/results/speed_accuracy [--quick]``
+With ``--stabilization`` the study measures instead what the level set's bending
+stabilization costs in accuracy at the steps it makes stable (:func:`stabilization_cost`).
+On the paper's scene it costs nothing: advection, not bending, sets every step there
+(``benchmarks/README.md``, ``bench_levelset.py --bounds``), and below the unstabilized
+bound the stabilization is the identity.  So the cost is measured where bending sets
+the step: the ellipsoid relaxation in a viscous fluid.
+
+Run: ``python studies/speed_accuracy.py --out studies/results/speed_accuracy [--quick]``,
+``python studies/speed_accuracy.py --stabilization --out studies/results/speed_accuracy_stabilization``
 """
 
 from __future__ import annotations
@@ -152,6 +160,101 @@ def pareto(points):
     return front
 
 
+#: The relaxation of :func:`stabilization_cost`: the prolate ellipsoid (``ellipsoid_relaxation``)
+#: in a Navier–Stokes fluid of viscosity 1 from rest, both constraints held by multipliers
+#: (the area's tension in the force), the level set's Jacobi step at a fixed Δt; the same
+#: fluid as ``bench_levelset.py --stability``, whose largest stable steps at 32³ are
+#: 0.0096 without and 0.182 with the stabilization.
+STABILIZATION_SCENE = ("ellipsoid_relaxation",
+                       ['fluid.model="navier-stokes"', "fluid.viscosity=1.0", 'flow.kind="zero"',
+                        'backend.name="levelset"', "time.output_interval=0.24", "output.ply=false"])
+#: Fixed steps of :func:`stabilization_cost` (all divide the output interval): without the
+#: stabilization up to just below its stable step; with it up to two thirds of its own.
+STABILIZATION_STEPS = {"none": (0.0024, 0.0048, 0.008), "smereka": (0.008, 0.016, 0.024, 0.048, 0.08, 0.12)}
+
+
+def stabilization_cost(args) -> None:
+    """Measure the stabilized level set's shape error at the larger steps it allows, against a small step.
+
+    Each run relaxes to ``t = 0.96`` (``--quick``: 0.24 at 24³); the reference is the
+    unstabilized run at the smallest step (four times below its stable step, where the
+    stabilization would be the identity anyway).  Errors at the end, from the common
+    ruler: the mesh bending energy relative to how far the reference relaxed,
+    ``|E − E_ref| / |E_ref(0) − E_ref|``, and relative to ``E_ref``; the mesh area and
+    volume relative to the reference's.  Cost: the stepping time.
+    """
+    n, t_end = (24, 0.24) if args.quick else (args.stabilization_n, 0.96)
+    scene, base = STABILIZATION_SCENE
+    fixed = [*base, f"grid.n={n}", f"time.t_end={t_end}"]
+    variants = [Variant(scene, (*fixed, f'levelset.bending_stabilization="{stab}"', f"time.dt={dt!r}"),
+                        {"stabilization": stab, "dt": dt})
+                for stab, steps in STABILIZATION_STEPS.items() for dt in steps]
+    rows = Study(args.out, workers=args.workers, scheduler=args.scheduler).run(variants)
+    ref = next(r for r, v in zip(rows, variants) if v.label == {"stabilization": "none", "dt": 0.0024})
+
+    def ends(row):
+        d = Study.diagnostics(row)
+        t = floats(d, "t")
+        return {k: (at_time(t, floats(d, k), 0.0), at_time(t, floats(d, k), t_end))
+                for k in ("mesh_bending_energy", "mesh_area", "mesh_volume")}
+
+    r_ends = ends(ref)
+    e0, e_ref = r_ends["mesh_bending_energy"]
+    table = []
+    for row, v in zip(rows, variants):
+        ok = row["status"] == "completed"
+        m = ends(row) if ok else None
+        e = m["mesh_bending_energy"][1] if ok else math.nan
+        table.append({"stabilization": v.label["stabilization"], "dt": v.label["dt"], "status": row["status"],
+                      "steps": row.get("steps", ""),
+                      "bending error / relaxation": abs(e - e_ref) / abs(e0 - e_ref) if ok else math.inf,
+                      "bending error": abs(e - e_ref) / abs(e_ref) if ok else math.inf,
+                      "area error": abs(m["mesh_area"][1] / r_ends["mesh_area"][1] - 1) if ok else math.inf,
+                      "volume error": (abs(m["mesh_volume"][1] / r_ends["mesh_volume"][1] - 1)
+                                       if ok else math.inf),
+                      "stepping_s": row["stepping_time_s"]})
+    Study.write_table(table, args.out / "stabilization.csv")
+    fig, axes = figure(1, 1, size=(5.2, 4.0))
+    ax = axes[0][0]
+    for k, stab in enumerate(STABILIZATION_STEPS):
+        key = "bending error / relaxation"
+        mine = [t for t in table
+                if t["stabilization"] == stab and math.isfinite(t[key]) and t["dt"] != 0.0024]
+        ax.loglog([t["stepping_s"] for t in mine], [max(t[key], 1e-12) for t in mine],
+                  "o-", color=f"C{k}", label=f"bending stabilization: {stab}")
+        for t in mine:
+            ax.annotate(f"Δt={t['dt']:g}", (t["stepping_s"], max(t["bending error / relaxation"], 1e-12)),
+                        fontsize=6)
+    ax.set_xlabel("time stepping [s]")
+    ax.set_ylabel("|E - E_ref| / |E_ref(0) - E_ref| at the end")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7)
+    save_figure(fig, args.out / "stabilization.png")
+    fastest = {stab: min((t for t in table if t["stabilization"] == stab and t["status"] == "completed"),
+                         key=lambda t: t["stepping_s"]) for stab in STABILIZATION_STEPS}
+    none, smer = fastest["none"], fastest["smereka"]
+    sections = [
+        f"The level set's ellipsoid relaxation at {n}³ (ν = 1, both constraints held, the Jacobi step, "
+        f"fixed Δt) to t = {t_end:g}; reference: no stabilization at Δt = 0.0024. The bending energy "
+        f"relaxes from {e0:.6g} to {e_ref:.6g} in the reference.",
+        "## Verdict (computed from the table below)\n\n"
+        f"- The largest step run without the stabilization, Δt = {none['dt']:g}: "
+        f"{none['stepping_s']:.1f} s, bending error {none['bending error / relaxation']:.2e} "
+        "of the relaxation.\n"
+        f"- The largest step run with it, Δt = {smer['dt']:g}: {smer['stepping_s']:.1f} s "
+        f"({none['stepping_s'] / smer['stepping_s']:.1f}× less), bending error "
+        f"{smer['bending error / relaxation']:.2e} of the relaxation.",
+        "## All runs\n\n" + markdown_table(table, ["stabilization", "dt", "status", "steps",
+                                                    "bending error / relaxation", "bending error",
+                                                    "area error", "volume error", "stepping_s"],
+                                           {"bending error / relaxation": ".2e", "bending error": ".2e",
+                                            "area error": ".2e", "volume error": ".2e", "stepping_s": ".1f"}),
+        "Figure: `stabilization.png`; data: `stabilization.csv`.",
+    ]
+    write_summary(args.out, "The accuracy cost of the level set's bending stabilization",
+                  "python studies/speed_accuracy.py " + " ".join(sys.argv[1:]), sections)
+
+
 def main() -> None:
     """Run every backend's variants, references and memory probes; write the table, figure, summary."""
     args = parse_args(__doc__.splitlines()[0], "studies/results/speed_accuracy",
@@ -170,7 +273,15 @@ def main() -> None:
                              ("--scene", {"default": "disc_in_jet_outflow",
                                           "help": "the scene (default: the paper's, with its z boundary)"}),
                              ("--schemes", {"nargs": "+", "choices": list(SCHEMES), "default": list(SCHEMES),
-                                            "help": "the time schemes (default: all)"})])
+                                            "help": "the time schemes (default: all)"}),
+                             ("--stabilization", {"action": "store_true",
+                                                  "help": "the accuracy cost of the level set's bending "
+                                                          "stabilization instead (a relaxation)"}),
+                             ("--stabilization-n", {"type": int, "default": 32,
+                                                    "help": "its grid (default 32)"})])
+    if args.stabilization:
+        stabilization_cost(args)
+        return
     backends = args.backends or available_backends()
     if args.quick:
         sizes, finest, widths = [24], 32, [2.5]  # the files and every column, not a front

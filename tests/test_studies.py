@@ -35,3 +35,15 @@ def test_study_quick(script, tmp_path):
     assert pngs and all(p.stat().st_size > 1000 for p in pngs), "no figure written"
     summary = out / "summary.md"
     assert summary.exists() and "Regenerate with" in summary.read_text()
+
+
+def test_speed_accuracy_stabilization_quick(tmp_path):
+    """``speed_accuracy.py --stabilization --quick`` runs every step; it writes a table, figure, summary."""
+    out = tmp_path / "stabilization"
+    proc = subprocess.run([sys.executable, str(STUDIES / "speed_accuracy.py"), "--stabilization", "--quick",
+                           "--out", str(out)], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    rows = (out / "stabilization.csv").read_text().splitlines()
+    assert len(rows) == 1 + 9 and all(",completed," in r for r in rows[1:])
+    assert (out / "stabilization.png").stat().st_size > 1000
+    assert "Regenerate with" in (out / "summary.md").read_text()
