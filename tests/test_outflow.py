@@ -158,3 +158,32 @@ def test_the_last_level_books_the_zone_as_the_steps_do(tmp_path, backend, coupli
     short, long = rows[2e-3][0.002], rows[4e-3][0.002]
     for key in ("force_power", "zone_power", "kinetic_energy"):
         assert float(short[key]) == pytest.approx(float(long[key]), rel=1e-9, abs=1e-9), key
+
+
+@pytest.mark.parametrize("with_force", [True, False])
+@pytest.mark.parametrize("relax_over", [None, 2e-4])
+def test_applied_force_equals_its_numpy_expression_bit_for_bit(with_force, relax_over):
+    """The compiled zone force is ``(1 − w) f − rate (u − u_b)`` exactly as numpy evaluates it.
+
+    Checked on random fields along each axis, with the explicit rate ``λ_u w`` and the
+    exactly relaxing one; the arrays it hands out are recycled only once dropped.
+    """
+    from eulerian_vesicle.model.outflow import OutflowZone
+    from eulerian_vesicle.numerics.grid import Grid
+
+    g = Grid.cube(16)
+    rng = np.random.default_rng(7)
+    u, ub, f = rng.standard_normal((3, 3, 16, 16, 16))
+    for axis in ("x", "y", "z"):
+        z = OutflowZone.build(g, axis, 0.6, 5000.0, 3000.0, ub)
+        rate = (z.velocity_rate * z.window if relax_over is None
+                else -np.expm1(-z.velocity_rate * relax_over * z.window) / relax_over)
+        expected = -rate * (u - ub)
+        if with_force:
+            expected = (1.0 - z.window) * f + expected
+        got = z.applied_force(f if with_force else None, u, relax_over)
+        np.testing.assert_array_equal(got, expected)
+        kept = got
+        again = z.applied_force(f if with_force else None, u, relax_over)
+        assert not np.shares_memory(kept, again)  # a held result is never overwritten
+        np.testing.assert_array_equal(kept, expected)

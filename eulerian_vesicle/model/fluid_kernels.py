@@ -32,7 +32,8 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 import numba as nb  # noqa: E402
 import numpy as np
 
-__all__ = ["vorticity_hat", "rotational_rhs", "etd_update", "as_floats", "use_threads", "axis_wavenumbers"]
+__all__ = ["vorticity_hat", "rotational_rhs", "etd_update", "zone_force", "as_floats", "use_threads",
+           "axis_wavenumbers"]
 
 _JIT = {"parallel": True, "cache": True, "fastmath": False, "nogil": True}
 
@@ -213,6 +214,29 @@ def etd_update(u_hat, shell, table, n0, n1, n2, terms, kx, ky, kz, x_slot, y_slo
 def as_floats(a: np.ndarray) -> np.ndarray:
     """Return the float64 view of complex coefficients (last axis doubled, parts interleaved)."""
     return a.view(np.float64)
+
+
+@nb.njit(**_JIT)
+def zone_force(f, has_f, u, ub, has_ub, keep, rate, out):  # pragma: no cover - compiled
+    """``out = keep·f − rate·(u − u_b)``: the outflow zone's applied force, in one pass.
+
+    ``keep = 1 − w`` and ``rate`` (``λ_u w``, or the exactly relaxing
+    ``(1 − e^{−λ_u w Δt})/Δt``) are the window's scalar fields broadcast to the grid
+    (read through zero strides: the window varies along one axis only).  ``has_f =
+    False`` drops the membrane force (pass any array of the right shape), ``has_ub =
+    False`` takes ``u_b = 0``.  The same operations in the same order as the numpy
+    expression (no contraction): the same bits.  See :mod:`..model.outflow`.
+    """
+    nx, ny, nz = u.shape[1], u.shape[2], u.shape[3]
+    for i in nb.prange(nx):
+        for j in range(ny):
+            for ell in range(nz):
+                kp = keep[i, j, ell]
+                r = rate[i, j, ell]
+                for m in range(3):
+                    du = u[m, i, j, ell] - ub[m, i, j, ell] if has_ub else u[m, i, j, ell]
+                    zone = -(r * du)
+                    out[m, i, j, ell] = kp * f[m, i, j, ell] + zone if has_f else zone
 
 
 def use_threads(n: int) -> None:

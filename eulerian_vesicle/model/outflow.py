@@ -29,10 +29,11 @@ energy-stable coupled step relaxes exactly and has no bound), ``interface_rate``
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..numerics.buffers import RecyclingPool
 from ..numerics.grid import Grid
 
 __all__ = ["OutflowZone", "smooth_step", "seam_window", "VELOCITY_RATE_STEP_LIMIT", "AXES"]
@@ -83,6 +84,10 @@ class OutflowZone:
     velocity_rate: float
     interface_rate: float
     boundary_velocity: np.ndarray | None
+    #: The applied force's arrays, by shape: recycled once the fluid has dropped them
+    #: (a fresh 3-vector field, first written by the compiled pass's threads, costs
+    #: page faults that dwarf the pass: ``numerics/buffers.py``).
+    _pools: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     @classmethod
     def build(cls, grid: Grid, axis: str, width: float, velocity_rate: float, interface_rate: float,
@@ -113,17 +118,29 @@ class OutflowZone:
         fluid step; the ETD3 step extrapolates the force and keeps the rate and
         :meth:`max_stable_dt`).
         """
-        out = None
-        if membrane_force is not None:
-            out = (1.0 - self.window) * membrane_force
-        if velocity is not None and self.velocity_rate > 0:
-            du = velocity if self.boundary_velocity is None else velocity - self.boundary_velocity
-            if relax_over is None:
-                rate = self.velocity_rate * self.window
-            else:
-                rate = -np.expm1(-self.velocity_rate * relax_over * self.window) / relax_over
-            zone = -rate * du
-            out = zone if out is None else out + zone
+        forced = velocity is not None and self.velocity_rate > 0
+        if not forced:
+            return None if membrane_force is None else (1.0 - self.window) * membrane_force
+        if relax_over is None:
+            rate = self.velocity_rate * self.window
+        else:
+            rate = -np.expm1(-self.velocity_rate * relax_over * self.window) / relax_over
+        u = np.asarray(velocity, dtype=float)
+        grid_shape = u.shape[1:]
+        has_f = membrane_force is not None
+        f = np.asarray(membrane_force, dtype=float) if has_f else u
+        if f.shape != u.shape or u.shape[0] != 3 or u.ndim != 4:
+            raise ValueError(f"outflow zone: force {f.shape} and velocity {u.shape} must be (3, *grid)")
+        ub = self.boundary_velocity
+        pool = self._pools.get(u.shape)
+        if pool is None:
+            pool = self._pools[u.shape] = RecyclingPool(lambda: _prefaulted(u.shape), limit=4)
+        out = pool.take()
+        from . import fluid_kernels as kernels
+
+        keep = np.broadcast_to(1.0 - self.window, grid_shape)
+        kernels.zone_force(f, has_f, u, u if ub is None else ub, ub is not None, keep,
+                           np.broadcast_to(rate, grid_shape), out)
         return out
 
     def retention(self, dt: float) -> np.ndarray:
@@ -138,3 +155,10 @@ class OutflowZone:
         if relaxed or self.velocity_rate <= 0:
             return float("inf")
         return VELOCITY_RATE_STEP_LIMIT / self.velocity_rate
+
+
+def _prefaulted(shape) -> np.ndarray:
+    """Return a new array written once from this thread (its pages faulted in before a parallel pass)."""
+    a = np.empty(shape)
+    a.fill(0.0)
+    return a
