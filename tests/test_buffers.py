@@ -122,7 +122,7 @@ def test_scratch_pool_reuses_a_dropped_buffer_never_a_held_one():
     assert not np.shares_memory(e, held)
     del e, held, b, c
     big = pool.take((100,))  # nothing fits: an idle buffer is replaced by a larger one
-    assert len(pool) == 2 and max(x.size for x in pool._buffers) == int(SCRATCH_GROWTH * 100)
+    assert len(pool) == 2 and max(x.size for x in pool._arrays) == int(SCRATCH_GROWTH * 100)
     assert big.shape == (100,)
 
 

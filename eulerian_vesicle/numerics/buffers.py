@@ -37,7 +37,22 @@ _POOL_REFERENCES = 3
 _BASE_REFERENCES = 3
 
 
-class RecyclingPool:
+class _Pool:
+    """What both pools keep: at most ``limit`` arrays, and counts of reuses and allocations."""
+
+    def __init__(self, limit: int) -> None:
+        if limit < 0:
+            raise ValueError(f"limit must be >= 0, got {limit}")
+        self._limit = int(limit)
+        self._arrays: list[np.ndarray] = []
+        self.reused = 0
+        self.allocated = 0
+
+    def __len__(self) -> int:
+        return len(self._arrays)
+
+
+class RecyclingPool(_Pool):
     """Arrays of one shape and dtype, reused once no one else refers to them.
 
     Parameters
@@ -51,16 +66,8 @@ class RecyclingPool:
     """
 
     def __init__(self, allocate: Callable[[], np.ndarray], limit: int = 8) -> None:
-        if limit < 0:
-            raise ValueError(f"limit must be >= 0, got {limit}")
+        super().__init__(limit)
         self._allocate = allocate
-        self._limit = int(limit)
-        self._arrays: list[np.ndarray] = []
-        self.reused = 0
-        self.allocated = 0
-
-    def __len__(self) -> int:
-        return len(self._arrays)
 
     @staticmethod
     def _unshared(base: object) -> bool:
@@ -89,7 +96,7 @@ class RecyclingPool:
 SCRATCH_GROWTH = 1.25
 
 
-class ScratchPool:
+class ScratchPool(_Pool):
     """Flat buffers of one dtype, handed out as arrays of any shape that fits.
 
     :meth:`take` returns a view of the first buffer that nothing outside the pool refers
@@ -115,24 +122,16 @@ class ScratchPool:
     """
 
     def __init__(self, dtype=float, limit: int = 2) -> None:
-        if limit < 0:
-            raise ValueError(f"limit must be >= 0, got {limit}")
+        super().__init__(limit)
         self._dtype = np.dtype(dtype)
-        self._limit = int(limit)
-        self._buffers: list[np.ndarray] = []
-        self.reused = 0
-        self.allocated = 0
-
-    def __len__(self) -> int:
-        return len(self._buffers)
 
     def take(self, shape: tuple[int, ...]) -> np.ndarray:
         """Return a C-contiguous array of ``shape`` that nobody else refers to (contents are garbage)."""
         shape = tuple(int(n) for n in shape)
         size = int(np.prod(shape, dtype=np.int64))
         idle_small = -1
-        for i in range(len(self._buffers)):  # not enumerate: its reused tuple holds a reference
-            buf = self._buffers[i]
+        for i in range(len(self._arrays)):  # not enumerate: its reused tuple holds a reference
+            buf = self._arrays[i]
             if sys.getrefcount(buf) > _POOL_REFERENCES:
                 continue
             if buf.size >= size:
@@ -140,12 +139,12 @@ class ScratchPool:
                 return buf[:size].reshape(shape)
             idle_small = i
         self.allocated += 1
-        if idle_small < 0 and len(self._buffers) >= self._limit:
+        if idle_small < 0 and len(self._arrays) >= self._limit:
             return np.empty(shape, dtype=self._dtype)
         buf = np.empty(max(size, int(SCRATCH_GROWTH * size)), dtype=self._dtype)
         buf.fill(0)  # fault the pages in from this one thread: see below
         if idle_small >= 0:
-            self._buffers[idle_small] = buf
+            self._arrays[idle_small] = buf
         else:
-            self._buffers.append(buf)
+            self._arrays.append(buf)
         return buf[:size].reshape(shape)
