@@ -211,11 +211,13 @@ def test_disc_in_jet_stays_sphere_like(tmp_path, monkeypatch):
 
     Claim: the disc stays a sphere-like surface (chi = 2, one component) to the paper's
     last snapshot t = 0.0257; the hole needs the z boundary (``disc_in_jet_outflow``).
-    Measured: chi = 2 at all 61 outputs, no event.  Wall time 137 s (179 s on a busier machine).
+    Measured: chi = 2 at every measured output, no topology event (the resolution events,
+    ``under-resolved`` from t = 0 where the rim is thinner than the phase field's 5.2 eps,
+    are not topology).  Wall time 137 s (179 s on a busier machine).
     """
     run = _run("disc_in_jet", tmp_path, monkeypatch)
     assert set(run.col("euler_characteristic")) == {2} and set(run.col("components")) == {1}
-    assert not run.events
+    assert not [ev for ev in run.events if ev["kind"] == "topology"]
 
 
 @pytest.mark.slow
