@@ -1135,6 +1135,10 @@ class PhaseFieldBackend:
             out["sav_gap"] = np.array(state.sav_gap)
             if state.sav_penalty:
                 out["sav_penalty"] = np.array(state.sav_penalty)
+            if state.sav_quad is not None:
+                # the step summed it in its update pass; recomputed by the separate pass it
+                # differs in the last bits, and a resumed run would not be the same run
+                out["sav_quad"] = np.array(state.sav_quad)
             out.update(history_to_arrays(state.transport_history, "transport"))
         return out
 
@@ -1171,6 +1175,7 @@ class PhaseFieldBackend:
             transport_history=self._restored_transport(arrays),
             tension_norm=float(arrays.get("tension_norm", math.nan)),
             tension_age=int(arrays.get("tension_age", 0)),
+            sav_quad=float(arrays["sav_quad"]) if "sav_quad" in arrays else None,
         )
 
     @staticmethod

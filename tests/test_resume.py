@@ -53,10 +53,10 @@ CONFIGS = {
     "fluid-only-adaptive": (
         "taylor_green", ["grid.n=24", "time.t_end=0.4", "time.output_interval=0.08"], 9, (0.16, 0.4)
     ),
-    "ls-jet-outflow": (
+    "ls-jet-outflow": (  # the staged ETDRK4 step of [time.levelset]: 5 steps to t_end, stopped at 3
         "disc_in_jet_outflow",
         ["grid.n=24", 'backend.name="levelset"', "time.t_end=0.002", "time.output_interval=0.0004"],
-        5,
+        3,
         (0.0008, 0.002),
     ),
     "ls-ns-fixed": (

@@ -149,6 +149,17 @@ class EnergyLedger:
             zone_energy_change=rec.zone_energy_change,
         )
 
+    def amend_last(self, rec: LevelRecord) -> None:
+        """Take the step's own quadrature from ``rec``, the level booked last seen again.
+
+        A finished run's last level is booked without a step from it; extended
+        (``--resume --t-end``), the run steps from that level and its record then
+        carries the stages' quadrature of that step (``step_rates``), which the next
+        row must use, as the uninterrupted run does.
+        """
+        if self._last is not None and rec.step == self._last.step and rec.step_rates is not None:
+            self._last = replace(self._last, step_rates=rec.step_rates)
+
     # -- state, for checkpoints --------------------------------------------------------
     def to_arrays(self) -> dict[str, np.ndarray]:
         """Return the ledger's whole state as named arrays (scalars as 0-d arrays).

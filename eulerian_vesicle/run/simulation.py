@@ -455,6 +455,7 @@ class Simulation:
         """
         last = self.ledger.last_step
         if last is not None and rec.step <= last:
+            self.ledger.amend_last(rec)  # an extended run's last level: now with its step's rates
             return False
         c = self._counters
         scale = c.energy_scale
