@@ -138,7 +138,7 @@ def assert_same_run(a: Path, b: Path) -> None:
     assert ha == hb
     assert sorted(xa) == sorted(xb)
     for k in xa:
-        if k in ("loop/wall_time", "loop/observer_time"):
+        if k in ("loop/wall_time", "loop/observer_time", "loop/output_time"):
             continue
         assert xa[k].dtype == xb[k].dtype and np.array_equal(xa[k], xb[k], equal_nan=True), k
 

@@ -61,11 +61,12 @@ def test_phasefield_run_writes_a_well_formed_directory(tmp_path):
     assert summary["status"] == "completed" and summary["steps"] == 20
     assert summary["versions"]["numpy"] == np.__version__
     assert summary["peak_memory_bytes"] > 0 and summary["wall_time_s"] > 0
-    # the surface measurements' cost is reported apart from the stepping's, and they add up
+    # the surface measurements' cost and the mesh files' are reported apart from the
+    # stepping's, and the three add up
     assert summary["measurement_time_s"] > 0 and summary["stepping_time_s"] > 0
-    assert summary["measurement_time_s"] + summary["stepping_time_s"] == pytest.approx(
-        summary["wall_time_s"], rel=1e-12
-    )
+    assert summary["output_time_s"] > 0  # the PLY meshes
+    assert summary["measurement_time_s"] + summary["output_time_s"] + summary["stepping_time_s"] == (
+        pytest.approx(summary["wall_time_s"], rel=1e-12))
     resolved = tomllib.loads((d / "scene.toml").read_text())
     assert resolved["grid"]["n"] == 16 and resolved["backend"]["name"] == "phasefield"
     header, arrays = load_checkpoint(d / "checkpoint.npz")
@@ -337,7 +338,7 @@ def test_summary_numbers_schema_residual_and_file_modes(tmp_path, capsys):
     finally:
         os.umask(old)
     s = json.loads((d / "summary.json").read_text())
-    assert s["schema_version"] == 2
+    assert s["schema_version"] == 3
     assert isinstance(s["final"]["step"], int) and isinstance(s["final"]["kinetic_energy"], float)
     assert isinstance(s["final"]["euler_characteristic"], int) and "wall_time" in s["final"]
     residuals = [abs(float(r["ledger_residual"])) for r in _rows(d) if r["ledger_residual"]]

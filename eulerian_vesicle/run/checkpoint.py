@@ -192,8 +192,11 @@ class RunCounters:
     wall_time : float
         Seconds spent stepping and observing so far.
     observer_time : float
-        Seconds of it spent in the observers (surface measurement, topology, PLY,
-        fields).
+        Seconds of it spent measuring (the surface, topology and resolution events,
+        the topology trigger, a parallel run's gather for them).
+    output_time : float
+        Seconds of it spent in the observers that write files (PLY meshes, VTK fields)
+        and the progress bar.
     energy_scale : float or None
         The first level's guarded energy (the runaway bound's scale); ``None`` before
         the first level is booked.
@@ -203,11 +206,12 @@ class RunCounters:
     wall_time: float = 0.0
     observer_time: float = 0.0
     energy_scale: float | None = None
+    output_time: float = 0.0
 
     def to_arrays(self) -> dict[str, np.ndarray]:
         """Return the counters as 0-d arrays (``energy_scale`` absent: none yet)."""
         out = {"outputs": np.array(self.outputs), "wall_time": np.array(self.wall_time),
-               "observer_time": np.array(self.observer_time)}
+               "observer_time": np.array(self.observer_time), "output_time": np.array(self.output_time)}
         if self.energy_scale is not None:
             out["energy_scale"] = np.array(self.energy_scale)
         return out
@@ -216,7 +220,8 @@ class RunCounters:
     def from_arrays(cls, arrays: Mapping[str, np.ndarray]) -> "RunCounters":
         """Return the counters :meth:`to_arrays` saved."""
         scale = float(arrays["energy_scale"]) if "energy_scale" in arrays else None
-        return cls(int(arrays["outputs"]), float(arrays["wall_time"]), float(arrays["observer_time"]), scale)
+        return cls(int(arrays["outputs"]), float(arrays["wall_time"]), float(arrays["observer_time"]), scale,
+                   float(arrays.get("output_time", 0.0)))  # absent from a checkpoint before the split
 
 
 @dataclass(frozen=True)

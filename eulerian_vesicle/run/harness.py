@@ -253,6 +253,7 @@ class Study:
             wall_time_s=summary["wall_time_s"], seconds_per_step=summary["seconds_per_step"],
             stepping_time_s=summary.get("stepping_time_s", math.nan),
             measurement_time_s=summary.get("measurement_time_s", math.nan),
+            output_time_s=summary.get("output_time_s", 0.0),
             peak_memory_bytes=summary["peak_memory_bytes"],
             max_abs_ledger_residual=summary["max_abs_ledger_residual"],
             reused=summary.get("reused", False), events=len(topology),

@@ -127,6 +127,9 @@ class Observer:
     #: Observe also an output outside the cadence at which the field's topology changed
     #: (:class:`TopologyTrigger`, scene key ``output.measure_on_change``).
     on_change: ClassVar[bool] = False
+    #: What its time is booked as in ``summary.json``: ``"measurement"`` (what a run
+    #: measures) or ``"output"`` (files it writes, which a scene may switch off).
+    books_as: ClassVar[str] = "measurement"
 
     def __init__(self, every: int = 1) -> None:
         if int(every) != every or every < 0:
@@ -314,6 +317,7 @@ class PlyObserver(Observer):
     """The measured membrane as ``meshes/mesh_<step>.ply`` (none for an empty surface)."""
 
     name = "ply"
+    books_as = "output"
     reads = frozenset({"indicator"})
     on_change = True
 
@@ -372,6 +376,7 @@ class FieldsObserver(Observer):
     """
 
     name = "fields"
+    books_as = "output"
     reads = frozenset({"indicator", "velocity"})
 
     def __init__(self, every: int = 0) -> None:
@@ -415,6 +420,7 @@ class ProgressObserver(Observer):
     """
 
     name = "progress"
+    books_as = "output"
 
     def __init__(self, enabled: bool = True) -> None:
         super().__init__(0)

@@ -12,8 +12,9 @@ __all__ = ["versions", "reset_peak_memory", "peak_memory_bytes", "summary", "SUM
 
 #: ``summary.json``'s ``schema_version``: 2 holds numbers as JSON numbers (the CSV cells
 #: of ``final`` and ``events`` included), the ledger residual as the CSV shows it, and
-#: the signal that stopped an interrupted run.
-SUMMARY_SCHEMA_VERSION = 2
+#: the signal that stopped an interrupted run; 3 books the mesh and field files apart
+#: (``output_time_s``), which ``stepping_time_s`` no longer holds.
+SUMMARY_SCHEMA_VERSION = 3
 
 #: The packages whose versions a summary names.
 PACKAGES = ("eulerian-vesicle", "numpy", "scipy", "pyfftw", "numexpr", "scikit-image", "trimesh",
@@ -99,6 +100,7 @@ def _finite_or_none(v):
 
 
 def summary(*, scene, status: str, steps: int, t: float, wall_time: float, observer_time: float,
+            output_time: float = 0.0,
             peak_memory_is_own: bool, fft_threads: int, max_abs_ledger_residual: float,
             final: Mapping[str, str], events: Sequence[Mapping[str, str]], blowup=None,
             rows: Sequence[Mapping[str, str]] = (), signal: str | None = None,
@@ -119,8 +121,11 @@ def summary(*, scene, status: str, steps: int, t: float, wall_time: float, obser
         "steps": steps,
         "t": t,
         "wall_time_s": wall_time,
+        # measuring (surface, topology, the trigger), writing mesh and field files, and the
+        # rest: the steps with their checkpoints and CSV rows
         "measurement_time_s": observer_time,
-        "stepping_time_s": wall_time - observer_time,
+        "output_time_s": output_time,
+        "stepping_time_s": wall_time - observer_time - output_time,
         # building the run before its first step (plans, operators, the initial level)
         "startup_time_s": _finite_or_none(startup_time),
         "seconds_per_step": wall_time / max(steps, 1),

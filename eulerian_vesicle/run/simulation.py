@@ -481,13 +481,18 @@ class Simulation:
             from .gathered import gathered_output
 
             out = gathered_output(out, due)  # collective: the fields the observers read, on the root
+        writing = 0.0
         if out is not None:
             for ob in due:
+                t1 = time.perf_counter()
                 cols.update(ob.observe(out))
-        spent = time.perf_counter() - t0
+                if ob.books_as == "output":
+                    writing += time.perf_counter() - t1
+        spent = time.perf_counter() - t0 - writing
         if self._diag is not None:
             self._diag.append(cols)
-        return replace(c, outputs=c.outputs + 1, observer_time=c.observer_time + spent)
+        return replace(c, outputs=c.outputs + 1, observer_time=c.observer_time + spent,
+                       output_time=c.output_time + writing)
 
     def _row(self, out: Output) -> dict:
         """Return the diagnostics row's own columns (the observers add theirs)."""
@@ -682,7 +687,8 @@ class Simulation:
         events_path = self.run_dir / "events.csv"
         content = summary(
             scene=self.scene, status=status, steps=state.step, t=state.t, wall_time=c.wall_time,
-            observer_time=c.observer_time, peak_memory_is_own=self._peak_memory_is_own,
+            observer_time=c.observer_time, output_time=c.output_time,
+            peak_memory_is_own=self._peak_memory_is_own,
             fft_threads=self.assembly.transform.threads, max_abs_ledger_residual=self.ledger.max_abs_residual,
             final=self._diag.rows[-1] if self._diag is not None and self._diag.rows else {},
             events=read_csv(events_path) if events_path.exists() else [], blowup=blowup,
