@@ -81,3 +81,14 @@ def test_a_sparse_cadence_dates_the_merger_as_measuring_every_output(tmp_path):
     # without the trigger the merger is seen at the next cadence output only, later
     assert float(blind[0]["t"]) > float(merge["t"])
     assert int(blind[0]["step"]) in {int(rows[i]["step"]) for i in range(0, len(rows), 8)}
+
+
+def test_the_trigger_remembers_through_the_checkpointed_tracker():
+    """The last output's digital χ is saved and restored with the topology tracker (resume, rollback)."""
+    from eulerian_vesicle.analysis import TopologyTracker
+
+    tracker = TopologyTracker()
+    assert "digital_chi" not in tracker.to_arrays()
+    tracker.digital_euler_characteristic = 2
+    back = TopologyTracker.from_arrays(tracker.to_arrays())
+    assert back.digital_euler_characteristic == 2

@@ -185,6 +185,10 @@ class TopologyTracker:
     def __init__(self) -> None:
         self._history: list[tuple[float, int, TopologyState]] = []
         self._events: list[TopologyEvent] = []
+        #: The digital Euler characteristic of the indicator at the last output (the
+        #: run's topology trigger, ``run/observers.py``); kept here so that it is
+        #: checkpointed and rolled back with the rest of the topology.
+        self.digital_euler_characteristic: int | None = None
 
     def record(self, t: float, step: int, measures) -> list[TopologyEvent]:
         """Record the invariants of one output and return the events it reveals.
@@ -238,8 +242,9 @@ class TopologyTracker:
 
         ``times`` (float), ``steps`` (int) and ``invariants`` (int, one row
         ``(χ, genus, components)`` per record); the events follow from the history.
+        ``digital_chi`` when the trigger has seen an output.
         """
-        return {
+        out = {
             "times": np.array([t for t, _, _ in self._history], dtype=float),
             "steps": np.array([s for _, s, _ in self._history], dtype=np.int64),
             "invariants": np.array(
@@ -247,6 +252,9 @@ class TopologyTracker:
                 dtype=np.int64,
             ).reshape(-1, 3),
         }
+        if self.digital_euler_characteristic is not None:
+            out["digital_chi"] = np.array(self.digital_euler_characteristic, dtype=np.int64)
+        return out
 
     @classmethod
     def from_arrays(cls, arrays: dict[str, np.ndarray]) -> "TopologyTracker":
@@ -256,6 +264,8 @@ class TopologyTracker:
         invariants = np.asarray(arrays["invariants"]).reshape(-1, 3)
         for t, step, (chi, genus, comps) in zip(times, steps, invariants):
             tracker.record(float(t), int(step), TopologyState(int(chi), int(genus), int(comps)))
+        if "digital_chi" in arrays:
+            tracker.digital_euler_characteristic = int(arrays["digital_chi"])
         return tracker
 
 

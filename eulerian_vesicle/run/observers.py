@@ -465,12 +465,12 @@ class TopologyTrigger:
     components − genus, or an ambiguous cube the two resolve differently) is still found
     at the next cadence output.  In a parallel run each process counts its slab with
     the next plane (:meth:`~eulerian_vesicle.numerics.decomposition.Decomposition.ring_planes`)
-    and one sum joins them.  The previous χ is not checkpointed: a resumed run's first
-    output compares with nothing.
+    and one sum joins them.  The previous output's χ lives in the run's
+    :class:`~eulerian_vesicle.analysis.topology.TopologyTracker`, so that a resumed run,
+    and a step rolled back, compare with what the uninterrupted run would.
     """
 
     def __init__(self) -> None:
-        self._last: int | None = None
         self.fired = 0
 
     def changed(self, out: Output) -> bool:
@@ -486,7 +486,8 @@ class TopologyTrigger:
             chi = int(d.sum(np.array(digital_euler_characteristic(field, 0.0, after=after))))
         else:
             chi = digital_euler_characteristic(field)
-        before, self._last = self._last, chi
+        tracker = out.tracker
+        before, tracker.digital_euler_characteristic = tracker.digital_euler_characteristic, chi
         fired = before is not None and chi != before
         self.fired += fired
         return fired
