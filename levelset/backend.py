@@ -584,12 +584,17 @@ class LevelSetBackend:
         return f + self.physics.penalty_energy(area, vol, area_target, volume_target)
 
     def _complete(self, t: float, rho_hat: np.ndarray, area_target: float | None,
-                  volume_target: float | None, pending: _Pending | None = None, **extra) -> LevelSetState:
+                  volume_target: float | None, pending: _Pending | None = None, energy_only: bool = False,
+                  **extra) -> LevelSetState:
         """Complete the level of ``ρ̂``: force potential, energies, ``∇ρ``, bookings.
 
         ``None`` targets take this level's values.  ``pending`` carries what the step
         books once ``μ̂`` of this level is known (and the projection's Newton data:
         if the level misses a held target, a chord iteration corrects it here).
+        ``energy_only``: no force potential (``potential``, ``potential_hat``, the
+        tension and the constraint rows are left empty), for a level that is only
+        measured before it is rebuilt (:meth:`finish_stages_in_zone`); it saves the
+        potential's 11–16 FFTs.  A staged level's bookings need no ``μ̂``.
         """
         g, T = self.grid, self.transform
         for _ in range(PROJECTION_MAX_ITERATIONS):
@@ -611,6 +616,9 @@ class LevelSetBackend:
             pending.projection_delta = step if previous is None else previous + step
         ca, cv = self._penalty_coefficients(area, volume, a0, v0)
         factors, bending = self._force_fields(phys, ca, cv)
+        if energy_only:
+            return self._measured_only(t, rho_hat, grad, bending, area, volume, a0, v0, distortion, spacing,
+                                       pending, extra)
         filtered = self._filtered_flag
         f_hat = self._buffer("factors_hat", "spectral", (10,))
         nf = 10 if filtered else 9
@@ -684,6 +692,35 @@ class LevelSetBackend:
             constraint_rows=rows,
             _transform=T,
             **extra,
+        )
+
+    def _measured_only(self, t, rho_hat, grad, bending, area, volume, a0, v0, distortion, spacing, pending,
+                       extra) -> LevelSetState:
+        """Return the level of :meth:`_complete` with ``energy_only``: energies, a staged step's bookings.
+
+        The bookings are those of the staged branch of :meth:`_complete` (the only one that
+        comes here); the coupling filter's key is the level's own, for the rebuild.
+        """
+        if pending is None or not pending.staged:
+            raise ValueError("an energy-only level is a staged step's new level (its bookings need no μ̂)")
+        energy_iface = bending + self.physics.penalty_energy(area, volume, a0, v0)
+        before = pending.energy_before_projection
+        after_reinit = energy_iface if before is None else before
+        projection_change = pending.constraint_work + (0.0 if before is None else energy_iface - before)
+        reinit_change, reinitialized = 0.0, False
+        if pending.energy_before_reinit is not None:
+            reinitialized = True
+            reinit_change = after_reinit - pending.energy_before_reinit
+        alpha, kp, dt0 = self._stabilization(spacing, self._tension_of(area, a0), True)
+        m = self._coupling_filter(alpha, kp, dt0, pending.dt)
+        return LevelSetState(
+            t=t, rho_hat=rho_hat, grad_rho=grad, potential=None, potential_hat=None, bending_energy=bending,
+            area=area, volume=volume, area_target=a0, volume_target=v0, distortion=distortion,
+            spacing=spacing, reinitialization_energy_change=float(reinit_change),
+            projection_energy_change=float(projection_change),
+            coupling_filter=(alpha, kp, dt0, pending.dt) if m is not None else (0.0, math.inf, math.inf, 0.0),
+            reinitialized=reinitialized, tension=0.0, tension_potential=None, area_variation_hat=None,
+            constraint_rows=None, _transform=self.transform, **extra,
         )
 
     def _window_and_norm(self, s: np.ndarray, grad_s: np.ndarray):
@@ -1082,6 +1119,24 @@ class LevelSetBackend:
         rho_hat, _ = self._upkeep(level, rho_hat, (), (), steps, velocity is not None, pending)
         return self._complete(t, rho_hat, level.area_target, level.volume_target, pending=pending,
                               steps=steps)
+
+    def finish_stages_in_zone(self, level: LevelSetState, rho_hat: np.ndarray, t: float,
+                              velocity: np.ndarray | None, dt: float, retain: np.ndarray,
+                              constraint_work: float = 0.0) -> tuple[LevelSetState, float]:
+        """Return :meth:`finish_stages` absorbed in an outflow zone, and the energy the absorption changed.
+
+        The same level as ``absorb(finish_stages(...), retain)``, bit for bit, and the same
+        energy change, but the unabsorbed level is only measured: its force potential,
+        which nothing reads, is not built (11–16 FFTs of the 164 of a paper-scene step).
+        """
+        steps = level.steps + 1
+        pending = _Pending(dt=float(dt), staged=True, constraint_work=float(constraint_work))
+        rho_hat, _ = self._upkeep(level, rho_hat, (), (), steps, velocity is not None, pending)
+        measured = self._complete(t, rho_hat, level.area_target, level.volume_target, pending=pending,
+                                  steps=steps, energy_only=True)
+        before = self.total_energy(measured)
+        new = self.absorb(measured, retain)
+        return new, self.total_energy(new) - before
 
     def absorb(self, state: LevelSetState, retain: np.ndarray) -> LevelSetState:
         """Absorb: ``ρ ← ρ_ext + (ρ − ρ_ext)·retain``, the level rebuilt (an outflow zone).

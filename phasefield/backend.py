@@ -813,6 +813,15 @@ class PhaseFieldBackend:
                              velocity=velocity, dt_prev=dt, upkeep=upkeep)
         return self._aged_tension(level, new, velocity)
 
+    def finish_stages_in_zone(self, level: PhaseFieldState, phi_hat: np.ndarray, t: float,
+                              velocity: np.ndarray | None, dt: float, retain: np.ndarray,
+                              constraint_work: float = 0.0) -> tuple[PhaseFieldState, float]:
+        """Return :meth:`finish_stages` absorbed in an outflow zone, and the energy the absorption changed."""
+        new = self.finish_stages(level, phi_hat, t, velocity, dt, constraint_work)
+        before = sum(self.energy(new).values())
+        new = self.absorb(new, retain)
+        return new, float(sum(self.energy(new).values()) - before)
+
     @property
     def exchange_coupling(self) -> bool:
         """Whether :meth:`advance_exchange` exists for this configuration (the SAV scheme)."""

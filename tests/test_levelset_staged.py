@@ -182,3 +182,34 @@ def test_staged_relaxation_is_stable_at_its_bound():
         energies.append(rec.interface_energy["bending"])
     assert energies[-1] < e0
     assert abs(s.interface.area / s.interface.area_target - 1) < 1e-10
+
+
+@pytest.mark.parametrize("mode", ["off", "multipliers"])
+def test_finishing_in_an_outflow_zone_is_absorb_after_finish_bit_for_bit(transform_factory, mode):
+    """``finish_stages_in_zone`` skips the unabsorbed level's potential and changes nothing else.
+
+    Against ``absorb(finish_stages(...))`` and the energy change the coupling used to
+    book between them, on a staged step's combined ``ρ̂`` (constraints off, and both held
+    by the projection with the tension).
+    """
+    from eulerian_vesicle.model.outflow import OutflowZone
+
+    c, s = _system(transform_factory((N, N, N)), mode)
+    b, g = c.backend, c.fluid.grid
+    dt = 0.01
+    zone = OutflowZone.build(g, "z", 0.6, 5000.0, 3000.0, None)
+    for _ in range(2):
+        s, _ = c.step(s, dt)
+    y = b.spectral_unknown(s.interface) * (1.0 + 1e-3)  # a combined ρ̂ near the level
+    u = s.fluid.u
+    for level in (s.interface, dataclasses.replace(s.interface, steps=s.interface.steps + 1)):
+        ref = b.finish_stages(level, y, s.t + dt, u, dt, constraint_work=0.25)
+        before = b.total_energy(ref)
+        ref = b.absorb(ref, zone.retention(dt))
+        got, absorbed = b.finish_stages_in_zone(level, y, s.t + dt, u, dt, zone.retention(dt),
+                                                constraint_work=0.25)
+        assert absorbed == b.total_energy(ref) - before
+        np.testing.assert_array_equal(got.rho_hat, ref.rho_hat)
+        np.testing.assert_array_equal(got.potential, ref.potential)
+        assert (got.upkeep, got.reinitialized, got.tension) == (ref.upkeep, ref.reinitialized, ref.tension)
+        assert got.coupling_filter == ref.coupling_filter

@@ -286,6 +286,16 @@ class StagedBackend(InterfaceBackend[S], Protocol[S]):
         """
         ...
 
+    def finish_stages_in_zone(self, level: S, y_hat: np.ndarray, t: float, velocity: np.ndarray | None,
+                              dt: float, retain: np.ndarray, constraint_work: float = 0.0) -> tuple[S, float]:
+        """Return ``absorb(finish_stages(...), retain)`` and the interface energy the absorption changed.
+
+        A backend may skip what the unabsorbed level would hold that nothing reads (the
+        level set its force potential); the returned level and energy change are those
+        of the two calls.
+        """
+        ...
+
     def staged_max_stable_dt(self, state: S, velocity: np.ndarray | None) -> float:
         """Return the backend's step bound inside the coupled ETDRK4 step."""
         ...

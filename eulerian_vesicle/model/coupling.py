@@ -306,13 +306,14 @@ class Coupling:
         # the energy law integrated by the same stages (ETDRK4's weights at a zero symbol);
         # the last entry is the held constraints' work on the fluid, which the backend books
         step_rates = (rates0 + 2.0 * rates_a + 2.0 * rates_b + rates_c) / 6.0
-        interface_new = b.finish_stages(s0, y_new, t + dt, new_u, dt,
-                                        constraint_work=float(step_rates[4]) * dt)
+        work = float(step_rates[4]) * dt
         absorbed = 0.0
         if self.zone is not None and self.zone.interface_rate != 0:
-            before = sum(b.energy(interface_new).values())
-            interface_new = b.absorb(interface_new, self.zone.retention(dt))
-            absorbed = float(sum(b.energy(interface_new).values()) - before)
+            retain = self.zone.retention(dt)
+            interface_new, absorbed = b.finish_stages_in_zone(s0, y_new, t + dt, new_u, dt, retain,
+                                                              constraint_work=work)
+        else:
+            interface_new = b.finish_stages(s0, y_new, t + dt, new_u, dt, constraint_work=work)
         record = self._record(state, report, self._zone_power(state, membrane0, report))
         record = replace(record, step_rates=tuple(float(v) for v in step_rates[:4]))
         t_next = t + dt if t_new is None else t_new
