@@ -478,8 +478,11 @@ class PhaseFieldBackend:
         ``∇φ`` if there is a flow, the multipliers for the velocity
         ``(1 + ratio) velocity − ratio velocity_prev`` (or, for the SAV scheme, the
         ``solved = (λ, μ)`` of its step for the multiplier-held constraints), and ``ξ``.
+        With ``solved``, nothing here reads ``∇φ``: it is left to :meth:`_grad` (first
+        use), so a level that is only measured and then rebuilt (a SAV step's new level
+        absorbed in an outflow zone) costs no gradient, 3 FFTs.
         """
-        grad_phi = None if velocity is None else self._gradient(phi_hat)
+        grad_phi = None if velocity is None or solved is not None else self._gradient(phi_hat)
         if solved is None:
             rates = self._flow_rates(terms, grad_phi, velocity, velocity_prev, ratio)
             lam, mu = self._multipliers(terms, rates, area_target, volume_target)

@@ -320,7 +320,9 @@ def test_sav_fft_count_per_step(with_flow, mode, expected, transform_factory):
     transport 1 and ``∇φ⁺`` 3 (11); the projection of multiplier-held constraints 3 more
     (``Δφ`` before the correction and the two directions ``F[V']``, ``F[S_ε']``; its
     Newton iterations take none, and its functional at the corrected level replaces the
-    plain one) (14; 17 when each Newton iteration cost the functional's 4).
+    plain one) (14; 17 when each Newton iteration cost the functional's 4).  ``∇φ⁺`` is
+    computed on its first use (the force, the next transport), so the step is counted
+    with the force of its new level.
     """
     from tests.test_phasefield_backend import _CountingTransform
 
@@ -332,6 +334,8 @@ def test_sav_fft_count_per_step(with_flow, mode, expected, transform_factory):
     s = b.advance(s, u, 1e-3)
     T.calls = 0
     s = b.advance(s, u, 1e-3)
+    if with_flow:
+        b.force(s)
     assert T.calls == expected
 
 
