@@ -957,7 +957,10 @@ class PhaseFieldBackend:
         Operator-split after the ETD step (an outflow zone, :mod:`eulerian_vesicle.model.outflow`):
         the ETD history is kept; with multipliers they are recomputed for the absorbed
         level from ``u^n`` alone (first order in the zone only; the next projection
-        restores the held functionals and books it as upkeep).
+        restores the held functionals and books it as upkeep).  The step bounds' tension
+        norm and its age are kept too: it is an estimate refreshed every
+        :data:`TENSION_REFRESH_CALLS` levels, and dropping it here refreshed it (twice)
+        at every step of a run with a zone.
         """
         phi = ne.evaluate("(phi + 1.0) * r - 1.0", local_dict={"phi": state.phi, "r": retain})
         phi_hat = self.transform.forward(phi)
@@ -967,6 +970,7 @@ class PhaseFieldBackend:
             velocity=state.velocity_prev, history=state.history, dt_prev=state.dt_prev,
             upkeep=state.upkeep,
         )
+        new = replace(new, tension_norm=state.tension_norm, tension_age=state.tension_age)
         if self.scheme == "sav":
             # r restarts at the absorbed level's true energy (the zone's energy change
             # is booked from energy() before and after, the auxiliary gap included)
