@@ -470,9 +470,6 @@ class TopologyTrigger:
     and a step rolled back, compare with what the uninterrupted run would.
     """
 
-    def __init__(self) -> None:
-        self.fired = 0
-
     def changed(self, out: Output) -> bool:
         """Return whether the digital χ of the output's indicator differs from the previous output's."""
         from ..analysis.topology import digital_euler_characteristic
@@ -488,9 +485,7 @@ class TopologyTrigger:
             chi = digital_euler_characteristic(field)
         tracker = out.tracker
         before, tracker.digital_euler_characteristic = tracker.digital_euler_characteristic, chi
-        fired = before is not None and chi != before
-        self.fired += fired
-        return fired
+        return before is not None and chi != before
 
 
 #: The observers :func:`default_observers` builds, by name.
