@@ -305,6 +305,21 @@ class _Projection:
     holds: tuple  # ("volume", "area") in the order of the rows
 
 
+def _staged_bookings(pending: _Pending, energy: float) -> tuple[float, float, bool]:
+    """Return ``(reinitialization change, projection change, reinitialized)`` of a staged step's level.
+
+    The stages integrate the unprojected path, so each upkeep is a jump booked exactly
+    (``energy`` is the new level's), and the constraints' work (the stages' quadrature)
+    goes with the projection.
+    """
+    before = pending.energy_before_projection
+    after_reinit = energy if before is None else before
+    projection_change = pending.constraint_work + (0.0 if before is None else energy - before)
+    if pending.energy_before_reinit is None:
+        return 0.0, projection_change, False
+    return after_reinit - pending.energy_before_reinit, projection_change, True
+
+
 class LevelSetBackend:
     """Paper §5 as an :class:`~eulerian_vesicle.model.backend.InterfaceBackend`.
 
@@ -654,14 +669,7 @@ class LevelSetBackend:
         reinit_change = projection_change = 0.0
         reinitialized = False
         if pending is not None and pending.staged:
-            # the stages integrate the unprojected path: each upkeep is a jump, booked exactly,
-            # and the constraints' work (the stages' quadrature) with the projection
-            before = pending.energy_before_projection
-            after_reinit = energy_iface if before is None else before
-            projection_change = pending.constraint_work + (0.0 if before is None else energy_iface - before)
-            if pending.energy_before_reinit is not None:
-                reinitialized = True
-                reinit_change = after_reinit - pending.energy_before_reinit
+            reinit_change, projection_change, reinitialized = _staged_bookings(pending, energy_iface)
         elif pending is not None and pending.mu_hat is not None:
             if pending.projection_delta is not None:
                 mid = 0.5 * (pending.mu_hat + mu_hat)
@@ -704,13 +712,7 @@ class LevelSetBackend:
         if pending is None or not pending.staged:
             raise ValueError("an energy-only level is a staged step's new level (its bookings need no μ̂)")
         energy_iface = bending + self.physics.penalty_energy(area, volume, a0, v0)
-        before = pending.energy_before_projection
-        after_reinit = energy_iface if before is None else before
-        projection_change = pending.constraint_work + (0.0 if before is None else energy_iface - before)
-        reinit_change, reinitialized = 0.0, False
-        if pending.energy_before_reinit is not None:
-            reinitialized = True
-            reinit_change = after_reinit - pending.energy_before_reinit
+        reinit_change, projection_change, reinitialized = _staged_bookings(pending, energy_iface)
         alpha, kp, dt0 = self._stabilization(spacing, self._tension_of(area, a0), True)
         m = self._coupling_filter(alpha, kp, dt0, pending.dt)
         return LevelSetState(
