@@ -281,7 +281,7 @@ def digital_euler_characteristic(field: np.ndarray, level: float = 0.0,
     set diagonally across a face) the digital set and marching cubes may disagree, and
     it says nothing of the geometry.  It is a cheap sign that the topology of the field
     changed (0.1–0.3 ms at 48³–64³, against 15–50 ms for a full measurement), which is
-    what :class:`~eulerian_vesicle.run.observers.TopologyTrigger` uses it for.
+    what :func:`~eulerian_vesicle.run.observers.topology_changed` uses it for.
 
     Parameters
     ----------

@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..numerics.buffers import RecyclingPool
+from ..numerics.buffers import RecyclingPool, prefaulted_empty
 from ..numerics.grid import Grid
 
 __all__ = ["OutflowZone", "smooth_step", "seam_window", "VELOCITY_RATE_STEP_LIMIT", "AXES"]
@@ -134,7 +134,7 @@ class OutflowZone:
         ub = self.boundary_velocity
         pool = self._pools.get(u.shape)
         if pool is None:
-            pool = self._pools[u.shape] = RecyclingPool(lambda: _prefaulted(u.shape), limit=4)
+            pool = self._pools[u.shape] = RecyclingPool(lambda: prefaulted_empty(u.shape), limit=4)
         out = pool.take()
         from . import fluid_kernels as kernels
 
@@ -156,9 +156,3 @@ class OutflowZone:
             return float("inf")
         return VELOCITY_RATE_STEP_LIMIT / self.velocity_rate
 
-
-def _prefaulted(shape) -> np.ndarray:
-    """Return a new array written once from this thread (its pages faulted in before a parallel pass)."""
-    a = np.empty(shape)
-    a.fill(0.0)
-    return a

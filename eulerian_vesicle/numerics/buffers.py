@@ -27,7 +27,7 @@ from typing import Callable
 
 import numpy as np
 
-__all__ = ["RecyclingPool", "ScratchPool"]
+__all__ = ["RecyclingPool", "ScratchPool", "prefaulted_empty"]
 
 #: References to a pooled array while :meth:`RecyclingPool._free` inspects it: the
 #: pool's list, the loop variable and ``getrefcount``'s own argument.
@@ -90,6 +90,19 @@ class RecyclingPool(_Pool):
         return a
 
 
+def prefaulted_empty(shape, dtype=float) -> np.ndarray:
+    """Return a new array written once from the calling thread (contents: zeros).
+
+    Its pages are faulted in here, before a parallel kernel writes it: fresh pages first
+    written by two threads of a numba ``prange`` at once cost 57–60 ms for 12 MB on the
+    2-core development VM (the page faults contend), against 0.55 ms from one thread and
+    0.4 ms to rewrite them.
+    """
+    a = np.empty(shape, dtype=dtype)
+    a.fill(0)
+    return a
+
+
 #: Growth of a :class:`ScratchPool` buffer when none fits: a new buffer holds this
 #: multiple of the request, so that a slowly growing surface does not allocate anew at
 #: every call.
@@ -108,11 +121,7 @@ class ScratchPool(_Pool):
     stays with the process, which is the point (fresh pages cost the kernel's zeroing,
     ``numerics/buffers.py``'s docstring).
 
-    A new buffer is written once, here, by the calling thread, before any compiled
-    kernel touches it: fresh pages first written by two threads of a parallel kernel at
-    once cost 57–60 ms for 12 MB on the 2-core development VM (the page faults contend),
-    against 0.55 ms from one thread and 0.4 ms to rewrite them (measured with a numba
-    ``prange`` fill).
+    A new buffer is :func:`prefaulted_empty`, before any compiled kernel touches it.
 
     Parameters
     ----------
@@ -141,8 +150,7 @@ class ScratchPool(_Pool):
         self.allocated += 1
         if idle_small < 0 and len(self._arrays) >= self._limit:
             return np.empty(shape, dtype=self._dtype)
-        buf = np.empty(max(size, int(SCRATCH_GROWTH * size)), dtype=self._dtype)
-        buf.fill(0)  # fault the pages in from this one thread: see below
+        buf = prefaulted_empty(max(size, int(SCRATCH_GROWTH * size)), self._dtype)
         if idle_small >= 0:
             self._arrays[idle_small] = buf
         else:

@@ -52,7 +52,7 @@ __all__ = [
     "ProgressObserver",
     "PressureSource",
     "default_observers",
-    "TopologyTrigger",
+    "topology_changed",
     "field_arrays",
 ]
 
@@ -125,7 +125,7 @@ class Observer:
     #: parallel run gathers to its root for it (:mod:`.gathered`).
     reads: ClassVar[frozenset] = frozenset()
     #: Observe also an output outside the cadence at which the field's topology changed
-    #: (:class:`TopologyTrigger`, scene key ``output.measure_on_change``).
+    #: (:func:`topology_changed`, scene key ``output.measure_on_change``).
     on_change: ClassVar[bool] = False
     #: What its time is booked as in ``summary.json``: ``"measurement"`` (what a run
     #: measures) or ``"output"`` (files it writes, which a scene may switch off).
@@ -450,8 +450,11 @@ class ProgressObserver(Observer):
             self._bar = None
 
 
-class TopologyTrigger:
-    """Measures an output outside the mesh cadence when the field's topology changed.
+def topology_changed(out: Output) -> bool:
+    """Return whether the digital χ of the output's indicator differs from the previous output's.
+
+    The run's topology trigger: an output outside the mesh cadence is measured when
+    this is true.  The output's χ is recorded in ``out.tracker`` for the next call.
 
     With ``output.mesh_every = K > 1`` the surface is measured at every K-th output
     only; a topology event would then be seen up to ``K − 1`` outputs late.  At every
@@ -469,23 +472,20 @@ class TopologyTrigger:
     :class:`~eulerian_vesicle.analysis.topology.TopologyTracker`, so that a resumed run,
     and a step rolled back, compare with what the uninterrupted run would.
     """
+    from ..analysis.topology import digital_euler_characteristic
 
-    def changed(self, out: Output) -> bool:
-        """Return whether the digital χ of the output's indicator differs from the previous output's."""
-        from ..analysis.topology import digital_euler_characteristic
-
-        a = out.assembly
-        field = a.backend.indicator(out.state.interface)
-        d = a.grid.decomposition
-        if d.distributed:
-            n0 = a.grid.shape[0]
-            after = d.ring_planes(field, d.real_spans[0][1], 1, n0)
-            chi = int(d.sum(np.array(digital_euler_characteristic(field, 0.0, after=after))))
-        else:
-            chi = digital_euler_characteristic(field)
-        tracker = out.tracker
-        before, tracker.digital_euler_characteristic = tracker.digital_euler_characteristic, chi
-        return before is not None and chi != before
+    a = out.assembly
+    field = a.backend.indicator(out.state.interface)
+    d = a.grid.decomposition
+    if d.distributed:
+        n0 = a.grid.shape[0]
+        after = d.ring_planes(field, d.real_spans[0][1], 1, n0)
+        chi = int(d.sum(np.array(digital_euler_characteristic(field, 0.0, after=after))))
+    else:
+        chi = digital_euler_characteristic(field)
+    tracker = out.tracker
+    before, tracker.digital_euler_characteristic = tracker.digital_euler_characteristic, chi
+    return before is not None and chi != before
 
 
 #: The observers :func:`default_observers` builds, by name.

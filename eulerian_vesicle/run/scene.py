@@ -326,7 +326,7 @@ class OutputConfig:
 
     ``mesh_every`` measures the surface (the mesh columns, topology events, PLY when
     ``ply``); ``measure_on_change`` measures it also at an output between those where
-    the field's digital topology changed (:class:`~.observers.TopologyTrigger`);
+    the field's digital topology changed (:func:`~.observers.topology_changed`);
     ``fields_every`` writes the fields as VTK image data (``fields/*.vti``,
     ``fields.pvd``); ``checkpoint_every`` writes ``checkpoint.npz``.
     """

@@ -59,7 +59,7 @@ from .collective import (
 )
 from .columns import DIAGNOSTIC_COLUMNS, EVENT_COLUMNS
 from .guards import BlowUp, Guards, StepCollapse
-from .observers import Observer, Output, RunContext, TopologyTrigger, default_observers
+from .observers import Observer, Output, RunContext, default_observers, topology_changed
 from .provenance import reset_peak_memory, summary
 from .rundir import RunDirectoryError, prepare_run_dir, run_entries_in
 from .scene import Scene, SceneWarning, parse_scene
@@ -315,8 +315,8 @@ class Simulation:
         self._active = [ob for ob in self.observers if ob.applies(a)]
         o = scene.output
         watch = any(ob.on_change and ob.every > 1 for ob in self._active)
-        triggered = o.measure_on_change and watch and a.backend is not None
-        self._trigger = TopologyTrigger() if triggered else None
+        #: the topology trigger (observers.topology_changed) runs at every output
+        self._watch_topology = bool(o.measure_on_change and watch and a.backend is not None)
         for ob in self._active if self._parallel.is_root else ():  # only the root observes
             ob.prepare(a)  # imports and kernels: start-up, not the first output's measurement
         self._scene_toml = tomli_w.dumps(dict(scene.raw))
@@ -475,7 +475,7 @@ class Simulation:
                      self.tracker)
         cols = self._row(out)
         t0 = time.perf_counter()
-        changed = self._trigger is not None and self._trigger.changed(out)  # on every process alike
+        changed = self._watch_topology and topology_changed(out)  # on every process alike
         due = [ob for ob in self._active if ob.due(out.index) or (changed and ob.on_change and ob.every > 0)]
         if self._parallel.distributed and due:
             from .gathered import gathered_output
